@@ -1,0 +1,101 @@
+"""Time integration of the position-based solver.
+
+Each substep of length h: predict positions from velocities under gravity and damping
+(:func:`integrate_particles`), project constraints, then recover velocities from the
+position change and apply ground friction (:func:`update_velocities`).
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from kernels.picking import effective_inv_mass
+
+
+@wp.kernel
+def integrate_particles(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    particle_qd: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    gravity: wp.vec3,
+    damping: float,
+    h: float,
+    # outputs
+    particle_q_pred: wp.array2d(dtype=wp.vec3),
+):
+    """Symplectic-Euler prediction x* = x + h (v + h g) (1 - damping h); dim = (B, N).
+
+    Held particles are left in place here; :func:`kernels.picking.apply_pick` moves them.
+    """
+    b, i = wp.tid()
+    x = particle_q[b, i]
+    w = effective_inv_mass(inv_mass, pick_index[b], i)
+    if w == 0.0:
+        particle_q_pred[b, i] = x
+        return
+    v = (particle_qd[b, i] + gravity * h) * wp.max(0.0, 1.0 - damping * h)
+    particle_q_pred[b, i] = x + v * h
+
+
+@wp.kernel
+def update_velocities(
+    particle_q_prev: wp.array2d(dtype=wp.vec3),
+    particle_q_proj: wp.array2d(dtype=wp.vec3),
+    ground_height: float,
+    friction: float,
+    h: float,
+    # outputs
+    particle_q: wp.array2d(dtype=wp.vec3),
+    particle_qd: wp.array2d(dtype=wp.vec3),
+):
+    """Ground plane y >= ground_height with Coulomb friction, then v = (x - x_prev) / h.
+
+    Friction (position-based, Macklin et al. 2014): the tangential displacement of a
+    particle touching the ground is reduced by ``friction`` times its normal correction,
+    and removed entirely if smaller (static friction).
+    """
+    b, i = wp.tid()
+    x0 = particle_q_prev[b, i]
+    x = particle_q_proj[b, i]
+    pen = ground_height - x[1]
+    if pen >= 0.0:
+        x = wp.vec3(x[0], ground_height, x[2])
+        dt = wp.vec3(x[0] - x0[0], 0.0, x[2] - x0[2])
+        lt = wp.length(dt)
+        lim = friction * pen
+        if lt <= lim:
+            x = wp.vec3(x0[0], ground_height, x0[2])
+        else:
+            x = x - dt * (lim / lt)
+    particle_q[b, i] = x
+    particle_qd[b, i] = (x - x0) / h
+
+
+def launch_integrate(model, solver, state_in, control, q_pred, h: float) -> None:
+    """Launcher for :func:`integrate_particles` over the (B, N) population."""
+    shape = state_in.particle_q.shape
+    if shape[0] == 0:
+        return
+    wp.launch(
+        integrate_particles,
+        dim=shape,
+        inputs=[state_in.particle_q, state_in.particle_qd, model.inv_mass, control.pick_index,
+                wp.vec3(*model.gravity), solver.damping, h],
+        outputs=[q_pred],
+        device=model.device,
+    )
+
+
+def launch_update_velocities(model, solver, state_in, q_proj, state_out, h: float) -> None:
+    """Launcher for :func:`update_velocities`; writes positions and velocities of ``state_out``."""
+    shape = state_in.particle_q.shape
+    if shape[0] == 0:
+        return
+    wp.launch(
+        update_velocities,
+        dim=shape,
+        inputs=[state_in.particle_q, q_proj, model.particle_radius, solver.friction, h],
+        outputs=[state_out.particle_q, state_out.particle_qd],
+        device=model.device,
+    )

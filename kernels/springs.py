@@ -1,0 +1,121 @@
+"""Distance constraints: stretch, shear and bend springs, solved position-based.
+
+Every spring s between particles (i, j) has rest length L_s, stiffness k_s in [0, 1] and
+compliance alpha_s (m/N). One Jacobi iteration moves each particle by the average of its
+constraint corrections (a per-particle gather over a CSR adjacency, so no atomics, a
+deterministic result, and an out-of-place write that ``wp.Tape`` can differentiate):
+
+    dx_i = omega / n_i * sum_s  -k_s * w_i / (w_i + w_j + alpha_s / h^2) * (|x_i - x_j| - L_s) * n_ij
+
+with n_ij the unit vector from j to i and n_i the number of springs at i. With
+alpha = 0 this is PBD; with alpha > 0 and the multiplier reset each iteration it is the
+small-step XPBD form.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from kernels.picking import effective_inv_mass
+
+
+@wp.kernel
+def solve_springs(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    adj_offset: wp.array(dtype=int),
+    adj_spring: wp.array(dtype=int),
+    adj_other: wp.array(dtype=int),
+    spring_rest_length: wp.array(dtype=float),
+    spring_stiffness: wp.array(dtype=float),
+    spring_compliance: wp.array(dtype=float),
+    relaxation: float,
+    inv_h2: float,
+    # outputs
+    particle_q_out: wp.array2d(dtype=wp.vec3),
+):
+    """One Jacobi iteration over all springs, gathered per particle; dim = (B, N)."""
+    b, i = wp.tid()
+    pick = pick_index[b]
+    xi = particle_q[b, i]
+    wi = effective_inv_mass(inv_mass, pick, i)
+    start = adj_offset[i]
+    end = adj_offset[i + 1]
+    if wi == 0.0 or end == start:
+        particle_q_out[b, i] = xi
+        return
+    dx = wp.vec3(0.0)
+    for k in range(start, end):
+        s = adj_spring[k]
+        j = adj_other[k]
+        wj = effective_inv_mass(inv_mass, pick, j)
+        d = xi - particle_q[b, j]
+        l = wp.length(d)
+        if l > 1.0e-9:
+            c = l - spring_rest_length[s]
+            denom = wi + wj + spring_compliance[s] * inv_h2
+            dx = dx - d * (spring_stiffness[s] * wi * c / (denom * l))
+    particle_q_out[b, i] = xi + dx * (relaxation / float(end - start))
+
+
+@wp.kernel
+def eval_spring_forces(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    particle_qd: wp.array2d(dtype=wp.vec3),
+    adj_offset: wp.array(dtype=int),
+    adj_spring: wp.array(dtype=int),
+    adj_other: wp.array(dtype=int),
+    spring_rest_length: wp.array(dtype=float),
+    ke: float,
+    kd: float,
+    # outputs
+    particle_f: wp.array2d(dtype=wp.vec3),
+):
+    """Hooke spring plus damping force on each particle, N (diagnostics and tests).
+
+    f_i = sum_s -(ke (l - L_s) + kd (v_i - v_j) . n) n, n = (x_i - x_j) / l.
+    """
+    b, i = wp.tid()
+    xi = particle_q[b, i]
+    vi = particle_qd[b, i]
+    f = wp.vec3(0.0)
+    for k in range(adj_offset[i], adj_offset[i + 1]):
+        s = adj_spring[k]
+        j = adj_other[k]
+        d = xi - particle_q[b, j]
+        l = wp.length(d)
+        if l > 1.0e-9:
+            n = d / l
+            f = f - n * (ke * (l - spring_rest_length[s]) + kd * wp.dot(vi - particle_qd[b, j], n))
+    particle_f[b, i] = f
+
+
+def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
+    """Launcher for :func:`solve_springs`: one iteration from ``q_in`` into ``q_out``, (B, N)."""
+    if q_in.shape[0] == 0 or model.spring_count == 0:
+        wp.copy(q_out, q_in)
+        return
+    wp.launch(
+        solve_springs,
+        dim=q_in.shape,
+        inputs=[q_in, model.inv_mass, control.pick_index, model.adj_offset, model.adj_spring,
+                model.adj_other, model.spring_rest_length, model.spring_stiffness,
+                model.spring_compliance, solver.relaxation, 1.0 / (h * h)],
+        outputs=[q_out],
+        device=model.device,
+    )
+
+
+def launch_eval_spring_forces(model, state, particle_f, ke: float, kd: float) -> None:
+    """Launcher for :func:`eval_spring_forces` into ``particle_f`` (B, N) vec3, newtons."""
+    if state.particle_q.shape[0] == 0:
+        return
+    wp.launch(
+        eval_spring_forces,
+        dim=state.particle_q.shape,
+        inputs=[state.particle_q, state.particle_qd, model.adj_offset, model.adj_spring,
+                model.adj_other, model.spring_rest_length, ke, kd],
+        outputs=[particle_f],
+        device=model.device,
+    )

@@ -1,0 +1,196 @@
+"""The simulation Model: what never changes during a rollout.
+
+Batch layout (used by every kernel in ``kernels/``): a population of B instances of one
+object is stored as ``wp.array2d`` of shape (B, N), instances x particles, over the one
+shared topology held here. Every instance sits at the origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING, cloth_rest_positions, rope_rest_positions
+
+
+@dataclass
+class Model:
+    """Topology and parameters of one rope or cloth, on one device.
+
+    Attributes:
+        kind: "rope" or "cloth".
+        device: Warp device name, "cpu" or "cuda:0".
+        rest_q: (N,) vec3, metres. The rest configuration (also the start of a fresh object).
+        inv_mass: (N,) float, 1/kg.
+        spring_indices: (S, 2) int32 on the host, particle pairs.
+        spring_kind: (S,) int8 on the host: 0 stretch, 1 shear, 2 bend.
+        spring_rest_length: (S,) float, metres.
+        spring_stiffness: (S,) float in [0, 1], position-based stiffness.
+        spring_compliance: (S,) float, m/N (XPBD compliance; 0 is rigid).
+        adj_offset: (N + 1,) int, CSR offsets of the springs at each particle.
+        adj_spring: (2 S,) int, spring index of each CSR entry.
+        adj_other: (2 S,) int, the other particle of each CSR entry.
+        particle_radius: float, metres; the ground holds particles at y >= radius.
+        gravity: (3,) m/s^2.
+        grid_shape: (rows, cols) for a cloth, None for a rope.
+    """
+
+    kind: str
+    device: str
+    rest_q: wp.array
+    inv_mass: wp.array
+    spring_indices: np.ndarray
+    spring_kind: np.ndarray
+    spring_rest_length: wp.array
+    spring_stiffness: wp.array
+    spring_compliance: wp.array
+    adj_offset: wp.array
+    adj_spring: wp.array
+    adj_other: wp.array
+    particle_radius: float
+    gravity: tuple = (0.0, -9.8, 0.0)
+    grid_shape: tuple | None = None
+    rest_q_np: np.ndarray = field(default=None, repr=False)
+
+    @property
+    def particle_count(self) -> int:
+        return int(self.rest_q.shape[0])
+
+    @property
+    def spring_count(self) -> int:
+        return int(self.spring_indices.shape[0])
+
+    def faces(self) -> np.ndarray | None:
+        """Rest-grid triangles (F, 3) for a cloth, None for a rope."""
+        if self.grid_shape is None:
+            return None
+        from kp_warp.geometry import grid_faces
+
+        return grid_faces(*self.grid_shape)
+
+
+def build_model(
+    kind: str,
+    rest_q: np.ndarray,
+    springs: np.ndarray,
+    spring_kind: np.ndarray,
+    stiffness: dict,
+    compliance: dict,
+    inv_mass: np.ndarray,
+    particle_radius: float,
+    device: str = "cpu",
+    grid_shape: tuple | None = None,
+) -> Model:
+    """Assemble a :class:`Model` from host arrays.
+
+    Args:
+        kind: "rope" or "cloth".
+        rest_q: (N, 3) rest positions, metres.
+        springs: (S, 2) int particle pairs.
+        spring_kind: (S,) int, 0 stretch, 1 shear, 2 bend.
+        stiffness: {kind: k in [0, 1]} for kinds 0, 1, 2.
+        compliance: {kind: alpha in m/N} for kinds 0, 1, 2.
+        inv_mass: (N,) 1/kg.
+        particle_radius: metres.
+        device: Warp device.
+        grid_shape: (rows, cols) for a cloth.
+    """
+    rest_q = np.asarray(rest_q, dtype=np.float64)
+    n = rest_q.shape[0]
+    springs = np.asarray(springs, dtype=np.int32).reshape(-1, 2)
+    spring_kind = np.asarray(spring_kind, dtype=np.int8)
+    if springs.size and (springs.min() < 0 or springs.max() >= n):
+        raise ValueError(f"spring indices must lie in [0, {n}), got [{springs.min()}, {springs.max()}]")
+    rest_len = np.linalg.norm(rest_q[springs[:, 0]] - rest_q[springs[:, 1]], axis=1)
+    k = np.array([stiffness[int(t)] for t in spring_kind], dtype=np.float32)
+    a = np.array([compliance[int(t)] for t in spring_kind], dtype=np.float32)
+    # CSR adjacency: every spring appears once at each of its two particles.
+    ends = np.concatenate([springs[:, 0], springs[:, 1]])
+    others = np.concatenate([springs[:, 1], springs[:, 0]])
+    ids = np.concatenate([np.arange(len(springs)), np.arange(len(springs))])
+    order = np.argsort(ends, kind="stable")
+    offset = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(ends, minlength=n), out=offset[1:])
+    with wp.ScopedDevice(device):
+        return Model(
+            kind=kind,
+            device=device,
+            rest_q=wp.array(rest_q.astype(np.float32), dtype=wp.vec3),
+            inv_mass=wp.array(np.asarray(inv_mass, dtype=np.float32)),
+            spring_indices=springs,
+            spring_kind=spring_kind,
+            spring_rest_length=wp.array(rest_len.astype(np.float32)),
+            spring_stiffness=wp.array(k),
+            spring_compliance=wp.array(a),
+            adj_offset=wp.array(offset),
+            adj_spring=wp.array(ids[order].astype(np.int32)),
+            adj_other=wp.array(others[order].astype(np.int32)),
+            particle_radius=float(particle_radius),
+            grid_shape=grid_shape,
+            rest_q_np=rest_q,
+        )
+
+
+def build_rope(
+    n: int = 41,
+    spacing: float = ROPE_SPACING,
+    stretch: float = 0.9,
+    bend: float = 0.8,
+    mass: float = 0.5,
+    radius: float = 0.0125,
+    bend_compliance: float = 0.0,
+    device: str = "cpu",
+) -> Model:
+    """A rope of ``n`` particles: stretch springs (i, i+1), bend springs (i, i+2).
+
+    Defaults are REFERENCE.md's straightening config (stretch 0.9, bend 0.8, mass 0.5);
+    folding uses stretch 0.95, bend 0.95, mass 0.8. ``mass`` is the per-particle mass, kg.
+    ``radius`` is the ground clearance of a particle, metres.
+    """
+    if mass <= 0:
+        raise ValueError(f"rope particle mass must be positive, got {mass}")
+    q = rope_rest_positions(n, spacing, height=radius)
+    i = np.arange(n)
+    stretch_s = np.stack([i[:-1], i[1:]], 1)
+    bend_s = np.stack([i[:-2], i[2:]], 1)
+    springs = np.concatenate([stretch_s, bend_s])
+    kinds = np.concatenate([np.zeros(len(stretch_s)), np.full(len(bend_s), 2)])
+    return build_model(
+        "rope", q, springs, kinds, {0: stretch, 1: stretch, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
+        np.full(n, 1.0 / mass), radius, device,
+    )
+
+
+def build_cloth(
+    rows: int,
+    cols: int,
+    spacing: float = CLOTH_SPACING,
+    stretch: float = 0.8,
+    shear: float = 0.9,
+    bend: float = 1.0,
+    bend_compliance: float = 1.0e-4,
+    inv_mass: float = 1.0,
+    radius: float = 0.005,
+    device: str = "cpu",
+) -> Model:
+    """A rows x cols grid cloth (REFERENCE.md): neighbour (stretch 0.8), diagonal (shear 0.9)
+    and two-apart (bend 1.0) springs; inverse mass 1 per particle; flat at y = 0.005 m.
+
+    ``bend_compliance`` (m/N) softens the two-apart springs so the cloth can crease; with 0
+    they are as rigid as the stretch springs.
+    """
+    q = cloth_rest_positions(rows, cols, spacing, height=radius)
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    pairs = [
+        (0, idx[:, :-1], idx[:, 1:]), (0, idx[:-1, :], idx[1:, :]),
+        (1, idx[:-1, :-1], idx[1:, 1:]), (1, idx[:-1, 1:], idx[1:, :-1]),
+        (2, idx[:, :-2], idx[:, 2:]), (2, idx[:-2, :], idx[2:, :]),
+    ]
+    springs = np.concatenate([np.stack([a.ravel(), b.ravel()], 1) for _, a, b in pairs])
+    kinds = np.concatenate([np.full(a.size, t) for t, a, _ in pairs])
+    return build_model(
+        "cloth", q, springs, kinds, {0: stretch, 1: shear, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
+        np.full(rows * cols, inv_mass), radius, device, grid_shape=(rows, cols),
+    )

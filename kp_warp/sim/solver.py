@@ -1,0 +1,119 @@
+"""Position-based solver (small-step XPBD, Jacobi) for the batched rope and cloth.
+
+Why this solver (measurements in the README): FleX, which the paper used, is position
+based; a position-based step stays stable at the 0.01 s control step with a few substeps,
+where semi-implicit Euler on stiff springs needs many tiny ones. Jacobi iterations keep
+every kernel a per-particle gather: deterministic, no atomics, differentiable under
+``wp.Tape``, and the same kernels run on CPU and CUDA.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import warp as wp
+
+from kernels import contact, integration, picking, springs
+from kp_warp.sim.model import Model
+from kp_warp.sim.state import Control, State
+
+
+@dataclass
+class SolverConfig:
+    """Solver settings.
+
+    Attributes:
+        substeps: substeps per sim step.
+        iterations: Jacobi constraint iterations per substep.
+        relaxation: over-relaxation omega of the averaged Jacobi update (1 to 2).
+        damping: velocity damping, 1/s.
+        friction: ground friction coefficient.
+        self_collision: particle-particle contacts on or off.
+        collision_distance: minimum distance between non-neighbouring particles, metres.
+        collision_exclusion: rest distance below which two particles never collide, metres.
+        collision_margin: extra query radius, as a fraction of the distance, for the
+            positions' drift within a sim step (the grid is rebuilt once per step).
+        collision_relaxation: scale of the self-collision push, (0, 1].
+        collision_every: run self-collision every k-th substep (and always on the last).
+    """
+
+    substeps: int = 4
+    iterations: int = 4
+    relaxation: float = 1.5
+    damping: float = 1.0
+    friction: float = 0.75
+    self_collision: bool = True
+    collision_distance: float = 0.006
+    collision_exclusion: float = 0.015
+    collision_margin: float = 0.5
+    collision_relaxation: float = 0.5
+    collision_every: int = 1
+
+    def __post_init__(self):
+        if self.substeps < 1 or self.iterations < 1:
+            raise ValueError(f"substeps and iterations must be >= 1, got {self.substeps}, {self.iterations}")
+
+
+class Solver:
+    """Steps a population: ``step(state_in, state_out, control, dt)`` holds no trajectory.
+
+    Forward-only rollouts reuse internal scratch buffers; with ``requires_grad=True`` every
+    intermediate is a fresh array so that ``wp.Tape`` can replay the step backwards
+    (self-collision is skipped there: its neighbour search is not differentiable).
+    """
+
+    def __init__(self, model: Model, config: SolverConfig | None = None):
+        self.model = model
+        self.config = config or SolverConfig()
+        c = self.config
+        self.damping, self.friction, self.relaxation = c.damping, c.friction, c.relaxation
+        self.collision_distance, self.collision_exclusion = c.collision_distance, c.collision_exclusion
+        self.collision_margin, self.collision_relaxation = c.collision_margin, c.collision_relaxation
+        self._scratch: dict = {}
+
+    def _buffers(self, batch: int):
+        key = batch
+        if key not in self._scratch:
+            n, dev = self.model.particle_count, self.model.device
+            bufs = [wp.zeros((batch, n), dtype=wp.vec3, device=dev) for _ in range(2)]
+            collider = contact.SelfCollision(batch, n, dev) if self.config.self_collision else None
+            self._scratch[key] = (bufs, collider)
+        return self._scratch[key]
+
+    def step(self, state_in: State, state_out: State, control: Control, dt: float,
+             requires_grad: bool = False) -> None:
+        """Advance ``state_in`` by ``dt`` seconds into ``state_out`` (may not alias)."""
+        model, c = self.model, self.config
+        batch, n = state_in.particle_q.shape
+        h = dt / c.substeps
+        use_collision = c.self_collision and not requires_grad
+        if requires_grad:
+            def new():
+                return wp.zeros((batch, n), dtype=wp.vec3, device=model.device, requires_grad=True)
+            collider = None
+        else:
+            (a, b), collider = self._buffers(batch)
+            pool = [a, b]
+
+            def new():
+                pool.reverse()
+                return pool[0]
+        if use_collision:
+            collider.build(state_in.particle_q, c.collision_distance * (1.0 + c.collision_margin))
+        cur = state_in
+        for sub in range(c.substeps):
+            nxt = state_out if sub == c.substeps - 1 else (
+                State.zeros(batch, n, model.device, True) if requires_grad else state_out)
+            q = new()
+            integration.launch_integrate(model, self, cur, control, q, h)
+            picking.launch_apply_pick(model, cur, control, q, 1.0 / c.substeps)
+            for _ in range(c.iterations):
+                q2 = new()
+                springs.launch_solve_springs(model, self, q, control, q2, h)
+                q = q2
+            if use_collision and ((sub + 1) % c.collision_every == 0 or sub == c.substeps - 1):
+                q2 = new()
+                contact.launch_self_collision(model, self, collider, q, control, q2)
+                q = q2
+            integration.launch_update_velocities(model, self, cur, q, nxt, h)
+            cur = nxt
