@@ -55,6 +55,8 @@ Q_MAX = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 """(7,) upper joint position limits, radians."""
 QD_MAX = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
 """(7,) joint velocity limits, rad/s."""
+QDD_MAX = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])
+"""(7,) joint acceleration limits, rad/s^2."""
 Q_READY = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
 """(7,) Franka's 'ready' configuration, radians: TCP about 0.31 m in front, pointing down."""
 
