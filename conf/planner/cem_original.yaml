@@ -1,0 +1,16 @@
+# CEM over all particles. Paper numbers: rope 200 samples / 20 elites, cloth 333 / 33, 30 iterations.
+_target_: kp_warp.pipeline.PlannerSpec
+name: cem_original
+candidates: all
+budget:
+  rope: {population: 200, elites: 20}
+  cloth: {population: 333, elites: 33}
+cem:
+  _target_: kp_warp.planners.CEMConfig
+  population: ${planner.budget.${task.kind}.population}
+  elites: ${planner.budget.${task.kind}.elites}
+  iterations: 30
+  init_var: 0.5
+  elitism: true
+  cost_mode: final   # final (Eq. 2) | best_step (authors' code)
+simplify: {}         # reduce_action_space overrides, e.g. {threshold: 0.01}

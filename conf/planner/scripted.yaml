@@ -1,0 +1,13 @@
+# Scripted baseline: pick each key particle, carry it above its goal position, release.
+_target_: kp_warp.pipeline.PlannerSpec
+name: scripted
+candidates: key
+budget:
+  rope: {population: 1, elites: 1}
+  cloth: {population: 1, elites: 1}
+cem:
+  _target_: kp_warp.planners.CEMConfig
+  population: 2
+  elites: 1
+  iterations: 1
+simplify: {}

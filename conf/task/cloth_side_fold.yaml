@@ -1,0 +1,11 @@
+# REFERENCE.md task: cloth side fold. 100 x 100 grid, 0.00625 m spacing.
+_target_: kp_warp.tasks.make_task
+name: cloth_side_fold
+kind: cloth
+dim: 100
+horizon: 15          # actions T per subgoal
+action_repeat: 8     # sim steps per action
+settle_steps: 100
+rope_metric: index
+start_seed: 0
+solver: {}

@@ -1,0 +1,180 @@
+"""Plan one task with one planner: ``python -m experiments.run task=rope_fold planner=cem_simple``.
+
+Writes into the Hydra run directory: ``config.yaml`` (resolved), ``results.json``,
+``plan.npz``, ``cost.png``, ``snapshots.png``, ``plan.gif``; with ``robot=panda`` also the
+Panda joint trajectory (see ``experiments.panda``). Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+from hydra.core.hydra_config import HydraConfig
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("kp_warp.run")
+
+
+def resolve_device(name: str) -> str:
+    """'cpu' or 'cuda[:k]', checked against what Warp sees."""
+    import warp as wp
+
+    wp.config.quiet = True
+    if name == "cpu":
+        return "cpu"
+    if name.startswith("cuda"):
+        wp.init()
+        if not wp.is_cuda_available():
+            raise ValueError(f"device={name} was asked for, but Warp finds no CUDA device; use device=cpu")
+        return name if ":" in name else "cuda:0"
+    raise ValueError(f"device must be 'cpu' or 'cuda', got {name!r}")
+
+
+def build_task(cfg: DictConfig, device: str):
+    """The task object; ``task=custom`` reads and checks the goal file first."""
+    if cfg.task.name == "custom":
+        from kp_warp.simplify import load_goal_file
+
+        if not cfg.goal_file:
+            raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
+        spec = load_goal_file(cfg.goal_file)
+        start = None
+        if cfg.start_file:
+            with np.load(cfg.start_file) as f:
+                key = "start_q" if "start_q" in f else ("q" if "q" in f else None)
+                if key is None:
+                    raise ValueError(f"start_file {cfg.start_file} needs an array 'start_q' (N, 3)")
+                start = f[key]
+            if start.shape != spec.rest_q.shape or not np.all(np.isfinite(start)):
+                raise ValueError(f"start_file start_q must be finite with shape {spec.rest_q.shape}, got {start.shape}")
+        OmegaConf.update(cfg, "task.kind", "rope" if spec.faces is None else "cloth", force_add=True)
+        t = cfg.task
+        return instantiate({"_target_": t._target_}, rest_q=spec.rest_q, goal_q=spec.goal_q, faces=spec.faces,
+                           start_q=start, horizon=t.horizon, action_repeat=t.action_repeat,
+                           solver=OmegaConf.to_container(t.solver), device=device)
+    args = OmegaConf.to_container(cfg.task, resolve=True)
+    return instantiate(args, device=device, solver=args.pop("solver"))
+
+
+def planner_spec(cfg: DictConfig):
+    args = OmegaConf.to_container(cfg.planner, resolve=True)
+    args.pop("budget", None)
+    return instantiate(args, _convert_="all")
+
+
+def tqdm_progress(enabled: bool):
+    def factory(name: str, iterations: int):
+        if not enabled:
+            return None, lambda: None
+        from tqdm import tqdm
+
+        bar = tqdm(total=iterations, desc=f"CEM [{name}]", unit="it", file=sys.stderr, dynamic_ncols=True)
+
+        def cb(it, best):
+            bar.set_postfix(best_cost=f"{best:.4f} m")
+            bar.update(1)
+
+        return cb, bar.close
+
+    return factory
+
+
+def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, wall: float, gif: bool) -> dict:
+    from kp_warp.io import atomic_save_npz, atomic_write_bytes, atomic_write_json
+    from kp_warp import viz
+
+    atomic_write_bytes(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True).encode())
+    goal = task.subgoals[-1].goal_q
+    atomic_save_npz(out / "plan.npz", actions=result.actions, pick_particles=result.pick_particles,
+                    deltas=result.deltas, action_repeat=np.int64(task.action_repeat), dt=np.float64(0.01),
+                    states=result.states.astype(np.float32), rest_q=task.rest_q.astype(np.float32),
+                    goal_q=goal.astype(np.float32), start_q=task.start_q.astype(np.float32),
+                    kind=np.array(task.kind), subgoal_steps=np.array([len(s.states) - 1 for s in result.subgoals]),
+                    subgoal_goals=np.stack([s.goal_q for s in task.subgoals]).astype(np.float32))
+    subs = []
+    for sg, goal_sg in zip(result.subgoals, task.subgoals):
+        subs.append({
+            "name": sg.name, "key_particles": sg.key_particles.tolist(), "n_candidates": int(len(sg.candidates)),
+            "n_elements": int(sg.reduction.n_elements), "error_history": list(map(float, sg.reduction.error_history)),
+            "simplify_seconds": sg.simplify_seconds, "cost_history": sg.plan.cost_history,
+            "iteration_seconds": sg.plan.iteration_seconds, "plan_cost": sg.plan.cost,
+            "final_cost": sg.final_cost, "rollouts": sg.plan.rollouts, "executed_actions": int(len(sg.states) - 1),
+        })
+    results = {
+        "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": device,
+        "preset": cfg.get("preset_name", "paper"), "kind": task.kind,
+        "particles": int(task.model.particle_count),
+        "population": int(spec.cem.population) if spec.name != "scripted" else 1,
+        "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
+        "key_particles": subs[-1]["key_particles"],
+        "key_particles_per_subgoal": [s["key_particles"] for s in subs],
+        "cost_history": subs[-1]["cost_history"],
+        "final_cost": result.final_cost,
+        "iteration_seconds": [t for s in subs for t in s["iteration_seconds"]],
+        "rollouts": int(sum(s["rollouts"] for s in subs)),
+        "wall_seconds": wall,
+        "subgoals": subs,
+        "config_hash": config_hash(cfg),
+    }
+    viz.plot_cost_curves({s["name"]: s["cost_history"] for s in subs}, out / "cost.png",
+                         f"{task.name} / {spec.name} (seed {cfg.seed})")
+    viz.plot_snapshots(task.start_q, goal, result.states[-1], task.kind, out / "snapshots.png",
+                       key=result.subgoals[-1].key_particles,
+                       title=f"{task.name} / {spec.name}: final cost {result.final_cost:.4f} m")
+    if gif:
+        viz.write_gif(result.states, task.kind, out / "plan.gif", goal=goal,
+                      picks=np.append(result.pick_particles, -1))
+    # results.json last: its presence marks a finished run (the sweep resumes on it).
+    atomic_write_json(out / "results.json", results)
+    return results
+
+
+def config_hash(cfg: DictConfig) -> str:
+    """Hash of the resolved config, less the run-only keys, to match a finished run to its config."""
+    import hashlib
+    import json
+
+    c = OmegaConf.to_container(cfg, resolve=True)
+    for k in ("progress", "gif", "workers", "hydra"):
+        c.pop(k, None)
+    return hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def main(cfg: DictConfig) -> dict:
+    t0 = time.perf_counter()
+    out = Path(HydraConfig.get().runtime.output_dir)
+    device = resolve_device(str(cfg.device))
+    spec = planner_spec(cfg)          # bad planner settings fail before any simulation
+    task = build_task(cfg, device)
+    from kp_warp.pipeline import run_pipeline
+
+    log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
+             task.model.particle_count, spec.name, cfg.seed, device)
+    result = run_pipeline(task, spec, seed=int(cfg.seed), workers=cfg.workers,
+                          progress_factory=tqdm_progress(bool(cfg.progress)), log=log.info)
+    results = write_outputs(out, cfg, task, spec, result, device, time.perf_counter() - t0, bool(cfg.gif))
+    log.info("final cost %.4f m; wrote %s", result.final_cost, out)
+    if cfg.robot.get("enabled", False):
+        from experiments.panda import run_panda
+
+        run_panda(out, cfg.robot)
+    return results
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+def _entry(cfg: DictConfig) -> float:
+    try:
+        return main(cfg)["final_cost"]
+    except ValueError as e:
+        log.error("%s", e)
+        raise SystemExit(f"error: {e}") from None
+
+
+if __name__ == "__main__":
+    _entry()

@@ -1,0 +1,55 @@
+"""Atomic result files: written to a temporary sibling, then renamed into place, so an
+interrupted run never leaves a half-written file and never destroys an earlier one."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _atomic(path, write, suffix: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def atomic_write_json(path, data: dict) -> Path:
+    """Write ``data`` as indented JSON to ``path`` atomically."""
+    text = json.dumps(data, indent=2, default=_jsonable).encode()
+    return _atomic(path, lambda f: f.write(text), ".json")
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    return _atomic(path, lambda f: f.write(data), ".tmp")
+
+
+def atomic_save_npz(path, **arrays) -> Path:
+    """``np.savez_compressed`` to ``path`` atomically."""
+    return _atomic(path, lambda f: np.savez_compressed(f, **arrays), ".npz")
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")

@@ -1,0 +1,157 @@
+"""The paper's pipeline for one task (Fig. 1, Alg. 1, Sec. III-D), with typed arguments:
+
+    for each subgoal: simplify the goal -> key particles -> plan -> execute -> next start
+
+Hydra stops at ``experiments/``; this module takes a :class:`~kp_warp.tasks.Task` and a
+:class:`PlannerSpec` and returns a :class:`RunResult`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from kp_warp.planners.base import PlanResult
+from kp_warp.planners.cem import CEMConfig, cem_plan
+from kp_warp.planners.scripted import scripted_plan
+from kp_warp.tasks import Task
+
+PLANNER_KINDS = ("cem_simple", "cem_original", "cem_random", "scripted", "cem_grad")
+
+
+@dataclass
+class PlannerSpec:
+    """Which planner, over which candidates.
+
+    Attributes:
+        name: one of :data:`PLANNER_KINDS`.
+        candidates: "key" (key particles), "all", or "random" (a seeded random subset of
+            the key-particle count).
+        cem: CEM settings (ignored by the scripted planner).
+        simplify: keyword arguments of ``kp_warp.simplify.reduce_action_space``.
+        refine: optional gradient-refinement settings for ``cem_grad``.
+    """
+
+    name: str
+    candidates: str = "key"
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    simplify: dict = field(default_factory=dict)
+    refine: dict | None = None
+
+    def __post_init__(self):
+        if self.name not in PLANNER_KINDS:
+            raise ValueError(f"unknown planner {self.name!r}; expected one of {list(PLANNER_KINDS)}")
+        if self.candidates not in ("key", "all", "random"):
+            raise ValueError(f"candidates must be 'key', 'all' or 'random', got {self.candidates!r}")
+
+
+@dataclass
+class SubgoalRun:
+    name: str
+    key_particles: np.ndarray
+    candidates: np.ndarray
+    plan: PlanResult
+    reduction: object
+    start_q: np.ndarray
+    states: np.ndarray
+    final_cost: float
+    simplify_seconds: float
+
+
+@dataclass
+class RunResult:
+    """Everything a run produced.
+
+    Attributes:
+        subgoals: one :class:`SubgoalRun` per subgoal, in order.
+        states: (T_total + 1, N, 3) positions at each executed action boundary, metres.
+        actions: (T_total, 4) executed normalised actions.
+        pick_particles: (T_total,) int, the held particle per action, -1 None.
+        deltas: (T_total, 3) metres per sim step.
+        final_cost: the task metric of the last subgoal after execution, metres.
+    """
+
+    subgoals: list
+    states: np.ndarray
+    actions: np.ndarray
+    pick_particles: np.ndarray
+    deltas: np.ndarray
+    final_cost: float
+
+
+def choose_candidates(spec: PlannerSpec, key_particles: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """The particles a planner picks among: key particles, all N, or a random subset."""
+    if spec.candidates == "all":
+        return np.arange(n)
+    if spec.candidates == "random":
+        rng = np.random.default_rng(seed + 7919)
+        return np.sort(rng.choice(n, size=min(len(key_particles), n), replace=False))
+    return np.asarray(key_particles)
+
+
+def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,
+                 progress_factory: Callable | None = None, log: Callable[[str], None] = lambda s: None) -> RunResult:
+    """Simplify, plan and execute every subgoal of ``task`` in turn (paper Sec. III-D).
+
+    Args:
+        task: the task.
+        spec: the planner.
+        seed: planner seed (the random subset uses it too).
+        workers: CPU threads for rollouts (None: all cores).
+        progress_factory: ``f(subgoal_name, iterations) -> (callback, close)`` for a
+            progress bar; callback(iteration, best_cost).
+        log: line logger.
+    """
+    from kp_warp.simplify import reduce_action_space
+
+    sim = task.simulator(workers)
+    start = task.start_q.copy()
+    runs, all_states, all_actions, all_pick, all_delta = [], [start[None].astype(np.float32)], [], [], []
+    try:
+        for k, sg in enumerate(task.subgoals):
+            t0 = time.perf_counter()
+            red = reduce_action_space(task.rest_q, sg.goal_q, task.faces, seed=seed, **spec.simplify)
+            simplify_s = time.perf_counter() - t0
+            key = np.asarray(red.key_particles)
+            cand = choose_candidates(spec, key, task.model.particle_count, seed + 1000 * k)
+            log(f"[{sg.name}] {len(key)} key particles {key.tolist()} (N_S = {red.n_elements}); "
+                f"planning over {len(cand)} candidates")
+            metric = sg.make_metric(start)
+            if spec.name == "scripted":
+                plan = scripted_plan(sim, start, sg.goal_q, key, metric, task.horizon)
+            else:
+                cb, close = (None, lambda: None)
+                if progress_factory is not None:
+                    cb, close = progress_factory(sg.name, spec.cem.iterations)
+                refine = None
+                if spec.refine is not None:
+                    from kp_warp.planners.grad import make_refiner
+
+                    refine = make_refiner(task, sim, start, cand, sg, spec.refine)
+                try:
+                    plan = cem_plan(sim, start, cand, metric, task.horizon, spec.cem, seed=seed + 1000 * k,
+                                    progress=cb, refine=refine)
+                finally:
+                    close()
+            steps = plan.steps or task.horizon
+            actions = plan.actions[:steps]
+            ex = sim.rollout(start, actions[None], plan.candidates, record=True)
+            if not ex.finite[0]:
+                raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")
+            final_cost = float(metric(ex.final_q)[0])
+            runs.append(SubgoalRun(sg.name, key, np.asarray(plan.candidates), plan, red, start.copy(),
+                                   ex.states[0], final_cost, simplify_s))
+            all_states.append(ex.states[0, 1:])
+            all_actions.append(actions)
+            all_pick.append(ex.pick[0])
+            all_delta.append(ex.delta[0])
+            start = ex.final_q[0].astype(np.float64)
+            log(f"[{sg.name}] plan cost {plan.cost:.4f} m, executed cost {final_cost:.4f} m")
+    finally:
+        sim.close()
+    return RunResult(runs, np.concatenate(all_states), np.concatenate(all_actions).astype(np.float32),
+                     np.concatenate(all_pick).astype(np.int64), np.concatenate(all_delta).astype(np.float32),
+                     runs[-1].final_cost)

@@ -1,0 +1,73 @@
+"""The scripted baseline (paper Sec. IV-C): the picker takes each key particle, lifts it,
+moves it above its goal position, lowers it and releases it."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from kp_warp.planners.base import PlanResult
+from kp_warp.sim.actions import MAX_DELTA, encode_pick
+
+
+def scripted_actions(start_q: np.ndarray, goal_q: np.ndarray, key_particles: np.ndarray, horizon: int,
+                     action_repeat: int, lift: float = 0.05, min_move: float = 0.01,
+                     max_delta: float = MAX_DELTA) -> np.ndarray:
+    """Pick-lift-carry-lower-release per key particle, within ``horizon`` actions.
+
+    Key particles that must move by less than ``min_move`` metres are skipped; the others
+    go in order of decreasing distance to travel and share the horizon equally. Each
+    action moves at most ``max_delta * action_repeat`` per axis; a move too long for its
+    share ends short. Goal positions are taken from ``goal_q`` plus ``lift`` in y, so the
+    particle is placed *above* its target and dropped.
+
+    Returns:
+        (horizon, 4) normalised actions over the candidates ``key_particles``.
+    """
+    k = len(key_particles)
+    disp = np.linalg.norm(goal_q[key_particles] - start_q[key_particles], axis=1)
+    order = [i for i in np.argsort(-disp, kind="stable") if disp[i] >= min_move]
+    none = np.array([1.0, 0.0, 0.0, 0.0])
+    actions = np.tile(none, (horizon, 1))
+    if not order:
+        return actions
+    share = horizon // len(order)
+    step = max_delta * action_repeat
+    t = 0
+    pos = start_q.copy()
+    for slot in order:
+        if share < 3:
+            break
+        p = key_particles[slot]
+        x = pos[p].copy()
+        above = goal_q[p] + np.array([0.0, lift, 0.0])
+        waypoints = [x + np.array([0.0, lift, 0.0]), above]
+        n_up = 1
+        plan = []
+        # lift in one action (clipped), carry with the rest but one, release with the last
+        plan.append(waypoints[0] - x)
+        carry = waypoints[1] - waypoints[0]
+        n_carry = share - n_up - 1
+        n_need = int(np.ceil(np.max(np.abs(carry)) / step)) if np.any(carry) else 0
+        n_use = max(1, min(n_carry, n_need))
+        plan += [carry / n_use] * n_use
+        for d in plan:
+            actions[t] = np.concatenate([[encode_pick(slot, k)], np.clip(d / step, -1, 1)])
+            t += 1
+        actions[t] = none
+        t += 1
+        pos[p] = above
+    return actions
+
+
+def scripted_plan(sim, start_q, goal_q, key_particles, metric, horizon: int, lift: float = 0.05) -> PlanResult:
+    """Run the scripted policy once on the batched simulator and score it."""
+    t0 = time.perf_counter()
+    actions = scripted_actions(start_q, goal_q, np.asarray(key_particles), horizon, sim.action_repeat, lift,
+                               max_delta=sim.max_delta)
+    res = sim.rollout(start_q, actions[None], key_particles)
+    from kp_warp.tasks.metrics import finite_costs
+
+    cost = float(finite_costs(metric(res.final_q), res.finite)[0])
+    return PlanResult(actions, np.asarray(key_particles), cost, [cost], [time.perf_counter() - t0], 1, horizon)

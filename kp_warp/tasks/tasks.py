@@ -1,0 +1,258 @@
+"""The six tasks of the paper (Sec. IV-B; REFERENCE.md "The six tasks") and custom goals.
+
+A :class:`Task` bundles the object (a sim ``Model`` and solver settings), its start
+configuration, and the ordered subgoals it plans through (paper Sec. III-D). Goals are
+made by index copy plus a layer offset (``kp_warp.tasks.goals``) and then settled by our
+own simulator; settled goals are cached outside the package (``~/.cache/kp_warp/goals``,
+or ``$XDG_CACHE_HOME``), keyed by a hash of everything that produced them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from kp_warp.geometry import ROPE_SPACING
+from kp_warp.io import atomic_save_npz
+from kp_warp.sim.model import Model, build_cloth, build_model, build_rope
+from kp_warp.sim.rollout import BatchedSimulator
+from kp_warp.sim.solver import SolverConfig
+from kp_warp.tasks import goals as G
+from kp_warp.tasks.metrics import BipartiteDistance, EndpointLengthError, FoldDistance, MeanParticleDistance
+
+TASK_NAMES = (
+    "rope_straighten", "rope_fold",
+    "cloth_diagonal_fold", "cloth_side_fold", "cloth_reflective_fold", "cloth_underneath_fold",
+)
+GOAL_CACHE_VERSION = 1
+
+
+@dataclass
+class Subgoal:
+    """One goal to plan to.
+
+    Attributes:
+        name: e.g. "side".
+        goal_q: (N, 3) metres, settled goal configuration.
+        make_metric: start configuration (N, 3) -> metric (``kp_warp.tasks.metrics``); the
+            fold metrics measure the fixed part against where the subgoal began.
+    """
+
+    name: str
+    goal_q: np.ndarray
+    make_metric: Callable[[np.ndarray], Callable]
+
+
+@dataclass
+class Task:
+    """A planning problem.
+
+    Attributes:
+        name: task name.
+        kind: "rope" or "cloth".
+        model: the sim model.
+        solver: solver settings used for planning, execution and settling.
+        action_repeat: sim steps per action.
+        horizon: actions per subgoal, T.
+        start_q: (N, 3) metres.
+        subgoals: the goals in order; the last is the task's goal.
+        faces: (F, 3) rest-mesh triangles for a cloth, None for a rope.
+    """
+
+    name: str
+    kind: str
+    model: Model
+    solver: SolverConfig
+    action_repeat: int
+    horizon: int
+    start_q: np.ndarray
+    subgoals: list[Subgoal]
+    faces: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def rest_q(self) -> np.ndarray:
+        return self.model.rest_q_np
+
+    def simulator(self, workers: int | None = None) -> BatchedSimulator:
+        return BatchedSimulator(self.model, self.solver, self.action_repeat, workers=workers)
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "kp_warp" / "goals"
+
+
+def settle(model: Model, solver: SolverConfig, q: np.ndarray, steps: int) -> np.ndarray:
+    """Let ``q`` (N, 3) fall and come to rest for ``steps`` sim steps with nothing held."""
+    if steps <= 0:
+        return np.asarray(q, dtype=np.float64)
+    sim = BatchedSimulator(model, solver, action_repeat=1, workers=1)
+    actions = np.zeros((1, steps, 4))
+    actions[..., 0] = 1.0  # pick slot K: None
+    res = sim.rollout(q, actions, candidates=[0])
+    if not res.finite[0]:
+        raise RuntimeError("settling the goal went non-finite; check the solver settings")
+    return res.final_q[0].astype(np.float64)
+
+
+def settled(key: dict, model: Model, solver: SolverConfig, q: np.ndarray, steps: int) -> np.ndarray:
+    """:func:`settle`, cached by a hash of ``key``, the solver, the steps and ``q``."""
+    blob = json.dumps({"key": key, "solver": asdict(solver), "steps": steps, "v": GOAL_CACHE_VERSION},
+                      sort_keys=True, default=str).encode() + np.ascontiguousarray(q, np.float64).tobytes()
+    digest = hashlib.sha256(blob).hexdigest()[:16]
+    path = cache_dir() / f"{key.get('task', 'goal')}-{digest}.npz"
+    if path.exists():
+        try:
+            return np.load(path)["q"]
+        except Exception:  # a corrupt cache entry is simply rebuilt
+            pass
+    out = settle(model, solver, q, steps)
+    atomic_save_npz(path, q=out)
+    return out
+
+
+def _solver(kind: str, overrides: dict | None) -> SolverConfig:
+    from kp_warp.sim import solver as S
+
+    base = getattr(S, f"{kind}_solver_config", None)
+    cfg = base() if callable(base) else SolverConfig()
+    return SolverConfig(**{**asdict(cfg), **(overrides or {})})
+
+
+def make_task(
+    name: str,
+    dim: int | None = None,
+    horizon: int | None = None,
+    action_repeat: int | None = None,
+    settle_steps: int = 100,
+    rope_metric: str = "index",
+    start_seed: int = 0,
+    solver: dict | None = None,
+    device: str = "cpu",
+    use_cache: bool = True,
+    kind: str | None = None,
+) -> Task:
+    """Build one of the six tasks.
+
+    Args:
+        name: one of :data:`TASK_NAMES`.
+        dim: cloth side in particles (None: 90 for the diagonal fold, 100 otherwise).
+        horizon: actions per subgoal (None: rope 20, cloth 15).
+        action_repeat: sim steps per action (None: rope 2, cloth 8).
+        settle_steps: sim steps to settle index-copy goals and the crumpled rope.
+        rope_metric: rope folding metric, "index" (mean distance by index, Eq. 2) or
+            "bipartite" (Hungarian matching).
+        start_seed: seed of the crumpled rope start.
+        solver: SolverConfig field overrides.
+        device: Warp device.
+        use_cache: cache settled goals on disk.
+        kind: optional check: "rope" or "cloth", must match the task.
+    """
+    if name not in TASK_NAMES:
+        raise ValueError(f"unknown task {name!r}; expected one of {list(TASK_NAMES)} or 'custom'")
+    if kind is not None and kind != name.split("_")[0]:
+        raise ValueError(f"task {name!r} is a {name.split('_')[0]} task, but kind={kind!r}")
+    kind = name.split("_")[0]
+    cfg = _solver(kind, solver)
+    settle_fn = settled if use_cache else (lambda key, m, s, q, n: settle(m, s, q, n))
+    if kind == "rope":
+        if rope_metric not in ("index", "bipartite"):
+            raise ValueError(f"rope_metric must be 'index' or 'bipartite', got {rope_metric!r}")
+        params = dict(stretch=0.9, bend=0.8, mass=0.5) if name == "rope_straighten" else dict(
+            stretch=0.95, bend=0.95, mass=0.8)
+        model = build_rope(41, device=device, **params)
+        rest = model.rest_q_np
+        lift = np.array([0.0, rest[0, 1] - G.rope_straight_goal(41)[0, 1], 0.0])
+        key = {"task": name, "params": params}
+        if name == "rope_straighten":
+            start = settle_fn({**key, "what": "start", "seed": start_seed}, model, cfg,
+                              G.rope_crumpled_start(41, seed=start_seed) + lift, settle_steps)
+            length = ROPE_SPACING * 40
+            sub = [Subgoal("straight", rest.copy(), lambda s0: EndpointLengthError(length))]
+        else:
+            start = rest.copy()
+            goal = settle_fn({**key, "what": "goal"}, model, cfg, G.rope_fold_goal(41) + lift, settle_steps)
+            metric = MeanParticleDistance if rope_metric == "index" else BipartiteDistance
+            sub = [Subgoal("fold", goal, lambda s0, g=goal: metric(g))]
+        return Task(name, "rope", model, cfg, action_repeat or 2, horizon or 20, start, sub, None,
+                    {"rope_metric": rope_metric})
+    fold = name[len("cloth_"):-len("_fold")]
+    dim = int(dim or G.CLOTH_DIMS[fold])
+    model = build_cloth(dim, dim, device=device)
+    start = model.rest_q_np.copy()
+    subgoals = []
+    for fg in G.cloth_subgoals(fold, dim):
+        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim}, model, cfg, fg.goal_q, settle_steps)
+        subgoals.append(Subgoal(fg.name, goal, lambda s0, fg=fg: FoldDistance(fg.pairs, fg.fixed, s0[fg.fixed])))
+    return Task(name, "cloth", model, cfg, action_repeat or 8, horizon or 15, start, subgoals,
+                model.faces(), {"dim": dim})
+
+
+def mesh_springs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stretch springs on the mesh edges and bend springs across each interior edge.
+
+    Returns:
+        springs (S, 2) int, kinds (S,) int (0 stretch, 2 bend).
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    opp = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+    e_sorted = np.sort(e, axis=1)
+    edges, inv = np.unique(e_sorted, axis=0, return_inverse=True)
+    order = np.argsort(inv, kind="stable")
+    inv_s, opp_s = inv[order], opp[order]
+    first = np.r_[True, inv_s[1:] != inv_s[:-1]]
+    starts = np.flatnonzero(first)
+    counts = np.diff(np.r_[starts, len(inv_s)])
+    two = starts[counts == 2]
+    bend = np.stack([opp_s[two], opp_s[two + 1]], 1)
+    springs = np.concatenate([edges, bend])
+    kinds = np.concatenate([np.zeros(len(edges)), np.full(len(bend), 2)])
+    return springs, kinds
+
+
+def make_custom_task(
+    rest_q: np.ndarray,
+    goal_q: np.ndarray,
+    faces: np.ndarray | None = None,
+    start_q: np.ndarray | None = None,
+    horizon: int | None = None,
+    action_repeat: int | None = None,
+    solver: dict | None = None,
+    device: str = "cpu",
+) -> Task:
+    """A task to any goal (the goal-file format of ``experiments.simplify``).
+
+    A file without faces is a rope in index order (stretch + bend springs, the rope
+    folding parameters); with faces, a cloth with stretch springs on the edges and bend
+    springs across them. The metric is the mean particle distance to ``goal_q`` (Eq. 2).
+    """
+    rest_q = np.asarray(rest_q, dtype=np.float64)
+    kind = "rope" if faces is None else "cloth"
+    n = len(rest_q)
+    if start_q is not None and np.asarray(start_q).shape != rest_q.shape:
+        raise ValueError(f"start_q must have shape {rest_q.shape}, got {np.asarray(start_q).shape}")
+    if kind == "rope":
+        i = np.arange(n)
+        springs = np.concatenate([np.stack([i[:-1], i[1:]], 1), np.stack([i[:-2], i[2:]], 1)])
+        kinds = np.concatenate([np.zeros(n - 1), np.full(max(n - 2, 0), 2)])
+        model = build_model("rope", rest_q, springs, kinds, {0: 0.95, 1: 0.95, 2: 0.95}, {0: 0, 1: 0, 2: 0},
+                            np.full(n, 1 / 0.8), 0.0125, device)
+    else:
+        springs, kinds = mesh_springs(faces)
+        model = build_model("cloth", rest_q, springs, kinds, {0: 0.8, 1: 0.9, 2: 1.0}, {0: 0, 1: 0, 2: 1e-4},
+                            np.ones(n), 0.005, device)
+    cfg = _solver(kind, solver)
+    goal = np.asarray(goal_q, dtype=np.float64)
+    start = rest_q.copy() if start_q is None else np.asarray(start_q, dtype=np.float64)
+    sub = [Subgoal("custom", goal, lambda s0: MeanParticleDistance(goal))]
+    return Task("custom", kind, model, cfg, action_repeat or (2 if kind == "rope" else 8),
+                horizon or (20 if kind == "rope" else 15), start, sub,
+                None if faces is None else np.asarray(faces, np.int64))
