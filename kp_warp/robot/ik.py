@@ -14,6 +14,7 @@ cannot seed each chunk from the previous solution; hence this small loop.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -68,6 +69,9 @@ class IKParams:
             the same redundancy resolution and meet without a joint jump.
         limit_margin_rad: solutions are kept this far inside the real joint limits.
         device: torch device.
+        torch_threads: CPU threads for torch during the solve (restored after). One is
+            fastest for these small (B, 7) problems; more threads mostly add overhead
+            and collapse when the cores are shared. None leaves torch's setting.
     """
 
     chunk_size: int = 128
@@ -82,6 +86,21 @@ class IKParams:
     nullspace_tolerance_rad: float = 1e-4
     limit_margin_rad: float = 0.01
     device: str = "cpu"
+    torch_threads: int | None = 1
+
+
+@contextmanager
+def torch_threads(n: int | None):
+    """Run the block with `n` torch CPU threads (None: unchanged), then restore."""
+    import torch
+
+    old = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 def rotation_error(r_target: "torch.Tensor", r_current: "torch.Tensor") -> "torch.Tensor":
@@ -222,6 +241,11 @@ def solve_sequence(
     Raises:
         UnreachableWaypointError: when `check` and a waypoint is not reached.
     """
+    with torch_threads(params.torch_threads):
+        return _solve_sequence(chain, pos, rot, q_seed, q_rest, params, check)
+
+
+def _solve_sequence(chain, pos, rot, q_seed, q_rest, params, check):
     w = pos.shape[0]
     rot_all = np.broadcast_to(rot, (w, 3, 3))
     q = np.empty((w, 7))

@@ -218,8 +218,9 @@ def plan_to_trajectory(
     wp = densify(wp, params.max_cartesian_step_m)
 
     t0 = time.perf_counter()
-    wp, q = solve_waypoints(wp, home_q, ik_params, params.max_joint_step_rad,
-                            params.max_refinements, chain)
+    with ik_mod.torch_threads(ik_params.torch_threads):
+        wp, q = solve_waypoints(wp, home_q, ik_params, params.max_joint_step_rad,
+                                params.max_refinements, chain)
     ik_seconds = time.perf_counter() - t0
 
     fk_pos, _ = ik_mod.forward_kinematics(chain, q)
