@@ -25,17 +25,20 @@ def solve_springs(
     inv_mass: wp.array(dtype=float),
     pick_index: wp.array(dtype=int),
     adj_offset: wp.array(dtype=int),
-    adj_spring: wp.array(dtype=int),
     adj_other: wp.array(dtype=int),
-    spring_rest_length: wp.array(dtype=float),
-    spring_stiffness: wp.array(dtype=float),
-    spring_compliance: wp.array(dtype=float),
+    adj_rest_length: wp.array(dtype=float),
+    adj_stiffness: wp.array(dtype=float),
+    adj_compliance: wp.array(dtype=float),
     relaxation: float,
     inv_h2: float,
     # outputs
     particle_q_out: wp.array2d(dtype=wp.vec3),
 ):
-    """One Jacobi iteration over all springs, gathered per particle; dim = (B, N)."""
+    """One Jacobi iteration over all springs, gathered per particle; dim = (B, N).
+
+    The spring parameters are stored per CSR entry (``Model.adj_*``), so the inner loop
+    reads contiguous arrays and never goes through the spring index.
+    """
     b, i = wp.tid()
     pick = pick_index[b]
     xi = particle_q[b, i]
@@ -47,15 +50,14 @@ def solve_springs(
         return
     dx = wp.vec3(0.0)
     for k in range(start, end):
-        s = adj_spring[k]
         j = adj_other[k]
         wj = effective_inv_mass(inv_mass, pick, j)
         d = xi - particle_q[b, j]
         l = wp.length(d)
         if l > 1.0e-9:
-            c = l - spring_rest_length[s]
-            denom = wi + wj + spring_compliance[s] * inv_h2
-            dx = dx - d * (spring_stiffness[s] * wi * c / (denom * l))
+            c = l - adj_rest_length[k]
+            denom = wi + wj + adj_compliance[k] * inv_h2
+            dx = dx - d * (adj_stiffness[k] * wi * c / (denom * l))
     particle_q_out[b, i] = xi + dx * (relaxation / float(end - start))
 
 
@@ -99,9 +101,9 @@ def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
     wp.launch(
         solve_springs,
         dim=q_in.shape,
-        inputs=[q_in, model.inv_mass, control.pick_index, model.adj_offset, model.adj_spring,
-                model.adj_other, model.spring_rest_length, model.spring_stiffness,
-                model.spring_compliance, solver.relaxation, 1.0 / (h * h)],
+        inputs=[q_in, model.inv_mass, control.pick_index, model.adj_offset, model.adj_other,
+                model.adj_rest_length, model.adj_stiffness, model.adj_compliance,
+                solver.relaxation, 1.0 / (h * h)],
         outputs=[q_out],
         device=model.device,
     )
@@ -117,5 +119,61 @@ def launch_eval_spring_forces(model, state, particle_f, ke: float, kd: float) ->
         inputs=[state.particle_q, state.particle_qd, model.adj_offset, model.adj_spring,
                 model.adj_other, model.spring_rest_length, ke, kd],
         outputs=[particle_f],
+        device=model.device,
+    )
+
+
+@wp.func
+def tether(x: wp.vec3, anchor: wp.vec3, max_length: float):
+    """``x`` pulled back onto the sphere of radius ``max_length`` about ``anchor`` if outside."""
+    d = x - anchor
+    l = wp.length(d)
+    if l > max_length and l > 1.0e-9:
+        return anchor + d * (max_length / l)
+    return x
+
+
+@wp.kernel
+def solve_tethers(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    rest_q: wp.array(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    anchors: wp.array(dtype=int),
+    # outputs
+    particle_q_out: wp.array2d(dtype=wp.vec3),
+):
+    """Long-range attachments (Kim et al. 2012); dim = (B, N).
+
+    Every free particle is kept within its rest distance of each kinematic particle: the
+    held one and the model's pinned ones (``anchors``). The constraint is one-sided, so it
+    never resists folding or slack, only the stretch that a few Jacobi iterations cannot
+    remove: they carry a correction one spring per iteration, far too slowly across a
+    100-particle cloth hanging from its corners.
+    """
+    b, i = wp.tid()
+    pick = pick_index[b]
+    xi = particle_q[b, i]
+    if effective_inv_mass(inv_mass, pick, i) == 0.0:
+        particle_q_out[b, i] = xi
+        return
+    ri = rest_q[i]
+    if pick >= 0:
+        xi = tether(xi, particle_q[b, pick], wp.length(ri - rest_q[pick]))
+    for k in range(anchors.shape[0]):
+        a = anchors[k]
+        xi = tether(xi, particle_q[b, a], wp.length(ri - rest_q[a]))
+    particle_q_out[b, i] = xi
+
+
+def launch_solve_tethers(model, q_in, control, q_out) -> None:
+    """Launcher for :func:`solve_tethers` from ``q_in`` into ``q_out``, (B, N)."""
+    if q_in.shape[0] == 0:
+        return
+    wp.launch(
+        solve_tethers,
+        dim=q_in.shape,
+        inputs=[q_in, model.rest_q, model.inv_mass, control.pick_index, model.tether_anchors],
+        outputs=[q_out],
         device=model.device,
     )

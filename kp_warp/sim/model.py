@@ -32,6 +32,12 @@ class Model:
         adj_offset: (N + 1,) int, CSR offsets of the springs at each particle.
         adj_spring: (2 S,) int, spring index of each CSR entry.
         adj_other: (2 S,) int, the other particle of each CSR entry.
+        adj_rest_length: (2 S,) float, metres, the rest length of each CSR entry's spring.
+        adj_stiffness: (2 S,) float, its stiffness.
+        adj_compliance: (2 S,) float, m/N, its compliance.
+        inv_mass_np: (N,) float32 on the host, 1/kg.
+        tether_anchors: (A,) int, the pinned particles (inverse mass 0), anchors of the
+            long-range attachments.
         particle_radius: float, metres; the ground holds particles at y >= radius.
         gravity: (3,) m/s^2.
         grid_shape: (rows, cols) for a cloth, None for a rope.
@@ -53,6 +59,11 @@ class Model:
     gravity: tuple = (0.0, -9.8, 0.0)
     grid_shape: tuple | None = None
     rest_q_np: np.ndarray = field(default=None, repr=False)
+    adj_rest_length: wp.array = field(default=None, repr=False)
+    adj_stiffness: wp.array = field(default=None, repr=False)
+    adj_compliance: wp.array = field(default=None, repr=False)
+    inv_mass_np: np.ndarray = field(default=None, repr=False)
+    tether_anchors: wp.array = field(default=None, repr=False)
 
     @property
     def particle_count(self) -> int:
@@ -111,6 +122,7 @@ def build_model(
     others = np.concatenate([springs[:, 1], springs[:, 0]])
     ids = np.concatenate([np.arange(len(springs)), np.arange(len(springs))])
     order = np.argsort(ends, kind="stable")
+    adj_ids = ids[order]
     offset = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(ends, minlength=n), out=offset[1:])
     with wp.ScopedDevice(device):
@@ -125,12 +137,28 @@ def build_model(
             spring_stiffness=wp.array(k),
             spring_compliance=wp.array(a),
             adj_offset=wp.array(offset),
-            adj_spring=wp.array(ids[order].astype(np.int32)),
+            adj_spring=wp.array(adj_ids.astype(np.int32)),
             adj_other=wp.array(others[order].astype(np.int32)),
             particle_radius=float(particle_radius),
             grid_shape=grid_shape,
             rest_q_np=rest_q,
+            adj_rest_length=wp.array(rest_len[adj_ids].astype(np.float32)),
+            adj_stiffness=wp.array(k[adj_ids]),
+            adj_compliance=wp.array(a[adj_ids]),
+            inv_mass_np=np.asarray(inv_mass, dtype=np.float32).copy(),
+            tether_anchors=wp.array(np.flatnonzero(np.asarray(inv_mass) == 0).astype(np.int32), dtype=int),
         )
+
+
+def _pin(inv_mass: np.ndarray, pinned) -> np.ndarray:
+    """``inv_mass`` with the ``pinned`` particles set to 0 (kinematic); checks the indices."""
+    if pinned is None:
+        return inv_mass
+    idx = np.asarray(pinned, dtype=np.int64).ravel()
+    if idx.size and (idx.min() < 0 or idx.max() >= inv_mass.size):
+        raise ValueError(f"pinned particle out of range [0, {inv_mass.size}): {idx.tolist()}")
+    inv_mass[idx] = 0.0
+    return inv_mass
 
 
 def build_rope(
@@ -142,12 +170,14 @@ def build_rope(
     radius: float = 0.0125,
     bend_compliance: float = 0.0,
     device: str = "cpu",
+    pinned=None,
 ) -> Model:
     """A rope of ``n`` particles: stretch springs (i, i+1), bend springs (i, i+2).
 
     Defaults are REFERENCE.md's straightening config (stretch 0.9, bend 0.8, mass 0.5);
     folding uses stretch 0.95, bend 0.95, mass 0.8. ``mass`` is the per-particle mass, kg.
-    ``radius`` is the ground clearance of a particle, metres.
+    ``radius`` is the ground clearance of a particle, metres. ``pinned``: particle indices
+    given inverse mass 0 (fixed in space), e.g. ``[0, n - 1]`` for a rope hung by its ends.
     """
     if mass <= 0:
         raise ValueError(f"rope particle mass must be positive, got {mass}")
@@ -159,7 +189,7 @@ def build_rope(
     kinds = np.concatenate([np.zeros(len(stretch_s)), np.full(len(bend_s), 2)])
     return build_model(
         "rope", q, springs, kinds, {0: stretch, 1: stretch, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
-        np.full(n, 1.0 / mass), radius, device,
+        _pin(np.full(n, 1.0 / mass), pinned), radius, device,
     )
 
 
@@ -174,12 +204,14 @@ def build_cloth(
     inv_mass: float = 1.0,
     radius: float = 0.005,
     device: str = "cpu",
+    pinned=None,
 ) -> Model:
     """A rows x cols grid cloth (REFERENCE.md): neighbour (stretch 0.8), diagonal (shear 0.9)
     and two-apart (bend 1.0) springs; inverse mass 1 per particle; flat at y = 0.005 m.
 
     ``bend_compliance`` (m/N) softens the two-apart springs so the cloth can crease; with 0
-    they are as rigid as the stretch springs.
+    they are as rigid as the stretch springs. ``inv_mass`` is a scalar or an (N,) array;
+    ``pinned``: particle indices given inverse mass 0 (fixed in space).
     """
     q = cloth_rest_positions(rows, cols, spacing, height=radius)
     idx = np.arange(rows * cols).reshape(rows, cols)
@@ -192,5 +224,6 @@ def build_cloth(
     kinds = np.concatenate([np.full(a.size, t) for t, a, _ in pairs])
     return build_model(
         "cloth", q, springs, kinds, {0: stretch, 1: shear, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
-        np.full(rows * cols, inv_mass), radius, device, grid_shape=(rows, cols),
+        _pin(np.broadcast_to(np.asarray(inv_mass, dtype=np.float64), (rows * cols,)).copy(), pinned),
+        radius, device, grid_shape=(rows, cols),
     )

@@ -31,10 +31,12 @@ class SolverConfig:
         self_collision: particle-particle contacts on or off.
         collision_distance: minimum distance between non-neighbouring particles, metres.
         collision_exclusion: rest distance below which two particles never collide, metres.
-        collision_margin: extra query radius, as a fraction of the distance, for the
-            positions' drift within a sim step (the grid is rebuilt once per step).
+        collision_margin: extra query radius, as a fraction of the distance (the grid is
+            rebuilt from the current positions before every self-collision pass).
         collision_relaxation: scale of the self-collision push, (0, 1].
         collision_every: run self-collision every k-th substep (and always on the last).
+        tethers: long-range attachments to the held and pinned particles after the spring
+            iterations of every substep (:func:`kernels.springs.solve_tethers`).
     """
 
     substeps: int = 4
@@ -45,13 +47,35 @@ class SolverConfig:
     self_collision: bool = True
     collision_distance: float = 0.006
     collision_exclusion: float = 0.015
-    collision_margin: float = 0.5
+    collision_margin: float = 0.05
     collision_relaxation: float = 0.5
     collision_every: int = 1
+    tethers: bool = True
 
     def __post_init__(self):
         if self.substeps < 1 or self.iterations < 1:
             raise ValueError(f"substeps and iterations must be >= 1, got {self.substeps}, {self.iterations}")
+
+
+def rope_solver_config(**overrides) -> SolverConfig:
+    """Recommended rope settings (docs/sim.md): FleX's 2 substeps x 4 iterations, friction
+    1.0, all-pairs self-collision at 0.015 m, once per substep (cheap at N = 41)."""
+    values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=1.0,
+                  self_collision=True, collision_distance=0.015, collision_exclusion=0.015,
+                  collision_relaxation=0.5, collision_every=1, tethers=True)
+    values.update(overrides)
+    return SolverConfig(**values)
+
+
+def cloth_solver_config(**overrides) -> SolverConfig:
+    """Recommended cloth settings (docs/sim.md): 2 substeps x 4 Jacobi iterations plus
+    tethers (max stretch strain 2.8% hanging from two corners), self-collision once per
+    sim step on the hash grid."""
+    values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=0.75,
+                  self_collision=True, collision_distance=0.006, collision_exclusion=0.015,
+                  collision_margin=0.05, collision_relaxation=0.5, collision_every=2, tethers=True)
+    values.update(overrides)
+    return SolverConfig(**values)
 
 
 class Solver:
@@ -98,8 +122,6 @@ class Solver:
             def new():
                 pool.reverse()
                 return pool[0]
-        if use_collision:
-            collider.build(state_in.particle_q, c.collision_distance * (1.0 + c.collision_margin))
         cur = state_in
         for sub in range(c.substeps):
             nxt = state_out if sub == c.substeps - 1 else (
@@ -110,6 +132,10 @@ class Solver:
             for _ in range(c.iterations):
                 q2 = new()
                 springs.launch_solve_springs(model, self, q, control, q2, h)
+                q = q2
+            if c.tethers:
+                q2 = new()
+                springs.launch_solve_tethers(model, q, control, q2)
                 q = q2
             if use_collision and ((sub + 1) % c.collision_every == 0 or sub == c.substeps - 1):
                 q2 = new()

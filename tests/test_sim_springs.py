@@ -1,0 +1,116 @@
+"""Spring kernels against NumPy references written from the formulas, element by element."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from kernels import springs
+from kp_warp.sim.model import build_cloth, build_rope
+from kp_warp.sim.solver import Solver, SolverConfig
+from kp_warp.sim.state import Control, State
+
+wp.config.quiet = True
+
+
+def perturbed(model, batch, rng, scale=0.3):
+    """(B, N, 3) rest positions jittered by ``scale`` spacings, float32."""
+    q = np.broadcast_to(model.rest_q_np, (batch, model.particle_count, 3)).copy()
+    return (q + rng.normal(0.0, scale * 0.00625, q.shape)).astype(np.float32)
+
+
+def numpy_spring_iteration(model, q, pick, relaxation, h):
+    """One Jacobi iteration of springs.solve_springs, from its formula, float64."""
+    i, j = model.spring_indices[:, 0], model.spring_indices[:, 1]
+    rest = np.linalg.norm(model.rest_q_np[i] - model.rest_q_np[j], axis=1)
+    k = model.spring_stiffness.numpy().astype(np.float64)
+    alpha = model.spring_compliance.numpy().astype(np.float64)
+    out = np.empty_like(q, dtype=np.float64)
+    count = np.bincount(np.concatenate([i, j]), minlength=model.particle_count)
+    for b in range(q.shape[0]):
+        w = model.inv_mass_np.astype(np.float64).copy()
+        if pick[b] >= 0:
+            w[pick[b]] = 0.0
+        x = q[b].astype(np.float64)
+        d = x[i] - x[j]
+        l = np.linalg.norm(d, axis=1)
+        lam = (l - rest) / (w[i] + w[j] + alpha / h**2)
+        n = d / l[:, None]
+        dx = np.zeros_like(x)
+        np.add.at(dx, i, -(k * w[i] * lam)[:, None] * n)
+        np.add.at(dx, j, (k * w[j] * lam)[:, None] * n)
+        out[b] = x + relaxation * dx / np.maximum(count, 1)[:, None]
+    return out
+
+
+@pytest.mark.parametrize("kind", ["rope", "cloth"])
+def test_solve_springs_matches_numpy(kind):
+    rng = np.random.default_rng(1)
+    model = build_rope(9) if kind == "rope" else build_cloth(5, 6, bend_compliance=1e-4)
+    pick = np.array([-1, 3, 0], dtype=np.int32)
+    q = perturbed(model, 3, rng)
+    cfg = SolverConfig(relaxation=1.3)
+    solver = Solver(model, cfg)
+    control = Control.zeros(3, "cpu")
+    control.pick_index.assign(pick)
+    q_in = wp.array(q, dtype=wp.vec3)
+    q_out = wp.zeros_like(q_in)
+    h = 0.0025
+    springs.launch_solve_springs(model, solver, q_in, control, q_out, h)
+    expected = numpy_spring_iteration(model, q, pick, 1.3, h)
+    got = q_out.numpy()
+    # element by element: every coordinate within float32 rounding of the reference
+    np.testing.assert_allclose(got, expected, rtol=0, atol=2e-7)
+    # and the iteration does move particles (the test is not comparing two copies of q)
+    assert np.abs(expected - q).max() > 1e-4
+    # held particles do not move
+    assert np.array_equal(got[1, 3], q[1, 3]) and np.array_equal(got[2, 0], q[2, 0])
+
+
+def test_eval_spring_forces_matches_hooke_and_damping():
+    rng = np.random.default_rng(2)
+    model = build_cloth(4, 5)
+    q = perturbed(model, 2, rng)
+    qd = rng.normal(0.0, 0.5, q.shape).astype(np.float32)
+    ke, kd = 80.0, 0.7
+    state = State.from_numpy(q, "cpu", qd)
+    f = wp.zeros((2, model.particle_count), dtype=wp.vec3)
+    springs.launch_eval_spring_forces(model, state, f, ke, kd)
+    i, j = model.spring_indices[:, 0], model.spring_indices[:, 1]
+    rest = np.linalg.norm(model.rest_q_np[i] - model.rest_q_np[j], axis=1)
+    for b in range(2):
+        x, v = q[b].astype(np.float64), qd[b].astype(np.float64)
+        d = x[i] - x[j]
+        l = np.linalg.norm(d, axis=1)
+        n = d / l[:, None]
+        mag = ke * (l - rest) + kd * np.einsum("sk,sk->s", v[i] - v[j], n)
+        expected = np.zeros_like(x)
+        np.add.at(expected, i, -mag[:, None] * n)
+        np.add.at(expected, j, mag[:, None] * n)
+        np.testing.assert_allclose(f.numpy()[b], expected, rtol=1e-5, atol=1e-5)
+    # forces of a closed system of springs sum to zero (Newton's third law)
+    assert np.abs(f.numpy().sum(axis=1)).max() < 1e-4
+
+
+def test_tethers_match_numpy():
+    rng = np.random.default_rng(3)
+    model = build_cloth(4, 4, pinned=[0, 3])
+    q = perturbed(model, 2, rng, scale=2.0)
+    pick = np.array([-1, 9], dtype=np.int32)
+    control = Control.zeros(2, "cpu")
+    control.pick_index.assign(pick)
+    q_out = wp.zeros((2, 16), dtype=wp.vec3)
+    springs.launch_solve_tethers(model, wp.array(q, dtype=wp.vec3), control, q_out)
+    rest = model.rest_q_np
+    for b in range(2):
+        anchors = ([pick[b]] if pick[b] >= 0 else []) + [0, 3]
+        for i in range(16):
+            x = q[b, i].astype(np.float64)
+            if i in anchors:
+                np.testing.assert_array_equal(q_out.numpy()[b, i], q[b, i])
+                continue
+            for a in anchors:
+                d = x - q[b, a]
+                cap = np.linalg.norm(rest[i] - rest[a])
+                if np.linalg.norm(d) > cap:
+                    x = q[b, a] + d * cap / np.linalg.norm(d)
+            np.testing.assert_allclose(q_out.numpy()[b, i], x, rtol=0, atol=1e-6)
