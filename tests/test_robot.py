@@ -1,0 +1,250 @@
+"""Panda trajectories from plans: model, frames, waypoints, IK targets, files, entry point."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kp_warp.robot import (GraspParams, TablePose, TrajectoryParams, UnreachableWaypointError,
+                           load_plan, plan_to_trajectory, write_trajectory)
+from kp_warp.robot import panda as P
+from kp_warp.robot.synthetic import save_plan, synthetic_cloth_plan
+from kp_warp.robot.timing import joint_velocities
+from kp_warp.robot.waypoints import (APPROACH, CLOSE, FOLLOW, GRASP, HOME, OPEN, RETREAT,
+                                     SimToRobot, down_rotation, pick_segments,
+                                     plan_to_waypoints)
+
+REPO = Path(__file__).resolve().parents[1]
+OUTPUT_NAMES = ("panda_trajectory.npz", "panda_trajectory.csv", "panda_summary.json",
+                "panda_joints.png")
+
+
+def _rot_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(B,) angle between rotations a and b (B, 3, 3), radians, via the trace."""
+    c = (np.einsum("bij,bij->b", a, b) - 1.0) / 2.0
+    return np.arccos(np.clip(c, -1.0, 1.0))
+
+
+# --- model -------------------------------------------------------------------------------
+
+def test_urdf_chain_matches_dh_table():
+    """pytorch-kinematics on the generated URDF equals a plain NumPy DH product."""
+    import torch
+
+    q = np.random.default_rng(0).uniform(P.Q_MIN, P.Q_MAX, (64, 7))
+    chain = P.load_panda_chain()
+    m = chain.forward_kinematics(torch.as_tensor(q)).get_matrix().numpy()
+    # pytorch-kinematics parses URDF origins in float32: agreement to ~1e-7 m.
+    np.testing.assert_allclose(m, P.mdh_forward_kinematics(q), atol=1e-6)
+
+
+def test_ready_pose_tcp():
+    """Franka's ready pose puts the TCP 0.307 m ahead, 0.487 m up, pointing down."""
+    m = P.mdh_forward_kinematics(P.Q_READY)[0]
+    np.testing.assert_allclose(m[:3, 3], [0.3069, 0.0, 0.4869], atol=2e-4)
+    np.testing.assert_allclose(m[:3, :3], down_rotation(0.0), atol=1e-9)
+
+
+def test_real_limits_are_franka_published():
+    assert np.all(P.Q_MIN < P.Q_MAX)
+    assert P.Q_MAX[3] < 0 and P.Q_MIN[5] < 0 < P.Q_MAX[5]
+    np.testing.assert_allclose(P.QD_MAX, [2.175] * 4 + [2.61] * 3)
+    assert np.all(P.joint_limit_margin(P.Q_READY) > 0)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pybullet_data") is None,
+                    reason="pybullet not installed (optional cross-check)")
+def test_fk_agrees_with_pybullet_panda_urdf():
+    """Our DH-built model and pybullet's panda.urdf give the same hand frame."""
+    import pybullet_data
+    import pytorch_kinematics as pk
+    import torch
+
+    text = (Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf").read_bytes()
+    theirs = pk.build_serial_chain_from_urdf(text, "panda_hand").to(dtype=torch.float64)
+    ours = P.load_panda_chain(P.HAND_LINK)
+    q = torch.as_tensor(np.random.default_rng(1).uniform(P.Q_MIN, P.Q_MAX, (64, 7)))
+    np.testing.assert_allclose(ours.forward_kinematics(q).get_matrix().numpy(),
+                               theirs.forward_kinematics(q).get_matrix().numpy(), atol=1e-6)
+
+
+# --- frames and waypoints ----------------------------------------------------------------
+
+def test_sim_to_robot_map_is_explicit():
+    plan = synthetic_cloth_plan("diagonal", side_m=0.6)
+    table = TablePose(centre_m=(0.5, 0.1, 0.02))
+    frame = SimToRobot(table.resolve_scale(plan.rest_q), table.rotation(),
+                       np.asarray(table.centre_m))
+    assert math.isclose(frame.scale, 0.5, rel_tol=1e-6)
+    assert math.isclose(np.linalg.det(frame.rotation), 1.0)
+    # sim up (+y) is robot up (+z); sim x stays x; sim z becomes -y.
+    np.testing.assert_allclose(frame.vectors([0, 1, 0]), [0, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(frame.vectors([1, 0, 0]), [0.5, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(frame.vectors([0, 0, 1]), [0, -0.5, 0], atol=1e-12)
+    np.testing.assert_allclose(frame.points([0, 0, 0]), [0.5, 0.1, 0.02])
+    side = np.ptp(frame.points(plan.rest_q)[:, :2], axis=0)
+    np.testing.assert_allclose(side, [0.30, 0.30], atol=1e-6)
+    assert TablePose(scale=2.0).resolve_scale(plan.rest_q) == 2.0
+
+
+def test_pick_segments_release_on_change_or_none():
+    holds = pick_segments(np.array([-1, 5, 5, 7, 7, -1, 5, -1]))
+    assert holds == [(5, 1, 3), (7, 3, 5), (5, 6, 7)]
+
+
+def test_waypoints_approach_grasp_follow_release():
+    plan = synthetic_cloth_plan("side")
+    grasp = GraspParams(approach_height_m=0.12, retreat_height_m=0.08)
+    frame = SimToRobot(0.5, TablePose().rotation(), np.array([0.5, 0.0, 0.0]))
+    home = np.array([0.3, 0.0, 0.5])
+    wp = plan_to_waypoints(plan, frame, grasp, home)
+    assert wp.kind[0] == HOME and wp.kind[-1] == HOME
+    for pick, (particle, t0, t1) in enumerate(pick_segments(plan.pick_particles)):
+        idx = np.flatnonzero(wp.pick == pick)
+        kinds = wp.kind[idx]
+        n_follow = (t1 - t0) * plan.action_repeat
+        assert list(kinds) == [APPROACH, GRASP, CLOSE] + [FOLLOW] * n_follow + [OPEN, RETREAT]
+        p = wp.pos[idx]
+        grasp_p = frame.points(plan.states[t0, particle])
+        grasp_p[2] = max(grasp_p[2], grasp.min_tcp_height_m)
+        np.testing.assert_allclose(p[1], grasp_p, atol=1e-9)
+        np.testing.assert_allclose(p[0] - p[1], [0, 0, 0.12], atol=1e-9)
+        # Following the deltas ends where the plan put the particle (clamped above table).
+        end = frame.points(plan.states[t1, particle])
+        end[2] = max(end[2], grasp.min_tcp_height_m)
+        np.testing.assert_allclose(p[-2], end, atol=1e-6)
+        np.testing.assert_allclose(p[-1] - p[-2], [0, 0, 0.08], atol=1e-9)
+        assert list(wp.gripper[idx]) == [0, 0, 1] + [1] * n_follow + [0, 0]
+    assert np.all(wp.pos[:, 2] >= grasp.min_tcp_height_m - 1e-12)
+    np.testing.assert_allclose(wp.rot[:, 2], [0, 0, -1])  # gripper points down
+
+
+# --- trajectories on synthetic folds -----------------------------------------------------
+
+@pytest.fixture(scope="module", params=["diagonal", "side"])
+def folded(request):
+    plan = synthetic_cloth_plan(request.param)
+    return request.param, plan, plan_to_trajectory(plan)
+
+
+def test_trajectory_meets_targets(folded):
+    fold, plan, traj = folded
+    # FK by the NumPy DH reference, not the solver's own FK.
+    m = P.mdh_forward_kinematics(traj.q)
+    assert np.linalg.norm(m[:, :3, 3] - traj.target_pos, axis=1).max() <= 1e-3
+    rot = np.broadcast_to(traj.target_rot, m[:, :3, :3].shape)
+    assert _rot_angle(m[:, :3, :3], rot).max() <= math.radians(1.0)
+    assert np.all(traj.q >= P.Q_MIN) and np.all(traj.q <= P.Q_MAX)
+    assert np.abs(np.diff(traj.q, axis=0)).max() <= 0.1
+    assert np.all(np.diff(traj.t) > 0)
+    assert np.all(np.abs(joint_velocities(traj.q, traj.t)) <= P.QD_MAX * (1 + 1e-9))
+    # Starts and ends at home, with the gripper open.
+    np.testing.assert_allclose(traj.q[0], P.Q_READY, atol=1e-3)
+    assert traj.gripper[0] == 0 and traj.gripper[-1] == 0
+    assert traj.summary()["n_picks"] == (1 if fold == "diagonal" else 2)
+
+
+def test_gripper_closes_and_opens_in_place(folded):
+    _, _, traj = folded
+    change = np.flatnonzero(np.diff(traj.gripper) != 0)
+    assert change.size == 2 * traj.summary()["n_picks"]
+    np.testing.assert_array_equal(traj.q[change], traj.q[change + 1])
+    assert np.all(np.diff(traj.t)[change] >= GraspParams().gripper_dwell_s)
+
+
+def test_bisection_keeps_joint_steps_small():
+    """Coarse Cartesian spacing plus a tight joint-step bound: bisection inserts points."""
+    plan = synthetic_cloth_plan("diagonal", actions_per_pick=4)
+    params = TrajectoryParams(max_cartesian_step_m=0.05, max_joint_step_rad=0.02)
+    traj = plan_to_trajectory(plan, params=params)
+    assert np.abs(np.diff(traj.q, axis=0)).max() <= 0.02
+    coarse = plan_to_trajectory(plan, params=TrajectoryParams(max_cartesian_step_m=0.05))
+    assert len(traj.q) > len(coarse.q)
+
+
+# --- files and errors --------------------------------------------------------------------
+
+def test_write_trajectory_files(tmp_path, folded):
+    _, _, traj = folded
+    write_trajectory(tmp_path, traj)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(OUTPUT_NAMES)
+    s = json.loads((tmp_path / "panda_summary.json").read_text())
+    for k in ("n_waypoints", "duration_s", "max_fk_position_error_m",
+              "max_fk_orientation_error_rad", "min_joint_limit_margin_rad",
+              "max_joint_step_rad"):
+        assert k in s
+    assert s["max_fk_position_error_m"] <= 1e-3 and s["max_joint_step_rad"] <= 0.1
+    assert s["min_joint_limit_margin_rad"] >= 0
+    with open(tmp_path / "panda_trajectory.csv") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["t", "q1", "q2", "q3", "q4", "q5", "q6", "q7", "gripper"]
+    table = np.array(rows[1:], float)
+    z = np.load(tmp_path / "panda_trajectory.npz")
+    assert table.shape == (s["n_waypoints"], 9)
+    np.testing.assert_allclose(table[:, 1:8], z["q"], atol=1e-7)
+    np.testing.assert_allclose(table[:, 0], z["t"], atol=1e-6)
+    assert math.isclose(z["t"][-1], s["duration_s"])
+
+
+def test_unreachable_waypoint_names_it_and_writes_nothing(tmp_path):
+    from experiments.panda import run_panda
+
+    save_plan(tmp_path / "plan.npz", synthetic_cloth_plan("diagonal"))
+    cfg = {"enabled": True, "table": {"centre_m": [1.6, 0.0, 0.0]}}
+    with pytest.raises(UnreachableWaypointError) as err:
+        run_panda(tmp_path, cfg)
+    assert isinstance(err.value, ValueError)
+    msg = str(err.value)
+    assert f"waypoint {err.value.index}" in msg and "unreachable" in msg
+    assert np.array2string(err.value.pos, precision=4, separator=", ") in msg
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.npz"]
+
+
+def test_plan_file_round_trip_and_shape_check(tmp_path):
+    plan = synthetic_cloth_plan("side")
+    save_plan(tmp_path / "plan.npz", plan)
+    back = load_plan(tmp_path / "plan.npz")
+    np.testing.assert_array_equal(back.pick_particles, plan.pick_particles)
+    assert back.kind == "cloth" and back.action_repeat == plan.action_repeat
+    z = dict(np.load(tmp_path / "plan.npz"))
+    z["deltas"] = z["deltas"][:-1]
+    np.savez(tmp_path / "bad.npz", **z)
+    with pytest.raises(ValueError, match="inconsistent"):
+        load_plan(tmp_path / "bad.npz")
+
+
+# --- configs and entry point -------------------------------------------------------------
+
+def test_robot_config_group_composes():
+    from hydra import compose, initialize_config_dir
+
+    from experiments.panda import robot_params, run_panda
+
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base=None):
+        cfg = compose(config_name="panda", overrides=["run_dir=/nonexistent"])
+        table, grasp, ik, traj = robot_params(cfg.robot)
+        assert table.object_size_m == 0.30 and ik.chunk_size > 0
+        assert traj.max_joint_step_rad == 0.1
+        none = compose(config_name="panda", overrides=["run_dir=/x", "robot=none"])
+        assert run_panda(Path("/nonexistent"), none.robot) == {}
+
+
+def test_entry_point_smoke(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "experiments.panda", f"run_dir={tmp_path}",
+                        "synthetic=diagonal", "robot.trajectory.velocity_scale=0.25"],
+                       cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for n in OUTPUT_NAMES:
+        assert (tmp_path / n).is_file()
+    s = json.loads((tmp_path / "panda_summary.json").read_text())
+    assert s["max_velocity_fraction"] <= 0.25 + 1e-9
