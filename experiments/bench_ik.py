@@ -1,0 +1,87 @@
+"""IK throughput on the waypoints of synthetic cloth folds, in waypoints per second.
+
+    python -m experiments.bench_ik [--repeats 3] [--device cpu] [--chunks 32 128 512]
+        [--threads 1 2]
+
+Each measurement solves every densified waypoint of a fold (chunked, each chunk seeded
+from the last solution; the IK stage of ``plan_to_trajectory``) and checks the result.
+Prints a table, then one JSON line with all rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+
+
+def _waypoints(fold: str, step_m: float):
+    from kp_warp.robot import Q_READY, load_panda_chain
+    from kp_warp.robot.ik import forward_kinematics
+    from kp_warp.robot.trajectory import TablePose
+    from kp_warp.robot.synthetic import synthetic_cloth_plan
+    from kp_warp.robot.waypoints import GraspParams, SimToRobot, densify, plan_to_waypoints
+
+    plan = synthetic_cloth_plan(fold)
+    table = TablePose()
+    frame = SimToRobot(table.resolve_scale(plan.rest_q), table.rotation(),
+                       np.asarray(table.centre_m, np.float64))
+    home, _ = forward_kinematics(load_panda_chain(), Q_READY[None])
+    return densify(plan_to_waypoints(plan, frame, GraspParams(), home[0]), step_m)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--chunks", type=int, nargs="+", default=[32, 128, 512])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--step-m", type=float, default=0.005, help="Cartesian waypoint spacing")
+    args = ap.parse_args()
+
+    import torch
+
+    from kp_warp.robot import Q_READY, load_panda_chain
+    from kp_warp.robot.ik import IKParams, solve_sequence
+
+    chain = load_panda_chain(device=args.device)
+    rows = []
+    print(f"{'fold':>9} {'W':>5} {'chunk':>6} {'thr':>4} {'best s':>8} {'wp/s':>9} "
+          f"{'max err mm':>10}")
+    for fold in ("diagonal", "side"):
+        wp = _waypoints(fold, args.step_m)
+        for chunk in args.chunks:
+            for threads in args.threads:
+                params = IKParams(chunk_size=chunk, device=args.device, torch_threads=threads)
+                times = []
+                for _ in range(args.repeats):
+                    if args.device.startswith("cuda"):
+                        torch.cuda.synchronize()
+                    t0 = time.perf_counter()
+                    q, pe, _ = solve_sequence(chain, wp.pos, wp.rot, Q_READY, Q_READY, params)
+                    if args.device.startswith("cuda"):
+                        torch.cuda.synchronize()
+                    times.append(time.perf_counter() - t0)
+                best = min(times)
+                row = {"fold": fold, "waypoints": len(wp), "chunk_size": chunk,
+                       "torch_threads": threads, "best_s": best,
+                       "waypoints_per_s": len(wp) / best, "max_pos_error_m": float(pe.max())}
+                rows.append(row)
+                print(f"{fold:>9} {len(wp):>5} {chunk:>6} {threads:>4} {best:>8.3f} "
+                      f"{row['waypoints_per_s']:>9.0f} {pe.max() * 1e3:>10.4f}")
+    default = [r for r in rows if r["chunk_size"] == IKParams().chunk_size
+               and r["torch_threads"] == IKParams().torch_threads]
+    print(json.dumps({
+        "bench": "ik", "device": args.device, "machine": platform.processor() or platform.machine(),
+        "torch": torch.__version__,
+        "default_waypoints_per_s": (min(r["waypoints_per_s"] for r in default)
+                                    if default else None),
+        "rows": rows,
+    }))
+
+
+if __name__ == "__main__":
+    main()
