@@ -32,6 +32,25 @@ def instance_offset(b: int):
     )
 
 
+@wp.func
+def contact_push(d: wp.vec3, d_prev: wp.vec3, distance: float, share: float):
+    """Particle i's share of the push that restores ``distance`` between a close pair.
+
+    ``d = x_i - x_j`` now; ``d_prev`` the same at the last contact pass, when the pair was
+    resolved. The push is along the old direction, so a particle that crossed its
+    partner's layer within the step (d has flipped) is pushed back to its own side, not
+    on through; for resting contact the two directions agree.
+    """
+    lp = wp.length(d_prev)
+    n = d / wp.max(wp.length(d), 1.0e-9)
+    if lp > 1.0e-9:
+        n = d_prev / lp
+    s = wp.dot(d, n)
+    if s >= distance:
+        return wp.vec3(0.0)
+    return n * ((distance - s) * share)
+
+
 @wp.kernel
 def shift_instances(
     particle_q: wp.array2d(dtype=wp.vec3),
@@ -49,6 +68,7 @@ def solve_self_collision(
     grid: wp.uint64,
     grid_points: wp.array(dtype=wp.vec3),
     particle_q: wp.array2d(dtype=wp.vec3),
+    particle_q_prev: wp.array2d(dtype=wp.vec3),
     rest_q: wp.array(dtype=wp.vec3),
     inv_mass: wp.array(dtype=float),
     pick_index: wp.array(dtype=int),
@@ -73,6 +93,7 @@ def solve_self_collision(
     if wi == 0.0:
         particle_q_out[b, i] = xi
         return
+    xi_prev = particle_q_prev[b, i]
     xs = grid_points[b * n + i]
     # Queried around the point the grid was built from (once per step); the margin in
     # query_radius covers the drift of both particles since then.
@@ -89,15 +110,15 @@ def solve_self_collision(
                 l2 = wp.dot(d, d)
                 if l2 < d2max and l2 > 1.0e-18:
                     if wp.length(rest_q[j] - rest_q[i]) >= exclusion:
-                        l = wp.sqrt(l2)
                         wj = effective_inv_mass(inv_mass, pick, j)
-                        dx = dx + d * ((distance - l) * wi / ((wi + wj) * l))
+                        dx = dx + contact_push(d, xi_prev - particle_q_prev[b, j], distance, wi / (wi + wj))
     particle_q_out[b, i] = xi + dx * relaxation
 
 
 @wp.kernel
 def solve_self_collision_all_pairs(
     particle_q: wp.array2d(dtype=wp.vec3),
+    particle_q_prev: wp.array2d(dtype=wp.vec3),
     rest_q: wp.array(dtype=wp.vec3),
     inv_mass: wp.array(dtype=float),
     pick_index: wp.array(dtype=int),
@@ -118,6 +139,7 @@ def solve_self_collision_all_pairs(
         particle_q_out[b, i] = xi
         return
     ri = rest_q[i]
+    xi_prev = particle_q_prev[b, i]
     d2max = distance * distance
     dx = wp.vec3(0.0)
     for j in range(n):
@@ -126,9 +148,8 @@ def solve_self_collision_all_pairs(
         # squared distance first: almost every pair is far, and j == i has l2 = 0
         if l2 < d2max and l2 > 1.0e-18:
             if wp.length(rest_q[j] - ri) >= exclusion:
-                l = wp.sqrt(l2)
                 wj = effective_inv_mass(inv_mass, pick, j)
-                dx = dx + d * ((distance - l) * wi / ((wi + wj) * l))
+                dx = dx + contact_push(d, xi_prev - particle_q_prev[b, j], distance, wi / (wi + wj))
     particle_q_out[b, i] = xi + dx * relaxation
 
 
@@ -167,8 +188,9 @@ class SelfCollision:
         self.grid.build(self.points, query_radius * CELL_FACTOR)
 
 
-def launch_self_collision(model, solver, collider: SelfCollision, q_in, control, q_out) -> None:
-    """Launcher for :func:`solve_self_collision` from ``q_in`` into ``q_out`` (B, N).
+def launch_self_collision(model, solver, collider: SelfCollision, q_in, q_prev, control, q_out) -> None:
+    """Launcher for :func:`solve_self_collision` from ``q_in`` into ``q_out`` (B, N);
+    ``q_prev`` holds the positions after the previous contact pass (the push directions).
 
     The grid is rebuilt from ``q_in`` first (a build costs about a tenth of a query pass),
     so the query radius needs no allowance for drift beyond ``collision_margin``.
@@ -181,7 +203,7 @@ def launch_self_collision(model, solver, collider: SelfCollision, q_in, control,
         wp.launch(
             solve_self_collision_all_pairs,
             dim=q_in.shape,
-            inputs=[q_in, model.rest_q, model.inv_mass, control.pick_index, solver.collision_distance,
+            inputs=[q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index, solver.collision_distance,
                     solver.collision_exclusion, solver.collision_relaxation],
             outputs=[q_out],
             device=model.device,
@@ -190,7 +212,7 @@ def launch_self_collision(model, solver, collider: SelfCollision, q_in, control,
     wp.launch(
         solve_self_collision,
         dim=q_in.shape,
-        inputs=[collider.grid.id, collider.points, q_in, model.rest_q, model.inv_mass, control.pick_index,
+        inputs=[collider.grid.id, collider.points, q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index,
                 solver.collision_distance, query_radius,
                 solver.collision_exclusion, solver.collision_relaxation],
         outputs=[q_out],

@@ -7,7 +7,7 @@ deterministic result, and an out-of-place write that ``wp.Tape`` can differentia
 
     dx_i = omega / n_i * sum_s  -k_s * w_i / (w_i + w_j + alpha_s / h^2) * (|x_i - x_j| - L_s) * n_ij
 
-with n_ij the unit vector from j to i and n_i the number of springs at i. With
+with n_ij the unit vector from j to i and n_i the number of springs at i with k_s > 0. With
 alpha = 0 this is PBD; with alpha > 0 and the multiplier reset each iteration it is the
 small-step XPBD form.
 """
@@ -49,16 +49,21 @@ def solve_springs(
         particle_q_out[b, i] = xi
         return
     dx = wp.vec3(0.0)
+    count = float(0.0)
     for k in range(start, end):
         j = adj_other[k]
         wj = effective_inv_mass(inv_mass, pick, j)
         d = xi - particle_q[b, j]
         l = wp.length(d)
+        stiffness = adj_stiffness[k]
+        if stiffness > 0.0:
+            count += 1.0
         if l > 1.0e-9:
             c = l - adj_rest_length[k]
             denom = wi + wj + adj_compliance[k] * inv_h2
-            dx = dx - d * (adj_stiffness[k] * wi * c / (denom * l))
-    particle_q_out[b, i] = xi + dx * (relaxation / float(end - start))
+            dx = dx - d * (stiffness * wi * c / (denom * l))
+    # averaged over the springs that act (a zero-stiffness spring must not dilute the rest)
+    particle_q_out[b, i] = xi + dx * (relaxation / wp.max(count, 1.0))
 
 
 @wp.kernel

@@ -25,7 +25,8 @@ def numpy_spring_iteration(model, q, pick, relaxation, h):
     k = model.spring_stiffness.numpy().astype(np.float64)
     alpha = model.spring_compliance.numpy().astype(np.float64)
     out = np.empty_like(q, dtype=np.float64)
-    count = np.bincount(np.concatenate([i, j]), minlength=model.particle_count)
+    acting = k > 0
+    count = np.bincount(np.concatenate([i[acting], j[acting]]), minlength=model.particle_count)
     for b in range(q.shape[0]):
         w = model.inv_mass_np.astype(np.float64).copy()
         if pick[b] >= 0:
@@ -45,7 +46,8 @@ def numpy_spring_iteration(model, q, pick, relaxation, h):
 @pytest.mark.parametrize("kind", ["rope", "cloth"])
 def test_solve_springs_matches_numpy(kind):
     rng = np.random.default_rng(1)
-    model = build_rope(9) if kind == "rope" else build_cloth(5, 6, bend_compliance=1e-4)
+    # the rope's bend springs are off (k = 0): they must not count in the average
+    model = build_rope(9, bend=0.0) if kind == "rope" else build_cloth(5, 6, bend_compliance=1e-4)
     pick = np.array([-1, 3, 0], dtype=np.int32)
     q = perturbed(model, 3, rng)
     cfg = SolverConfig(relaxation=1.3)

@@ -72,8 +72,8 @@ def cloth_solver_config(**overrides) -> SolverConfig:
     tethers (max stretch strain 2.8% hanging from two corners), self-collision once per
     sim step on the hash grid."""
     values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=0.75,
-                  self_collision=True, collision_distance=0.006, collision_exclusion=0.015,
-                  collision_margin=0.05, collision_relaxation=0.5, collision_every=2, tethers=True)
+                  self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
+                  collision_margin=0.05, collision_relaxation=1.0, collision_every=2, tethers=True)
     values.update(overrides)
     return SolverConfig(**values)
 
@@ -123,6 +123,7 @@ class Solver:
                 pool.reverse()
                 return pool[0]
         cur = state_in
+        contact_q = state_in  # positions after the last contact pass: the push directions
         for sub in range(c.substeps):
             nxt = state_out if sub == c.substeps - 1 else (
                 State.zeros(batch, n, model.device, True) if requires_grad else state_out)
@@ -137,9 +138,12 @@ class Solver:
                 q2 = new()
                 springs.launch_solve_tethers(model, q, control, q2)
                 q = q2
-            if use_collision and ((sub + 1) % c.collision_every == 0 or sub == c.substeps - 1):
+            collide = use_collision and ((sub + 1) % c.collision_every == 0 or sub == c.substeps - 1)
+            if collide:
                 q2 = new()
-                contact.launch_self_collision(model, self, collider, q, control, q2)
+                contact.launch_self_collision(model, self, collider, q, contact_q.particle_q, control, q2)
                 q = q2
             integration.launch_update_velocities(model, self, cur, q, nxt, h)
             cur = nxt
+            if collide:
+                contact_q = nxt
