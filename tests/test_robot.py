@@ -248,3 +248,35 @@ def test_entry_point_smoke(tmp_path):
         assert (tmp_path / n).is_file()
     s = json.loads((tmp_path / "panda_summary.json").read_text())
     assert s["max_velocity_fraction"] <= 0.25 + 1e-9
+
+
+def _pipeline_ready() -> bool:
+    try:
+        from kp_warp.simplify import reduce_action_space  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _pipeline_ready(), reason="task pipeline (simplify) not available")
+@pytest.mark.parametrize("task", ["cloth_diagonal_fold", "cloth_side_fold"])
+def test_real_task_run_gives_verified_trajectory(tmp_path, task):
+    """experiments.run with robot=panda on a tiny real task run: the plan.npz it writes
+    becomes a trajectory that meets the same targets."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "experiments.run", f"task={task}",
+                        "planner=scripted", "preset=tiny", "robot=panda", "gif=false",
+                        "progress=false", f"hydra.run.dir={tmp_path}"],
+                       cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    plan = load_plan(tmp_path / "plan.npz")
+    s = json.loads((tmp_path / "panda_summary.json").read_text())
+    assert s["n_picks"] == len(pick_segments(plan.pick_particles)) > 0
+    z = np.load(tmp_path / "panda_trajectory.npz")
+    m = P.mdh_forward_kinematics(z["q"])
+    assert np.linalg.norm(m[:, :3, 3] - z["target_pos"], axis=1).max() <= 1e-3
+    rot = np.broadcast_to(z["target_rot"], m[:, :3, :3].shape)
+    assert _rot_angle(m[:, :3, :3], rot).max() <= math.radians(1.0)
+    assert np.all(z["q"] >= P.Q_MIN) and np.all(z["q"] <= P.Q_MAX)
+    assert np.abs(np.diff(z["q"], axis=0)).max() <= 0.1
