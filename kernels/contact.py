@@ -20,6 +20,8 @@ from kernels.picking import effective_inv_mass
 INSTANCE_SPACING = 7.3
 """Lattice pitch (m) of the instance shift used only inside the hash grid; larger than any object."""
 INSTANCES_PER_ROW = 61
+FIXED_SCALE = wp.constant(1099511627776.0)
+"""2^40: contact pushes are summed as integers of 2^-40 m (about 1e-12 m)."""
 
 
 @wp.func
@@ -98,7 +100,12 @@ def solve_self_collision(
     # Queried around the point the grid was built from (once per step); the margin in
     # query_radius covers the drift of both particles since then.
     d2max = distance * distance
-    dx = wp.vec3(0.0)
+    # Fixed-point sum: the grid visits candidates in an order that depends on where the
+    # instance sits in it (its shard and slot), and float addition is not associative;
+    # integer addition is, so an instance's result is bit-identical in any batch.
+    sx = wp.int64(0)
+    sy = wp.int64(0)
+    sz = wp.int64(0)
     query = wp.hash_grid_query(grid, xs, query_radius)
     index = int(0)
     while wp.hash_grid_query_next(query, index):
@@ -111,7 +118,11 @@ def solve_self_collision(
                 if l2 < d2max and l2 > 1.0e-18:
                     if wp.length(rest_q[j] - rest_q[i]) >= exclusion:
                         wj = effective_inv_mass(inv_mass, pick, j)
-                        dx = dx + contact_push(d, xi_prev - particle_q_prev[b, j], distance, wi / (wi + wj))
+                        p = contact_push(d, xi_prev - particle_q_prev[b, j], distance, wi / (wi + wj))
+                        sx += wp.int64(p[0] * FIXED_SCALE)
+                        sy += wp.int64(p[1] * FIXED_SCALE)
+                        sz += wp.int64(p[2] * FIXED_SCALE)
+    dx = wp.vec3(float(sx), float(sy), float(sz)) / FIXED_SCALE
     particle_q_out[b, i] = xi + dx * relaxation
 
 

@@ -1,0 +1,100 @@
+"""Batched rollouts: batch == singles, determinism, input checks, non-finite flags."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from kp_warp.sim.model import build_cloth, build_rope
+from kp_warp.sim.rollout import BatchedSimulator
+from kp_warp.sim.solver import cloth_solver_config, rope_solver_config
+
+wp.config.quiet = True
+
+
+@pytest.fixture(scope="module")
+def rope_sim():
+    model = build_rope()
+    sim = BatchedSimulator(model, rope_solver_config(), action_repeat=2, workers=2)
+    yield sim
+    sim.close()
+
+
+@pytest.fixture(scope="module")
+def cloth_sim():
+    model = build_cloth(16, 16)
+    sim = BatchedSimulator(model, cloth_solver_config(), action_repeat=8, workers=2)
+    yield sim
+    sim.close()
+
+
+def random_actions(batch, horizon, seed):
+    return np.random.default_rng(seed).uniform(-1, 1, (batch, horizon, 4))
+
+
+@pytest.mark.parametrize("name", ["rope_sim", "cloth_sim"])
+def test_batch_equals_single_rollouts(name, request):
+    sim = request.getfixturevalue(name)
+    actions = random_actions(5, 6, 0)
+    start = sim.model.rest_q_np
+    batch = sim.rollout(start, actions, record=True)
+    for b in range(5):
+        single = sim.rollout(start, actions[b:b + 1], record=True)
+        # bit-identical: no instance sees another (one-sided contacts, per-instance grid cells)
+        np.testing.assert_array_equal(batch.states[b], single.states[0])
+    assert batch.finite.all()
+    # the actions did move the object (the comparison is not between two rest shapes)
+    assert np.abs(batch.final_q - start).max() > 0.01
+
+
+@pytest.mark.parametrize("name", ["rope_sim", "cloth_sim"])
+def test_same_actions_give_bit_identical_results(name, request):
+    sim = request.getfixturevalue(name)
+    actions = random_actions(7, 4, 1)
+    a = sim.rollout(sim.model.rest_q_np, actions)
+    b = sim.rollout(sim.model.rest_q_np, actions)
+    np.testing.assert_array_equal(a.final_q, b.final_q)
+    # and on one worker (shards of a different size)
+    single = BatchedSimulator(sim.model, sim.config, sim.action_repeat, workers=1)
+    np.testing.assert_array_equal(single.rollout(sim.model.rest_q_np, actions).final_q, a.final_q)
+
+
+def test_wrong_action_shape_is_named(rope_sim):
+    with pytest.raises(ValueError, match=r"shape \(B, T, 4\)"):
+        rope_sim.rollout(rope_sim.model.rest_q_np, np.zeros((3, 5, 3)))
+    with pytest.raises(ValueError, match=r"shape \(B, T, 4\)"):
+        rope_sim.rollout(rope_sim.model.rest_q_np, np.zeros((5, 4)))
+
+
+def test_nan_actions_are_named(rope_sim):
+    actions = np.zeros((3, 5, 4))
+    actions[1, 2, 3] = np.nan
+    with pytest.raises(ValueError, match=r"NaN.*\(1, 2, 3\)"):
+        rope_sim.rollout(rope_sim.model.rest_q_np, actions)
+
+
+def test_out_of_range_pick_candidate_is_named(rope_sim):
+    with pytest.raises(ValueError, match="candidate particle out of range"):
+        rope_sim.rollout(rope_sim.model.rest_q_np, np.zeros((2, 3, 4)), candidates=[0, 41])
+    with pytest.raises(ValueError, match="candidate particle out of range"):
+        rope_sim.rollout(rope_sim.model.rest_q_np, np.zeros((2, 3, 4)), candidates=[-1, 3])
+
+
+def test_bad_start_shape_is_named(rope_sim):
+    with pytest.raises(ValueError, match="start_q must have shape"):
+        rope_sim.rollout(np.zeros((40, 3)), np.zeros((2, 3, 4)))
+
+
+@pytest.mark.parametrize("name", ["rope_sim", "cloth_sim"])
+def test_non_finite_instance_is_flagged_and_others_unaffected(name, request):
+    sim = request.getfixturevalue(name)
+    n = sim.model.particle_count
+    actions = random_actions(4, 3, 2)
+    start = np.broadcast_to(sim.model.rest_q_np, (4, n, 3)).astype(np.float32)
+    qd = np.zeros((4, n, 3), np.float32)
+    qd[2, :, 1] = 3.0e38  # finite, but overflows to inf within the first step
+    costs = []
+    result = sim.rollout(start, actions, start_qd=qd, cost_fn=lambda q: q[..., 1].mean(-1))
+    assert result.finite.tolist() == [True, True, False, True]
+    assert np.isinf(result.step_costs[2, -1]) and np.isfinite(result.step_costs[[0, 1, 3]]).all()
+    clean = sim.rollout(start, actions)
+    np.testing.assert_array_equal(result.final_q[[0, 1, 3]], clean.final_q[[0, 1, 3]])
