@@ -280,3 +280,24 @@ def test_real_task_run_gives_verified_trajectory(tmp_path, task):
     assert _rot_angle(m[:, :3, :3], rot).max() <= math.radians(1.0)
     assert np.all(z["q"] >= P.Q_MIN) and np.all(z["q"] <= P.Q_MAX)
     assert np.abs(np.diff(z["q"], axis=0)).max() <= 0.1
+
+
+@pytest.mark.parametrize("name", ["plan_cloth_diagonal_tiny.npz", "plan_cloth_side_tiny.npz"])
+def test_recorded_task_plan_gives_verified_trajectory(tmp_path, name):
+    """Plans recorded from the project's simulator (tasks cloth_diagonal_fold and
+    cloth_side_fold, scripted planner, preset tiny, 144 particles; key particles set to
+    the most displaced ones, as the simplifier had not landed yet), via run_panda."""
+    from experiments.panda import run_panda
+
+    src = REPO / "tests" / "fixtures" / name
+    (tmp_path / "plan.npz").write_bytes(src.read_bytes())
+    s = run_panda(tmp_path, {"enabled": True})
+    plan = load_plan(src)
+    assert s["n_picks"] == len(pick_segments(plan.pick_particles)) > 0
+    z = np.load(tmp_path / "panda_trajectory.npz")
+    m = P.mdh_forward_kinematics(z["q"])
+    assert np.linalg.norm(m[:, :3, 3] - z["target_pos"], axis=1).max() <= 1e-3
+    rot = np.broadcast_to(z["target_rot"], m[:, :3, :3].shape)
+    assert _rot_angle(m[:, :3, :3], rot).max() <= math.radians(1.0)
+    assert np.all(z["q"] >= P.Q_MIN) and np.all(z["q"] <= P.Q_MAX)
+    assert np.abs(np.diff(z["q"], axis=0)).max() <= 0.1
