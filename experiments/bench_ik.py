@@ -21,9 +21,9 @@ import numpy as np
 def _waypoints(fold: str, step_m: float):
     from kp_warp.robot import Q_READY, load_panda_chain
     from kp_warp.robot.ik import forward_kinematics
-    from kp_warp.robot.trajectory import TablePose
     from kp_warp.robot.synthetic import synthetic_cloth_plan
-    from kp_warp.robot.waypoints import GraspParams, SimToRobot, densify, plan_to_waypoints
+    from kp_warp.robot.waypoints import (GraspParams, SimToRobot, TablePose, densify,
+                                         plan_to_waypoints)
 
     plan = synthetic_cloth_plan(fold)
     table = TablePose()

@@ -236,6 +236,17 @@ def test_robot_config_group_composes():
         assert traj.max_joint_step_rad == 0.1
         none = compose(config_name="panda", overrides=["run_dir=/x", "robot=none"])
         assert run_panda(Path("/nonexistent"), none.robot) == {}
+        # experiments.run includes the same group: robot=none by default, robot=panda on.
+        run_cfg = compose(config_name="config", overrides=["robot=panda"])
+        assert run_cfg.robot.enabled and robot_params(run_cfg.robot)[0].object_size_m == 0.30
+        assert not compose(config_name="config").robot.enabled
+
+
+def test_plan_without_picks_stays_home():
+    plan = synthetic_cloth_plan("diagonal")
+    plan.pick_particles[:] = -1
+    traj = plan_to_trajectory(plan)
+    assert traj.q.shape == (1, 7) and traj.summary()["n_picks"] == 0
 
 
 def test_entry_point_smoke(tmp_path):
