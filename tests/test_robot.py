@@ -18,7 +18,7 @@ from kp_warp.robot import (GraspParams, TablePose, TrajectoryParams, Unreachable
                            load_plan, plan_to_trajectory, write_trajectory)
 from kp_warp.robot import panda as P
 from kp_warp.robot.synthetic import save_plan, synthetic_cloth_plan
-from kp_warp.robot.timing import joint_velocities
+from kp_warp.robot.timing import joint_velocities, waypoint_accelerations
 from kp_warp.robot.waypoints import (APPROACH, CLOSE, FOLLOW, GRASP, HOME, OPEN, RETREAT,
                                      SimToRobot, down_rotation, pick_segments,
                                      plan_to_waypoints)
@@ -147,6 +147,7 @@ def test_trajectory_meets_targets(folded):
     assert np.abs(np.diff(traj.q, axis=0)).max() <= 0.1
     assert np.all(np.diff(traj.t) > 0)
     assert np.all(np.abs(joint_velocities(traj.q, traj.t)) <= P.QD_MAX * (1 + 1e-9))
+    assert np.all(np.abs(waypoint_accelerations(traj.q, traj.t)) <= P.QDD_MAX * (1 + 1e-6))
     # Starts and ends at home, with the gripper open.
     np.testing.assert_allclose(traj.q[0], P.Q_READY, atol=1e-3)
     assert traj.gripper[0] == 0 and traj.gripper[-1] == 0

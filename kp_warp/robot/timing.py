@@ -105,3 +105,34 @@ def waypoint_accelerations(q: np.ndarray, t: np.ndarray) -> np.ndarray:
     span = 0.5 * (pad[:-1] + pad[1:])
     return np.divide(np.diff(vel, axis=0), span[:, None],
                      out=np.zeros((q.shape[0], q.shape[1])), where=span[:, None] > 0)
+
+
+def stretch_to_acceleration_limits(q: np.ndarray, durations: np.ndarray,
+                                   qdd_max: np.ndarray = QDD_MAX,
+                                   max_rounds: int = 500) -> np.ndarray:
+    """Slow down locally wherever `waypoint_accelerations` exceeds `qdd_max`.
+
+    The profile of `time_parameterise` keeps the acceleration along each segment within
+    its limits, but a piecewise-linear path also turns at every waypoint. This final
+    pass makes the output, as written (linear between waypoints), respect `qdd_max` in
+    the finite-difference sense: a waypoint over by a factor r slows both its segments
+    by sqrt(r) (acceleration scales as 1 / duration^2). Durations only grow.
+
+    Args:
+        q: (W, 7) joint waypoints, radians.
+        durations: (W - 1,) segment durations, seconds.
+        qdd_max: (7,) acceleration limits, rad/s^2.
+        max_rounds: stretching rounds.
+
+    Returns:
+        (W - 1,) durations, seconds.
+    """
+    d = np.asarray(durations, np.float64).copy()
+    for _ in range(max_rounds):
+        ratio = (np.abs(waypoint_accelerations(q, time_stamps(d))) / qdd_max).max(axis=1)
+        over = ratio > 1.0
+        if not over.any():
+            break
+        f = np.where(over, np.sqrt(ratio) * 1.001, 1.0)
+        d = d * np.maximum(f[:-1], f[1:])
+    return d

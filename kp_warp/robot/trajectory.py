@@ -19,8 +19,8 @@ import numpy as np
 from kp_warp.robot import ik as ik_mod
 from kp_warp.robot.panda import (QD_MAX, QDD_MAX, Q_MAX, Q_MIN, Q_READY, joint_limit_margin,
                                  load_panda_chain)
-from kp_warp.robot.timing import (joint_velocities, time_parameterise, time_stamps,
-                                  waypoint_accelerations)
+from kp_warp.robot.timing import (joint_velocities, stretch_to_acceleration_limits,
+                                  time_parameterise, time_stamps, waypoint_accelerations)
 from kp_warp.robot.waypoints import (KIND_NAMES, GraspParams, Plan, SimToRobot, TablePose,
                                      Waypoints, densify, plan_to_waypoints)
 
@@ -228,10 +228,9 @@ def plan_to_trajectory(
     for name in ("velocity_scale", "acceleration_scale"):
         if not 0.0 < getattr(params, name) <= 1.0:
             raise ValueError(f"{name} must be in (0, 1], got {getattr(params, name)}")
-    t = time_stamps(time_parameterise(q, wp.gripper, wp.stop,
-                                      params.velocity_scale * QD_MAX,
-                                      params.acceleration_scale * QDD_MAX,
-                                      grasp.gripper_dwell_s))
+    durations = time_parameterise(q, wp.gripper, wp.stop, params.velocity_scale * QD_MAX,
+                                  params.acceleration_scale * QDD_MAX, grasp.gripper_dwell_s)
+    t = time_stamps(stretch_to_acceleration_limits(q, durations, QDD_MAX))
     traj = PandaTrajectory(t=t, q=q, gripper=wp.gripper, target_pos=wp.pos,
                            target_rot=wp.rot, fk_pos=fk_pos, pos_error=pos_err,
                            rot_error=rot_err, kind=wp.kind, pick=wp.pick, stop=wp.stop, frame=frame,
@@ -254,8 +253,11 @@ def check_trajectory(traj: PandaTrajectory, max_joint_step_rad: float = 0.1) -> 
         problems.append(f"joint step {step:.3f} rad > {max_joint_step_rad}")
     if np.any(np.diff(traj.t) <= 0):
         problems.append("time stamps do not increase")
-    elif np.any(np.abs(joint_velocities(traj.q, traj.t)) > QD_MAX * (1 + 1e-9)):
-        problems.append("joint velocity over Franka's limits")
+    else:
+        if np.any(np.abs(joint_velocities(traj.q, traj.t)) > QD_MAX * (1 + 1e-9)):
+            problems.append("joint velocity over Franka's limits")
+        if np.any(np.abs(waypoint_accelerations(traj.q, traj.t)) > QDD_MAX * (1 + 1e-6)):
+            problems.append("joint acceleration over Franka's limits")
     if problems:
         raise TrajectoryCheckError("; ".join(problems))
 
