@@ -1,9 +1,11 @@
 """Particle self-collision over one hash grid shared by the whole population.
 
 All B instances sit at the origin, so for the spatial index each instance is shifted to
-its own place on a lattice (:func:`instance_offset`); one ``wp.HashGrid`` over the B x N
-shifted points then serves every instance, and neighbours from another instance are
-rejected by index. Pairs closer than ``exclusion`` in the rest shape (mesh neighbours)
+its own slot of a lattice (:func:`instance_offset`); one ``wp.HashGrid`` over the B x N
+shifted points then serves every instance, and neighbours from another instance fail the
+distance test. The grid's periodic hash is sized so that the slots map to disjoint cells
+(up to K^3 instances, :class:`SelfCollision`): a query then never walks another
+instance's points, which at B = 166 halved the cost. Pairs closer than ``exclusion`` in the rest shape (mesh neighbours)
 never collide, so the springs, not the contacts, hold the rest spacing.
 
 The response is a Jacobi step: each particle is pushed out of every neighbour closer than
@@ -13,24 +15,24 @@ The ground plane and its friction live in :mod:`kernels.integration`.
 
 from __future__ import annotations
 
+import math
+
 import warp as wp
 
 from kernels.picking import effective_inv_mass
 
-INSTANCE_SPACING = 7.3
-"""Lattice pitch (m) of the instance shift used only inside the hash grid; larger than any object."""
-INSTANCES_PER_ROW = 61
 FIXED_SCALE = wp.constant(1099511627776.0)
 """2^40: contact pushes are summed as integers of 2^-40 m (about 1e-12 m)."""
 
 
 @wp.func
-def instance_offset(b: int):
-    """Shift of instance ``b`` in the hash grid's space, metres."""
+def instance_offset(b: int, slots: int, pitch: float):
+    """Shift of instance ``b`` in the hash grid's space: slot (b % K, b / K % K, b / K^2)
+    of a K^3 lattice of pitch ``pitch`` metres, K = ``slots``."""
     return wp.vec3(
-        float(b % INSTANCES_PER_ROW) * INSTANCE_SPACING,
-        0.0,
-        float(b // INSTANCES_PER_ROW) * INSTANCE_SPACING,
+        float(b % slots) * pitch,
+        float((b / slots) % slots) * pitch,
+        float(b / (slots * slots)) * pitch,
     )
 
 
@@ -56,13 +58,15 @@ def contact_push(d: wp.vec3, d_prev: wp.vec3, distance: float, share: float):
 @wp.kernel
 def shift_instances(
     particle_q: wp.array2d(dtype=wp.vec3),
+    slots: int,
+    pitch: float,
     # outputs
     grid_points: wp.array(dtype=wp.vec3),
 ):
     """Write each particle, shifted by its instance offset, into a flat (B * N) buffer."""
     b, i = wp.tid()
     n = particle_q.shape[1]
-    grid_points[b * n + i] = particle_q[b, i] + instance_offset(b)
+    grid_points[b * n + i] = particle_q[b, i] + instance_offset(b, slots, pitch)
 
 
 @wp.kernel
@@ -174,6 +178,10 @@ cells; at >= 2 it visits at most 2 x 2 x 2, and on the CPU the per-cell cost dom
 per-candidate cost: 100 x 100 cloth, B = 16, 1.6 M particles/s at 1, 3.0 M at 2, 3.6 M at 3."""
 
 
+MAX_GRID_DIM = 256
+"""Largest hash-grid side, cells (256^3 cells: 128 MiB of cell ranges per grid)."""
+
+
 class SelfCollision:
     """Hash grid and scratch buffer for one population size; rebuilt before every pass.
 
@@ -181,22 +189,35 @@ class SelfCollision:
         batch: B, instances.
         particle_count: N.
         device: Warp device.
+        extent: metres, bound on the object's size plus drift along any axis (the slot pitch).
     """
 
-    def __init__(self, batch: int, particle_count: int, device):
+    def __init__(self, batch: int, particle_count: int, device, extent: float = 1.0):
         self.all_pairs = particle_count <= ALL_PAIRS_MAX
         self.device = device
+        self.batch = batch
+        self.extent = float(extent)
+        self.slots = max(1, int(math.ceil(batch ** (1.0 / 3.0) - 1e-9)))
+        self.grid = None
+        self.cell_width = None
         if not self.all_pairs:
-            self.grid = wp.HashGrid(128, 128, 128, device=device)
             self.points = wp.zeros(batch * particle_count, dtype=wp.vec3, device=device)
 
     def build(self, particle_q, query_radius: float) -> None:
         """Index the positions ``particle_q`` (B, N) vec3 (nothing to do for all pairs)."""
         if particle_q.shape[0] == 0 or self.all_pairs:
             return
-        wp.launch(shift_instances, dim=particle_q.shape, inputs=[particle_q], outputs=[self.points],
-                  device=self.device)
-        self.grid.build(self.points, query_radius * CELL_FACTOR)
+        width = query_radius * CELL_FACTOR
+        if self.grid is None or width != self.cell_width:
+            # slot pitch: a whole number of cells covering the object (plus its drift);
+            # the grid's period is K pitches, so slots hash to disjoint cells
+            cells = int(math.ceil(self.extent / width))
+            dim = min(MAX_GRID_DIM, cells * self.slots)
+            self.grid = wp.HashGrid(dim, dim, dim, device=self.device)
+            self.cell_width, self.pitch = width, cells * width
+        wp.launch(shift_instances, dim=particle_q.shape, inputs=[particle_q, self.slots, self.pitch],
+                  outputs=[self.points], device=self.device)
+        self.grid.build(self.points, width)
 
 
 def launch_self_collision(model, solver, collider: SelfCollision, q_in, q_prev, control, q_out) -> None:

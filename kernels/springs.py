@@ -98,10 +98,128 @@ def eval_spring_forces(
     particle_f[b, i] = f
 
 
+@wp.func
+def grid_spring(
+    xi: wp.vec3,
+    wi: float,
+    particle_q: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    b: int,
+    pick: int,
+    j: int,
+    rest_length: float,
+    stiffness: float,
+    compliance_h2: float,
+):
+    """Correction of particle i from its spring to j (the CSR kernel's inner loop body)."""
+    wj = effective_inv_mass(inv_mass, pick, j)
+    d = xi - particle_q[b, j]
+    l = wp.length(d)
+    if l > 1.0e-9:
+        return -d * (stiffness * wi * (l - rest_length) / ((wi + wj + compliance_h2) * l))
+    return wp.vec3(0.0)
+
+
+@wp.kernel
+def solve_grid_springs(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    cols: int,
+    rows: int,
+    rest_length: wp.vec3,
+    stiffness: wp.vec3,
+    compliance: wp.vec3,
+    relaxation: float,
+    inv_h2: float,
+    # outputs
+    particle_q_out: wp.array2d(dtype=wp.vec3),
+):
+    """:func:`solve_springs` for a rows x cols grid cloth with one rest length, stiffness and
+    compliance per kind (x: stretch, y: shear, z: bend); dim = (B, N).
+
+    The springs of particle (r, c) are found from its grid neighbours, so the loop reads no
+    topology arrays; the result equals :func:`solve_springs` to float32 rounding (the terms
+    are summed in another order).
+    """
+    b, i = wp.tid()
+    pick = pick_index[b]
+    xi = particle_q[b, i]
+    wi = effective_inv_mass(inv_mass, pick, i)
+    if wi == 0.0:
+        particle_q_out[b, i] = xi
+        return
+    r = i / cols
+    c = i - r * cols
+    a0 = compliance[0] * inv_h2
+    a1 = compliance[1] * inv_h2
+    a2 = compliance[2] * inv_h2
+    dx = wp.vec3(0.0)
+    count = float(0.0)
+    k0 = float(0.0)
+    k1 = float(0.0)
+    k2 = float(0.0)
+    if stiffness[0] > 0.0:
+        k0 = 1.0
+    if stiffness[1] > 0.0:
+        k1 = 1.0
+    if stiffness[2] > 0.0:
+        k2 = 1.0
+    if c > 0:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - 1, rest_length[0], stiffness[0], a0)
+        count += k0
+    if c < cols - 1:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + 1, rest_length[0], stiffness[0], a0)
+        count += k0
+    if r > 0:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - cols, rest_length[0], stiffness[0], a0)
+        count += k0
+        if c > 0:
+            dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - cols - 1, rest_length[1], stiffness[1], a1)
+            count += k1
+        if c < cols - 1:
+            dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - cols + 1, rest_length[1], stiffness[1], a1)
+            count += k1
+    if r < rows - 1:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + cols, rest_length[0], stiffness[0], a0)
+        count += k0
+        if c > 0:
+            dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + cols - 1, rest_length[1], stiffness[1], a1)
+            count += k1
+        if c < cols - 1:
+            dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + cols + 1, rest_length[1], stiffness[1], a1)
+            count += k1
+    if c > 1:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - 2, rest_length[2], stiffness[2], a2)
+        count += k2
+    if c < cols - 2:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + 2, rest_length[2], stiffness[2], a2)
+        count += k2
+    if r > 1:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - 2 * cols, rest_length[2], stiffness[2], a2)
+        count += k2
+    if r < rows - 2:
+        dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + 2 * cols, rest_length[2], stiffness[2], a2)
+        count += k2
+    particle_q_out[b, i] = xi + dx * (relaxation / wp.max(count, 1.0))
+
+
 def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
     """Launcher for :func:`solve_springs`: one iteration from ``q_in`` into ``q_out``, (B, N)."""
     if q_in.shape[0] == 0 or model.spring_count == 0:
         wp.copy(q_out, q_in)
+        return
+    if model.grid_springs is not None and not getattr(solver, "csr_springs", False):
+        rows, cols = model.grid_shape
+        rest, stiffness, compliance = model.grid_springs
+        wp.launch(
+            solve_grid_springs,
+            dim=q_in.shape,
+            inputs=[q_in, model.inv_mass, control.pick_index, cols, rows, wp.vec3(*rest),
+                    wp.vec3(*stiffness), wp.vec3(*compliance), solver.relaxation, 1.0 / (h * h)],
+            outputs=[q_out],
+            device=model.device,
+        )
         return
     wp.launch(
         solve_springs,

@@ -38,6 +38,9 @@ class Model:
         inv_mass_np: (N,) float32 on the host, 1/kg.
         tether_anchors: (A,) int, the pinned particles (inverse mass 0), anchors of the
             long-range attachments.
+        grid_springs: for a :func:`build_cloth` grid, ((L_stretch, L_shear, L_bend),
+            (k_stretch, k_shear, k_bend), (alpha_stretch, alpha_shear, alpha_bend)): the
+            springs are then solved by the topology-free grid kernel; None otherwise.
         particle_radius: float, metres; the ground holds particles at y >= radius.
         gravity: (3,) m/s^2.
         grid_shape: (rows, cols) for a cloth, None for a rope.
@@ -64,6 +67,7 @@ class Model:
     adj_compliance: wp.array = field(default=None, repr=False)
     inv_mass_np: np.ndarray = field(default=None, repr=False)
     tether_anchors: wp.array = field(default=None, repr=False)
+    grid_springs: tuple | None = None
 
     @property
     def particle_count(self) -> int:
@@ -222,8 +226,11 @@ def build_cloth(
     ]
     springs = np.concatenate([np.stack([a.ravel(), b.ravel()], 1) for _, a, b in pairs])
     kinds = np.concatenate([np.full(a.size, t) for t, a, _ in pairs])
-    return build_model(
+    model = build_model(
         "cloth", q, springs, kinds, {0: stretch, 1: shear, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
         _pin(np.broadcast_to(np.asarray(inv_mass, dtype=np.float64), (rows * cols,)).copy(), pinned),
         radius, device, grid_shape=(rows, cols),
     )
+    model.grid_springs = (
+        (spacing, spacing * np.sqrt(2.0), 2.0 * spacing), (stretch, shear, bend), (0.0, 0.0, bend_compliance))
+    return model

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 
 from kernels import contact, integration, picking, springs
@@ -100,7 +101,10 @@ class Solver:
         if key not in self._scratch:
             n, dev = self.model.particle_count, self.model.device
             bufs = [wp.zeros((batch, n), dtype=wp.vec3, device=dev) for _ in range(2)]
-            collider = contact.SelfCollision(batch, n, dev) if self.config.self_collision else None
+            rest = self.model.rest_q_np
+            # slot size: the rest shape's diagonal (its largest possible extent) plus 20% drift
+            extent = 1.2 * float(np.linalg.norm(rest.max(0) - rest.min(0))) + 0.05
+            collider = contact.SelfCollision(batch, n, dev, extent) if self.config.self_collision else None
             self._scratch[key] = (bufs, collider)
         return self._scratch[key]
 
