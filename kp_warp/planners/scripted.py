@@ -35,29 +35,21 @@ def scripted_actions(start_q: np.ndarray, goal_q: np.ndarray, key_particles: np.
     share = horizon // len(order)
     step = max_delta * action_repeat
     t = 0
-    pos = start_q.copy()
     for slot in order:
-        if share < 3:
+        if share < 2:
             break
         p = key_particles[slot]
-        x = pos[p].copy()
-        above = goal_q[p] + np.array([0.0, lift, 0.0])
-        waypoints = [x + np.array([0.0, lift, 0.0]), above]
-        n_up = 1
-        plan = []
-        # lift in one action (clipped), carry with the rest but one, release with the last
-        plan.append(waypoints[0] - x)
-        carry = waypoints[1] - waypoints[0]
-        n_carry = share - n_up - 1
-        n_need = int(np.ceil(np.max(np.abs(carry)) / step)) if np.any(carry) else 0
-        n_use = max(1, min(n_carry, n_need))
-        plan += [carry / n_use] * n_use
-        for d in plan:
+        segments = [np.array([0.0, lift, 0.0]), goal_q[p] - start_q[p]]
+        moves = []
+        for seg in segments:
+            n = max(1, int(np.ceil(np.max(np.abs(seg)) / step - 1e-9)))
+            moves += [seg / n] * n
+        moves = moves[: share - 1]              # the last action of the share releases
+        for d in moves:
             actions[t] = np.concatenate([[encode_pick(slot, k)], np.clip(d / step, -1, 1)])
             t += 1
         actions[t] = none
         t += 1
-        pos[p] = above
     return actions
 
 

@@ -118,6 +118,20 @@ def settled(key: dict, model: Model, solver: SolverConfig, q: np.ndarray, steps:
     return out
 
 
+def stack_layers(goal_q: np.ndarray, layer_offset: float, collision_distance: float) -> np.ndarray:
+    """Index-copy goal with its layers brought down to 1.25 contact distances apart.
+
+    The index-copy goals stack layers ``layer_offset`` (0.05 m) apart; dropped from there
+    the upper layers crumple as they fall. Settling starts instead from layers just
+    clear of each other, so the settled goal is the flat fold the task means.
+    """
+    q = np.array(goal_q, dtype=np.float64)
+    base = q[:, 1].min()
+    layer = np.round((q[:, 1] - base) / layer_offset)
+    q[:, 1] = base + layer * 1.25 * collision_distance
+    return q
+
+
 def _solver(kind: str, overrides: dict | None) -> SolverConfig:
     from kp_warp.sim import solver as S
 
@@ -189,7 +203,8 @@ def make_task(
     start = model.rest_q_np.copy()
     subgoals = []
     for fg in G.cloth_subgoals(fold, dim):
-        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim}, model, cfg, fg.goal_q, settle_steps)
+        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim}, model, cfg,
+                         stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), settle_steps)
         subgoals.append(Subgoal(fg.name, goal, lambda s0, fg=fg: FoldDistance(fg.pairs, fg.fixed, s0[fg.fixed])))
     return Task(name, "cloth", model, cfg, action_repeat or 8, horizon or 15, start, subgoals,
                 model.faces(), {"dim": dim})

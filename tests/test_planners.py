@@ -1,0 +1,98 @@
+"""CEM on a problem with a known optimum, elitism and +inf handling, pick decoding, scripted plans."""
+
+import numpy as np
+import pytest
+
+from kp_warp.planners import CEMConfig, cem_plan, scripted_actions
+from kp_warp.sim.actions import decode_actions, decode_pick, encode_pick
+from kp_warp.sim.rollout import RolloutResult
+
+
+class QuadraticSim:
+    """Stands in for the simulator: the 'final state' of a plan is its (dx, dy, dz) deltas."""
+
+    action_repeat = 1
+    max_delta = 0.01
+
+    def __init__(self, nan_above=None):
+        self.calls = 0
+        self.nan_above = nan_above
+
+    def rollout(self, start_q, actions, candidates, record=False, cost_fn=None):
+        self.calls += 1
+        q = actions[:, :, 1:].astype(np.float64).copy()      # (B, T, 3) as (B, N, 3)
+        finite = np.ones(len(actions), bool)
+        if self.nan_above is not None:
+            bad = actions[:, 0, 1] > self.nan_above
+            q[bad] = np.nan
+            finite[bad] = False
+        return RolloutResult(q, finite, None, None, None, None)
+
+
+def quad_metric(target):
+    return lambda q: np.sum((q - target) ** 2, axis=(1, 2))
+
+
+def test_cem_finds_quadratic_optimum():
+    target = np.array([[0.3, -0.5, 0.2], [-0.7, 0.1, 0.6]])
+    res = cem_plan(QuadraticSim(), None, np.arange(3), quad_metric(target), horizon=2,
+                   config=CEMConfig(population=200, elites=20, iterations=30), seed=0)
+    np.testing.assert_allclose(res.actions[:, 1:], target, atol=0.02)
+    assert res.cost < 1e-3
+    assert res.rollouts == 200 * 30
+    # elitism: the best cost never increases
+    assert np.all(np.diff(res.cost_history) <= 1e-15)
+
+
+def test_cem_same_seed_same_plan_other_seed_other_plan():
+    target = np.full((3, 3), 0.4)
+    cfg = CEMConfig(population=30, elites=5, iterations=3)
+    a = cem_plan(QuadraticSim(), None, np.arange(2), quad_metric(target), 3, cfg, seed=7)
+    b = cem_plan(QuadraticSim(), None, np.arange(2), quad_metric(target), 3, cfg, seed=7)
+    c = cem_plan(QuadraticSim(), None, np.arange(2), quad_metric(target), 3, cfg, seed=8)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    assert not np.array_equal(a.actions, c.actions)
+
+
+def test_nonfinite_rollouts_are_never_elites():
+    # The optimum (0.9) lies where the 'simulator' blows up: CEM must stay below 0.5.
+    target = np.array([[0.9, 0.0, 0.0]])
+    res = cem_plan(QuadraticSim(nan_above=0.5), None, np.arange(2), quad_metric(target), 1,
+                   CEMConfig(population=100, elites=10, iterations=10), seed=0)
+    assert res.actions[0, 1] <= 0.5
+    assert np.isfinite(res.cost)
+
+
+def test_cem_config_errors():
+    with pytest.raises(ValueError, match="elites"):
+        CEMConfig(population=10, elites=20)
+    with pytest.raises(ValueError, match="cost_mode"):
+        CEMConfig(cost_mode="mean")
+
+
+def test_pick_decoding_matches_reference_formula():
+    k = 4
+    u = np.linspace(-1, 1, 101)
+    slot = decode_pick(u, k)
+    expected = np.minimum(np.floor((u + 1) / 2 * (k + 1)), k)
+    np.testing.assert_array_equal(slot, expected)
+    assert slot[-1] == k                                   # u = 1 -> None
+    np.testing.assert_array_equal(decode_pick(encode_pick(np.arange(k + 1), k), k), np.arange(k + 1))
+    pick, delta = decode_actions(np.array([[[-1.0, 1.0, -0.5, 2.0], [1.0, 0, 0, 0]]]), [7, 9, 11, 13], 20)
+    assert pick.tolist() == [[7, -1]]
+    np.testing.assert_allclose(delta[0, 0], [0.01, -0.005, 0.01])
+
+
+def test_scripted_moves_each_key_particle_above_its_goal():
+    start = np.zeros((3, 3))
+    start[:, 0] = [0.0, 0.1, 0.2]
+    goal = start.copy()
+    goal[0, 0] = 0.15                                     # particle 0 travels 0.15 m
+    key = np.array([0, 2])                                # particle 2 stays: skipped
+    acts = scripted_actions(start, goal, key, horizon=12, action_repeat=2, lift=0.04)
+    pick, delta = decode_actions(acts[None], key, 3)
+    held = pick[0] == 0
+    moved = (delta[0][held] * 2).sum(axis=0)              # 2 sim steps per action
+    np.testing.assert_allclose(moved, goal[0] - start[0] + [0, 0.04, 0], atol=1e-6)
+    assert not np.any(pick[0] == 2)
+    assert pick[0][-1] == -1                              # released at the end
