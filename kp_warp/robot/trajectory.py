@@ -111,7 +111,10 @@ class PandaTrajectory:
 
 def _with_detail(err: ik_mod.UnreachableWaypointError, wp: Waypoints) -> ValueError:
     i = err.index
-    detail = f"{KIND_NAMES[wp.kind[i]]} waypoint of pick {wp.pick[i]}"
+    name = KIND_NAMES[wp.kind[i]]
+    on_way = not wp.stop[i] and name != "follow"  # a point inserted by densify
+    detail = (f"{'on the way to the ' if on_way else ''}{name} waypoint of pick "
+              f"{wp.pick[i]}")
     return ik_mod.UnreachableWaypointError(i, err.pos, err.rot, err.pos_error,
                                            err.rot_error, detail)
 
