@@ -13,6 +13,7 @@ goal_file: null      # task=custom: npz with rest_q (N,3), goal_q (N,3), optiona
 start_file: null     # task=custom: optional npz with start_q (N,3); default rest_q
 gif: true            # write plan.gif
 progress: true       # tqdm bar per CEM iteration
+resume: true         # skip if the run dir already holds results.json of this same config
 
 hydra:
   job:

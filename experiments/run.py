@@ -141,14 +141,33 @@ def config_hash(cfg: DictConfig) -> str:
     import json
 
     c = OmegaConf.to_container(cfg, resolve=True)
-    for k in ("progress", "gif", "workers", "hydra"):
+    for k in ("progress", "gif", "workers", "resume", "hydra"):
         c.pop(k, None)
     return hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def finished(out: Path, cfg: DictConfig) -> dict | None:
+    """The results of an earlier run in ``out`` made with this same config, if any."""
+    import json
+
+    path = out / "results.json"
+    if not path.exists():
+        return None
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return results if results.get("config_hash") == config_hash(cfg) else None
 
 
 def main(cfg: DictConfig) -> dict:
     t0 = time.perf_counter()
     out = Path(HydraConfig.get().runtime.output_dir)
+    if cfg.get("resume", True):
+        done = finished(out, cfg)
+        if done is not None:
+            log.info("skipping: %s/results.json already holds this config's finished run", out)
+            return done
     device = resolve_device(str(cfg.device))
     spec = planner_spec(cfg)          # bad planner settings fail before any simulation
     task = build_task(cfg, device)
