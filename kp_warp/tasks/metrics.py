@@ -23,6 +23,52 @@ def _as_batch(q: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class DistanceTerms:
+    """A metric as a weighted sum of distance terms, the one form that both NumPy (here) and
+    the differentiable Warp kernel (``kernels.costs.distance_terms_loss``) evaluate:
+
+        cost[b] = sum_k weight_k * | ||q[b, i_k] - p_k|| - length_k |,
+        p_k = q[b, j_k] if j_k >= 0 else target_k.
+
+    Attributes:
+        i: (K,) int particle indices.
+        j: (K,) int partner particle indices, -1 for a fixed target.
+        target: (K, 3) metres, used where j_k = -1.
+        length: (K,) metres, subtracted from each distance (0 for plain distances).
+        weight: (K,) dimensionless.
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    target: np.ndarray
+    length: np.ndarray
+    weight: np.ndarray
+
+    def evaluate(self, q: np.ndarray) -> np.ndarray:
+        q = _as_batch(q)
+        other = np.where((self.j >= 0)[None, :, None], q[:, np.maximum(self.j, 0)], self.target[None])
+        d = np.linalg.norm(q[:, self.i] - other, axis=2)
+        return (self.weight[None] * np.abs(d - self.length[None])).sum(axis=1)
+
+    @staticmethod
+    def concat(parts: list) -> "DistanceTerms":
+        return DistanceTerms(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                               ("i", "j", "target", "length", "weight")))
+
+
+def _terms(i, j=None, target=None, length=None, weight=1.0) -> DistanceTerms:
+    i = np.asarray(i, dtype=np.int64).ravel()
+    k = len(i)
+    return DistanceTerms(
+        i,
+        np.full(k, -1, np.int64) if j is None else np.asarray(j, dtype=np.int64).ravel(),
+        np.zeros((k, 3)) if target is None else np.asarray(target, dtype=np.float64).reshape(k, 3),
+        np.zeros(k) if length is None else np.broadcast_to(np.asarray(length, float), (k,)).copy(),
+        np.broadcast_to(np.asarray(weight, float), (k,)).copy(),
+    )
+
+
+@dataclass
 class EndpointLengthError:
     """Rope straightening: | ||p_0 - p_{N-1}|| - L |, metres (REFERENCE.md task 1).
 
@@ -32,9 +78,12 @@ class EndpointLengthError:
 
     length: float
 
+    def terms(self, particle_count: int) -> DistanceTerms:
+        return _terms([0], [particle_count - 1], length=[self.length])
+
     def __call__(self, q: np.ndarray) -> np.ndarray:
         q = _as_batch(q)
-        return np.abs(np.linalg.norm(q[:, 0] - q[:, -1], axis=1) - self.length)
+        return self.terms(q.shape[1]).evaluate(q)
 
 
 @dataclass
@@ -47,9 +96,13 @@ class MeanParticleDistance:
 
     goal_q: np.ndarray
 
+    def terms(self, particle_count: int) -> DistanceTerms:
+        n = len(self.goal_q)
+        return _terms(np.arange(n), target=self.goal_q, weight=1.0 / n)
+
     def __call__(self, q: np.ndarray) -> np.ndarray:
         q = _as_batch(q)
-        return np.linalg.norm(q - self.goal_q[None], axis=2).mean(axis=1)
+        return self.terms(q.shape[1]).evaluate(q)
 
 
 @dataclass
@@ -62,6 +115,10 @@ class BipartiteDistance:
     """
 
     goal_q: np.ndarray
+
+    def terms(self, particle_count: int) -> DistanceTerms:
+        raise ValueError("the bipartite matching distance has no gradient; use rope_metric=index "
+                         "for gradient planners")
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
         from scipy.optimize import linear_sum_assignment
@@ -100,14 +157,15 @@ class FoldDistance:
     fixed_start: np.ndarray
     fixed_weight: float = 1.2
 
+    def terms(self, particle_count: int) -> DistanceTerms:
+        parts = [_terms(m, t, weight=1.0 / len(m)) for m, t in self.pairs if len(m)]
+        if len(self.fixed):
+            parts.append(_terms(self.fixed, target=self.fixed_start, weight=self.fixed_weight / len(self.fixed)))
+        return DistanceTerms.concat(parts)
+
     def __call__(self, q: np.ndarray) -> np.ndarray:
         q = _as_batch(q)
-        cost = np.zeros(q.shape[0])
-        for moved, target in self.pairs:
-            cost += np.linalg.norm(q[:, moved] - q[:, target], axis=2).mean(axis=1)
-        if len(self.fixed):
-            cost += self.fixed_weight * np.linalg.norm(q[:, self.fixed] - self.fixed_start[None], axis=2).mean(axis=1)
-        return cost
+        return self.terms(q.shape[1]).evaluate(q)
 
 
 def finite_costs(cost: np.ndarray, finite: np.ndarray | None = None) -> np.ndarray:
