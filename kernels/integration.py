@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from kernels.picking import effective_inv_mass
+from kernels.picking import held_position
 
 
 @wp.kernel
@@ -18,6 +18,8 @@ def integrate_particles(
     particle_qd: wp.array2d(dtype=wp.vec3),
     inv_mass: wp.array(dtype=float),
     pick_index: wp.array(dtype=int),
+    pick_delta: wp.array(dtype=wp.vec3),
+    substep_fraction: float,
     gravity: wp.vec3,
     damping: float,
     h: float,
@@ -26,12 +28,18 @@ def integrate_particles(
 ):
     """Symplectic-Euler prediction x* = x + h (v + h g) (1 - damping h); dim = (B, N).
 
-    Held particles are left in place here; :func:`kernels.picking.apply_pick` moves them.
+    The held particle moves by its share of the picker's delta instead
+    (:func:`kernels.picking.held_position`); pinned particles stay. Doing both here, in
+    one write per particle, keeps the kernel differentiable: a second kernel overwriting
+    the held particle would make ``wp.Tape`` count its adjoint twice.
     """
     b, i = wp.tid()
     x = particle_q[b, i]
-    w = effective_inv_mass(inv_mass, pick_index[b], i)
-    if w == 0.0:
+    pick = pick_index[b]
+    if i == pick:
+        particle_q_pred[b, i] = held_position(x, pick_delta[b], substep_fraction)
+        return
+    if inv_mass[i] == 0.0:
         particle_q_pred[b, i] = x
         return
     v = (particle_qd[b, i] + gravity * h) * wp.max(0.0, 1.0 - damping * h)
@@ -72,7 +80,7 @@ def update_velocities(
     particle_qd[b, i] = (x - x0) / h
 
 
-def launch_integrate(model, solver, state_in, control, q_pred, h: float) -> None:
+def launch_integrate(model, solver, state_in, control, q_pred, h: float, substep_fraction: float) -> None:
     """Launcher for :func:`integrate_particles` over the (B, N) population."""
     shape = state_in.particle_q.shape
     if shape[0] == 0:
@@ -81,7 +89,7 @@ def launch_integrate(model, solver, state_in, control, q_pred, h: float) -> None
         integrate_particles,
         dim=shape,
         inputs=[state_in.particle_q, state_in.particle_qd, model.inv_mass, control.pick_index,
-                wp.vec3(*model.gravity), solver.damping, h],
+                control.pick_delta, substep_fraction, wp.vec3(*model.gravity), solver.damping, h],
         outputs=[q_pred],
         device=model.device,
     )

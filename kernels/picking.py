@@ -17,6 +17,12 @@ def effective_inv_mass(inv_mass: wp.array(dtype=float), pick: int, i: int):
     return inv_mass[i]
 
 
+@wp.func
+def held_position(x: wp.vec3, pick_delta: wp.vec3, substep_fraction: float):
+    """Where a held particle at ``x`` goes in one substep: its share of the per-step delta."""
+    return x + pick_delta * substep_fraction
+
+
 @wp.kernel
 def apply_pick(
     particle_q: wp.array2d(dtype=wp.vec3),
@@ -26,11 +32,31 @@ def apply_pick(
     # outputs
     particle_q_pred: wp.array2d(dtype=wp.vec3),
 ):
-    """Move each held particle rigidly by its share of the per-step delta (dim = B)."""
+    """Move each held particle rigidly by its share of the per-step delta (dim = B).
+
+    The solver does this inside :func:`kernels.integration.integrate_particles` (one write
+    per particle, so the tape's adjoints stay right); this kernel serves callers that
+    move held particles of an existing buffer.
+    """
     b = wp.tid()
     i = pick_index[b]
     if i >= 0:
-        particle_q_pred[b, i] = particle_q[b, i] + pick_delta[b] * substep_fraction
+        particle_q_pred[b, i] = held_position(particle_q[b, i], pick_delta[b], substep_fraction)
+
+
+@wp.kernel
+def select_pick_delta(
+    deltas: wp.array2d(dtype=wp.vec3),
+    t: int,
+    # outputs
+    pick_delta: wp.array(dtype=wp.vec3),
+):
+    """Copy action t's delta of every instance, ``deltas[b, t]``, into ``pick_delta[b]`` (dim = B).
+
+    A kernel rather than a host copy so that ``wp.Tape`` carries gradients back to ``deltas``.
+    """
+    b = wp.tid()
+    pick_delta[b] = deltas[b, t]
 
 
 def launch_apply_pick(model, state_in, control, q_pred, substep_fraction: float) -> None:

@@ -257,46 +257,113 @@ def tether(x: wp.vec3, anchor: wp.vec3, max_length: float):
 
 
 @wp.kernel
-def solve_tethers(
+def solve_tether(
     particle_q: wp.array2d(dtype=wp.vec3),
     rest_q: wp.array(dtype=wp.vec3),
     inv_mass: wp.array(dtype=float),
     pick_index: wp.array(dtype=int),
-    anchors: wp.array(dtype=int),
+    anchor: int,
     # outputs
     particle_q_out: wp.array2d(dtype=wp.vec3),
 ):
-    """Long-range attachments (Kim et al. 2012); dim = (B, N).
+    """Long-range attachment (Kim et al. 2012) to one kinematic particle; dim = (B, N).
 
-    Every free particle is kept within its rest distance of each kinematic particle: the
-    held one and the model's pinned ones (``anchors``). The constraint is one-sided, so it
-    never resists folding or slack, only the stretch that a few Jacobi iterations cannot
-    remove: they carry a correction one spring per iteration, far too slowly across a
-    100-particle cloth hanging from its corners.
+    Every free particle is kept within its rest distance of the anchor: particle
+    ``anchor``, or the held one where ``anchor`` is -1 (nothing happens in an instance
+    holding none). The constraint is one-sided, so it never resists folding or slack,
+    only the stretch that a few Jacobi iterations cannot remove: they carry a correction
+    one spring per iteration, far too slowly across a 100-particle cloth hung by corners.
     """
     b, i = wp.tid()
     pick = pick_index[b]
     xi = particle_q[b, i]
-    if effective_inv_mass(inv_mass, pick, i) == 0.0:
+    a = anchor
+    if a < 0:
+        a = pick
+    if a < 0 or effective_inv_mass(inv_mass, pick, i) == 0.0:
         particle_q_out[b, i] = xi
         return
-    ri = rest_q[i]
-    if pick >= 0:
-        xi = tether(xi, particle_q[b, pick], wp.length(ri - rest_q[pick]))
-    for k in range(anchors.shape[0]):
-        a = anchors[k]
-        xi = tether(xi, particle_q[b, a], wp.length(ri - rest_q[a]))
-    particle_q_out[b, i] = xi
+    particle_q_out[b, i] = tether(xi, particle_q[b, a], wp.length(rest_q[i] - rest_q[a]))
 
 
-def launch_solve_tethers(model, q_in, control, q_out) -> None:
-    """Launcher for :func:`solve_tethers` from ``q_in`` into ``q_out``, (B, N)."""
+def launch_solve_tethers(model, q_in, control, q_out, fresh: bool = False):
+    """Tethers to the held particle, then to each pinned one (``model.tether_anchors``),
+    one launch of :func:`solve_tether` each (no loop-carried state, so ``wp.Tape`` can
+    differentiate it).
+
+    Returns the array holding the result: ``q_out`` with no pinned particles; otherwise
+    the launches ping-pong between ``q_out`` and ``q_in`` (overwriting it), or, with
+    ``fresh`` (the gradient path), write a new array each.
+    """
     if q_in.shape[0] == 0:
+        return q_in
+    src, dst = q_in, q_out
+    for a in [-1] + [int(x) for x in model.tether_anchors_np]:
+        wp.launch(solve_tether, dim=q_in.shape,
+                  inputs=[src, model.rest_q, model.inv_mass, control.pick_index, a],
+                  outputs=[dst], device=model.device)
+        src, dst = dst, (wp.zeros_like(q_in, requires_grad=True) if fresh else src)
+    return src
+
+
+@wp.kernel
+def spring_corrections(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    spring_i: wp.array(dtype=int),
+    spring_j: wp.array(dtype=int),
+    spring_rest_length: wp.array(dtype=float),
+    spring_stiffness: wp.array(dtype=float),
+    spring_compliance: wp.array(dtype=float),
+    inv_h2: float,
+    # outputs
+    particle_dx: wp.array2d(dtype=wp.vec3),
+):
+    """Scatter form of :func:`solve_springs` for the gradient path; dim = (B, S).
+
+    Each spring adds its two corrections with ``wp.atomic_add`` (differentiable, unlike a
+    local summed in a dynamic loop); :func:`apply_spring_corrections` then averages.
+    """
+    b, s = wp.tid()
+    i = spring_i[s]
+    j = spring_j[s]
+    pick = pick_index[b]
+    wi = effective_inv_mass(inv_mass, pick, i)
+    wj = effective_inv_mass(inv_mass, pick, j)
+    d = particle_q[b, i] - particle_q[b, j]
+    l = wp.length(d)
+    if l > 1.0e-9 and wi + wj > 0.0:
+        lam = spring_stiffness[s] * (l - spring_rest_length[s]) / ((wi + wj + spring_compliance[s] * inv_h2) * l)
+        wp.atomic_add(particle_dx, b, i, -d * (lam * wi))
+        wp.atomic_add(particle_dx, b, j, d * (lam * wj))
+
+
+@wp.kernel
+def apply_spring_corrections(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    particle_dx: wp.array2d(dtype=wp.vec3),
+    acting_count: wp.array(dtype=float),
+    relaxation: float,
+    # outputs
+    particle_q_out: wp.array2d(dtype=wp.vec3),
+):
+    """x_out = x + omega dx / n_i (n_i: acting springs at i); dim = (B, N)."""
+    b, i = wp.tid()
+    particle_q_out[b, i] = particle_q[b, i] + particle_dx[b, i] * (relaxation / wp.max(acting_count[i], 1.0))
+
+
+def launch_solve_springs_scatter(model, solver, q_in, control, q_out, h: float) -> None:
+    """One spring iteration as scatter + average (the gradient path): ``q_in`` -> ``q_out``."""
+    batch = q_in.shape[0]
+    if batch == 0 or model.spring_count == 0:
+        wp.copy(q_out, q_in)
         return
-    wp.launch(
-        solve_tethers,
-        dim=q_in.shape,
-        inputs=[q_in, model.rest_q, model.inv_mass, control.pick_index, model.tether_anchors],
-        outputs=[q_out],
-        device=model.device,
-    )
+    dx = wp.zeros_like(q_in)
+    wp.launch(spring_corrections, dim=(batch, model.spring_count),
+              inputs=[q_in, model.inv_mass, control.pick_index, model.spring_i, model.spring_j,
+                      model.spring_rest_length, model.spring_stiffness, model.spring_compliance,
+                      1.0 / (h * h)],
+              outputs=[dx], device=model.device)
+    wp.launch(apply_spring_corrections, dim=q_in.shape,
+              inputs=[q_in, dx, model.acting_count, solver.relaxation], outputs=[q_out], device=model.device)

@@ -38,6 +38,8 @@ class Model:
         inv_mass_np: (N,) float32 on the host, 1/kg.
         tether_anchors: (A,) int, the pinned particles (inverse mass 0), anchors of the
             long-range attachments.
+        spring_i, spring_j: (S,) int, the two particles of each spring (gradient path).
+        acting_count: (N,) float, springs with stiffness > 0 at each particle.
         grid_springs: for a :func:`build_cloth` grid, ((L_stretch, L_shear, L_bend),
             (k_stretch, k_shear, k_bend), (alpha_stretch, alpha_shear, alpha_bend)): the
             springs are then solved by the topology-free grid kernel; None otherwise.
@@ -68,6 +70,10 @@ class Model:
     inv_mass_np: np.ndarray = field(default=None, repr=False)
     tether_anchors: wp.array = field(default=None, repr=False)
     grid_springs: tuple | None = None
+    tether_anchors_np: np.ndarray = field(default=None, repr=False)
+    spring_i: wp.array = field(default=None, repr=False)
+    spring_j: wp.array = field(default=None, repr=False)
+    acting_count: wp.array = field(default=None, repr=False)
 
     @property
     def particle_count(self) -> int:
@@ -127,6 +133,7 @@ def build_model(
     ids = np.concatenate([np.arange(len(springs)), np.arange(len(springs))])
     order = np.argsort(ends, kind="stable")
     adj_ids = ids[order]
+    anchors = np.flatnonzero(np.asarray(inv_mass) == 0).astype(np.int32)
     offset = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(ends, minlength=n), out=offset[1:])
     with wp.ScopedDevice(device):
@@ -150,7 +157,11 @@ def build_model(
             adj_stiffness=wp.array(k[adj_ids]),
             adj_compliance=wp.array(a[adj_ids]),
             inv_mass_np=np.asarray(inv_mass, dtype=np.float32).copy(),
-            tether_anchors=wp.array(np.flatnonzero(np.asarray(inv_mass) == 0).astype(np.int32), dtype=int),
+            tether_anchors=wp.array(anchors, dtype=int),
+            tether_anchors_np=anchors,
+            spring_i=wp.array(springs[:, 0].copy()),
+            spring_j=wp.array(springs[:, 1].copy()),
+            acting_count=wp.array(np.bincount(ends[np.concatenate([k, k]) > 0], minlength=n).astype(np.float32)),
         )
 
 

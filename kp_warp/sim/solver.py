@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import contact, integration, picking, springs
+from kernels import contact, integration, springs
 from kp_warp.sim.model import Model
 from kp_warp.sim.state import Control, State
 
@@ -116,35 +116,33 @@ class Solver:
         h = dt / c.substeps
         use_collision = c.self_collision and not requires_grad
         if requires_grad:
-            def new():
+            def other(_):
                 return wp.zeros((batch, n), dtype=wp.vec3, device=model.device, requires_grad=True)
             collider = None
         else:
-            (a, b), collider = self._buffers(batch)
-            pool = [a, b]
+            pair, collider = self._buffers(batch)
 
-            def new():
-                pool.reverse()
-                return pool[0]
+            def other(q):
+                return pair[1] if q is pair[0] else pair[0]
         cur = state_in
         contact_q = state_in  # positions after the last contact pass: the push directions
         for sub in range(c.substeps):
             nxt = state_out if sub == c.substeps - 1 else (
                 State.zeros(batch, n, model.device, True) if requires_grad else state_out)
-            q = new()
-            integration.launch_integrate(model, self, cur, control, q, h)
-            picking.launch_apply_pick(model, cur, control, q, 1.0 / c.substeps)
+            q = other(None)
+            integration.launch_integrate(model, self, cur, control, q, h, 1.0 / c.substeps)
             for _ in range(c.iterations):
-                q2 = new()
-                springs.launch_solve_springs(model, self, q, control, q2, h)
+                q2 = other(q)
+                if requires_grad and model.grid_springs is None:
+                    springs.launch_solve_springs_scatter(model, self, q, control, q2, h)
+                else:
+                    springs.launch_solve_springs(model, self, q, control, q2, h)
                 q = q2
             if c.tethers:
-                q2 = new()
-                springs.launch_solve_tethers(model, q, control, q2)
-                q = q2
+                q = springs.launch_solve_tethers(model, q, control, other(q), fresh=requires_grad)
             collide = use_collision and ((sub + 1) % c.collision_every == 0 or sub == c.substeps - 1)
             if collide:
-                q2 = new()
+                q2 = other(q)
                 contact.launch_self_collision(model, self, collider, q, contact_q.particle_q, control, q2)
                 q = q2
             integration.launch_update_velocities(model, self, cur, q, nxt, h)
