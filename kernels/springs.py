@@ -210,8 +210,7 @@ def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
         wp.copy(q_out, q_in)
         return
     if model.grid_springs is not None and not getattr(solver, "csr_springs", False):
-        rows, cols = model.grid_shape
-        rest, stiffness, compliance = model.grid_springs
+        (rows, cols), rest, stiffness, compliance = model.grid_springs
         wp.launch(
             solve_grid_springs,
             dim=q_in.shape,

@@ -40,9 +40,10 @@ class Model:
             long-range attachments.
         spring_i, spring_j: (S,) int, the two particles of each spring (gradient path).
         acting_count: (N,) float, springs with stiffness > 0 at each particle.
-        grid_springs: for a :func:`build_cloth` grid, ((L_stretch, L_shear, L_bend),
-            (k_stretch, k_shear, k_bend), (alpha_stretch, alpha_shear, alpha_bend)): the
-            springs are then solved by the topology-free grid kernel; None otherwise.
+        grid_springs: for a :func:`build_cloth` grid or a :func:`build_rope` chain (a
+            1 x n grid), ((rows, cols), (L_stretch, L_shear, L_bend), (k_stretch, k_shear,
+            k_bend), (alpha_stretch, alpha_shear, alpha_bend)): the springs are then solved
+            by the topology-free grid kernel; None for other topologies.
         particle_radius: float, metres; the ground holds particles at y >= radius.
         gravity: (3,) m/s^2.
         grid_shape: (rows, cols) for a cloth, None for a rope.
@@ -202,10 +203,14 @@ def build_rope(
     bend_s = np.stack([i[:-2], i[2:]], 1)
     springs = np.concatenate([stretch_s, bend_s])
     kinds = np.concatenate([np.zeros(len(stretch_s)), np.full(len(bend_s), 2)])
-    return build_model(
+    model = build_model(
         "rope", q, springs, kinds, {0: stretch, 1: stretch, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
         _pin(np.full(n, 1.0 / mass), pinned), radius, device,
     )
+    # a chain is a 1 x n grid: stretch to c +- 1, bend to c +- 2, no shear neighbours
+    model.grid_springs = ((1, n), (spacing, spacing, 2.0 * spacing), (stretch, stretch, bend),
+                          (0.0, 0.0, bend_compliance))
+    return model
 
 
 def build_cloth(
@@ -242,6 +247,6 @@ def build_cloth(
         _pin(np.broadcast_to(np.asarray(inv_mass, dtype=np.float64), (rows * cols,)).copy(), pinned),
         radius, device, grid_shape=(rows, cols),
     )
-    model.grid_springs = (
-        (spacing, spacing * np.sqrt(2.0), 2.0 * spacing), (stretch, shear, bend), (0.0, 0.0, bend_compliance))
+    model.grid_springs = ((rows, cols), (spacing, spacing * np.sqrt(2.0), 2.0 * spacing),
+                          (stretch, shear, bend), (0.0, 0.0, bend_compliance))
     return model

@@ -60,10 +60,10 @@ class SolverConfig:
 
 def rope_solver_config(**overrides) -> SolverConfig:
     """Recommended rope settings (docs/sim.md): FleX's 2 substeps x 4 iterations, friction
-    1.0, all-pairs self-collision at 0.015 m, once per substep (cheap at N = 41)."""
+    1.0, all-pairs self-collision at 0.015 m once per sim step, tethers to the held end."""
     values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=1.0,
                   self_collision=True, collision_distance=0.015, collision_exclusion=0.015,
-                  collision_relaxation=0.5, collision_every=1, tethers=True)
+                  collision_relaxation=1.0, collision_every=2, tethers=True)
     values.update(overrides)
     return SolverConfig(**values)
 
