@@ -1,0 +1,350 @@
+"""``RESULTS.md`` from a sweep: ``python -m experiments.make_results SWEEP_DIR [--out RESULTS.md]``.
+
+Every number and every verdict in the page is computed here from the sweep's CSV
+(``SWEEP_DIR/results.csv``) and its log (``SWEEP_DIR/sweep.json``, for the wall time);
+nothing is simulated again and no claim is written by hand. The paper's claims are
+encoded in :data:`PAPER_CLAIMS` and :data:`PAPER_ELEMENTS`, and each is checked against our
+numbers with Welch's 95% interval of the difference of mean final costs
+(:func:`experiments.aggregate.welch_ci`). Where we disagree, the page says so.
+
+The figures of ``SWEEP_DIR/figures`` (``python -m experiments.plot``) and the CSV are
+copied into ``docs/figures/`` and ``docs/results/`` so the page renders from the repository.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from experiments.aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
+from experiments.plot import planner_label, planners_of, tasks_of
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER_ELEMENTS = {
+    "rope_straighten": (2, "key particles"),
+    "rope_fold": (4, "key particles"),
+    "cloth_diagonal_fold": (4, "triangles"),
+    "cloth_side_fold": (6, "triangles"),
+    "cloth_reflective_fold": (12, "triangles"),
+    "cloth_underneath_fold": (16, "triangles"),
+}
+"""Paper Sec. IV-C.1: the simplified model's size per task (rope: key particles = corners)."""
+
+PAPER_ITERATION_S = {"rope": 10.8, "cloth": 171.3}
+PAPER_SIMPLIFY_S = {"rope": 0.125, "cloth": 0.730}
+PAPER_POPULATION = {"rope": 200, "cloth": 333}
+PAPER_PARTICLES = {"rope": 41, "cloth": 10000}
+
+ROPE = ["rope_straighten", "rope_fold"]
+CLOTH = ["cloth_diagonal_fold", "cloth_side_fold", "cloth_reflective_fold", "cloth_underneath_fold"]
+PAPER_CLAIMS = (
+    [(t, "cem_simple", "cem_original", "CEM(Simple) reaches a lower cost than CEM(Original)") for t in ROPE + CLOTH]
+    + [(t, "cem_original", "cem_random", "CEM(Random) is worse than CEM(Original) (worst on the rope)")
+       for t in ROPE]
+    + [(t, "cem_simple", "cem_random", "CEM(Random) is worse than CEM(Simple) (worst on the rope)") for t in ROPE]
+    + [("rope_straighten", "cem_simple", "scripted", "the scripted policy is slightly worse than CEM(Simple)")]
+    + [(t, "cem_random", "cem_original", "CEM(Random) is slightly better than CEM(Original)") for t in CLOTH]
+    + [(t, "cem_simple", "scripted", "the planner beats the scripted policy") for t in CLOTH[1:]]
+)
+"""(task, A, B, the paper's words): the paper says mean final cost of A < that of B (Sec. IV-C.2)."""
+
+GAP_TASKS = ["cloth_side_fold", "cloth_reflective_fold", "cloth_underneath_fold"]
+"""The paper: the CEM(Original) - CEM(Simple) gap grows from side to reflective to underneath."""
+
+
+def _f(x: float, nd: int = 4) -> str:
+    if x is None or not np.isfinite(x):
+        return "n/a"
+    return f"{x:.{nd}f}"
+
+
+def _g(x: float) -> str:
+    if x is None or not np.isfinite(x):
+        return "n/a"
+    return f"{x:.3g}"
+
+
+def costs(rows, task, planner) -> np.ndarray:
+    return np.array([float(r["final_cost"]) for r in rows if r["task"] == task and r["planner"] == planner])
+
+
+def verdict(a: np.ndarray, b: np.ndarray) -> tuple[str, str]:
+    """Whether ``mean(a) < mean(b)`` holds: (one word, the numbers in words)."""
+    d, lo, hi, p = welch_ci(a, b)
+    if not np.isfinite(d):
+        return "untested", "not enough runs"
+    nums = diff_text(a, b)
+    if not np.isfinite(lo):
+        return ("agrees" if d < 0 else "disagrees"), nums + " (no interval)"
+    if hi < 0:
+        return "agrees", nums
+    if lo > 0:
+        return "disagrees", nums
+    return ("agrees, not significant" if d < 0 else "disagrees, not significant"), nums
+
+
+def diff_text(a: np.ndarray, b: np.ndarray) -> str:
+    """``mean(a) - mean(b)`` in words: metres, percent of ``mean(b)``, Welch CI and p."""
+    d, lo, hi, p = welch_ci(a, b)
+    mb = float(np.mean(b[np.isfinite(b)])) if np.isfinite(b).any() else np.nan
+    rel = d / mb * 100 if mb else np.nan
+    return f"mean difference {_f(d)} m ({'+' if rel > 0 else ''}{_g(rel)}%), 95% CI [{_f(lo)}, {_f(hi)}] m, Welch p = {_g(p)}"
+
+
+def _git(*args) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _mode(values):
+    c = Counter(values)
+    return c.most_common(1)[0][0] if c else None
+
+
+def _counts(values) -> str:
+    c = Counter(values)
+    return ", ".join(f"{k} ({n} runs)" for k, n in sorted(c.items())) if len(c) > 1 else str(next(iter(c), "n/a"))
+
+
+def scale_section(rows) -> list[str]:
+    out = ["## Scale", "", "| task | particles | planner | population | elites | iterations | rollouts per run "
+           "| seeds | preset | device |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for t in tasks_of(rows):
+        for p in planners_of([r for r in rows if r["task"] == t]):
+            pr = [r for r in rows if r["task"] == t and r["planner"] == p]
+            r = pr[0]
+            cem = p != "scripted"
+            out.append(f"| {t} | {_counts([x['particles'] for x in pr])} | {planner_label(p)} | "
+                       f"{r['population'] if cem else '–'} | {(r['elites'] or 'n/a') if cem else '–'} | "
+                       f"{r['iterations'] if cem else '–'} | "
+                       f"{_counts([x['rollouts'] for x in pr])} | {len(pr)} | {r['preset']} | {r['device']} |")
+    return out + [""]
+
+
+def key_section(rows) -> tuple[list[str], list[str]]:
+    out = ["## Key particles (paper Sec. IV-C.1, Fig. 4)", "",
+           "The paper reports the simplified model's size: key particles for the rope, triangles for the "
+           "cloth. Ours is N_S of the last subgoal (rope: corners = key particles) and the key particles kept "
+           "after the geodesic filter.", "",
+           "| task | paper | ours: N_S | ours: key particles | verdict |", "|---|---|---|---|---|"]
+    disagreements = []
+    for t in tasks_of(rows):
+        tr = [r for r in rows if r["task"] == t]
+        n_el = [int(r["n_elements"]) for r in tr if r["n_elements"]]
+        n_key = [int(r["n_key_particles"]) for r in tr if r["n_key_particles"]]
+        paper = PAPER_ELEMENTS.get(t)
+        if paper is None:
+            out.append(f"| {t} | n/a | {_counts(n_el)} | {_counts(n_key)} | no paper number |")
+            continue
+        ours = _mode(n_key if paper[1] == "key particles" else n_el)
+        ok = ours == paper[0]
+        v = "agrees" if ok else f"**differs** ({ours} vs {paper[0]} {paper[1]})"
+        if not ok:
+            disagreements.append(f"{t}: the simplified model has {ours} {paper[1]}, the paper {paper[0]}.")
+        out.append(f"| {t} | {paper[0]} {paper[1]} | {_counts(n_el)} | {_counts(n_key)} | {v} |")
+    return out + [""], disagreements
+
+
+def planner_section(rows) -> tuple[list[str], list[str]]:
+    out = ["## Planners: final cost (paper Sec. IV-C.2, Fig. 7)", "",
+           "Executed final cost in metres (the task metric after running the plan), mean over seeds with a "
+           "95% Student-t interval; lower is better. *Winner* is the lowest mean; the margin is to the "
+           "runner-up, with Welch's 95% interval of the difference.", ""]
+    disagreements = []
+    for t in tasks_of(rows):
+        tr = [r for r in rows if r["task"] == t]
+        ps = planners_of(tr)
+        out += [f"### {t}", "", "| planner | n | mean final cost (m) | 95% CI (m) | mean best cost, last CEM iteration (m) |",
+                "|---|---|---|---|---|"]
+        means = {}
+        for p in ps:
+            c = costs(rows, t, p)
+            m, lo, hi, n = mean_ci(c)
+            means[p] = float(m)
+            last = [floats(r["cost_history"])[-1] for r in tr if r["planner"] == p and r["cost_history"]]
+            out.append(f"| {planner_label(p)} | {int(n)} | {_f(float(m))} | [{_f(float(lo))}, {_f(float(hi))}] | "
+                       f"{_f(float(np.mean(last))) if last else 'n/a'} |")
+        ranked = sorted(means, key=lambda p: (not np.isfinite(means[p]), means[p]))
+        if len(ranked) >= 2:
+            w, r2 = ranked[0], ranked[1]
+            a, b = costs(rows, t, w), costs(rows, t, r2)
+            d, lo, hi, p = welch_ci(a, b)
+            sig = "significant" if np.isfinite(hi) and hi < 0 else "not significant"
+            out += ["", f"Winner: **{planner_label(w)}**, {_f(-d)} m ({_g(-d / np.mean(b) * 100)}%) below "
+                        f"the runner-up {planner_label(r2)} ({planner_label(w)} − {planner_label(r2)}: "
+                        f"{diff_text(a, b)}; {sig} at 95%)."]
+        out += ["", "| paper's claim | ours | numbers |", "|---|---|---|"]
+        for task, a, b, words in PAPER_CLAIMS:
+            if task != t or a not in means or b not in means:
+                continue
+            v, nums = verdict(costs(rows, t, a), costs(rows, t, b))
+            out.append(f"| {words} | {v if v.startswith('agrees') else '**' + v + '**'} | {nums} |")
+            if v.startswith("disagrees"):
+                disagreements.append(f"{t}: the paper says {words}; we measure {planner_label(a)} − "
+                                     f"{planner_label(b)} = {nums} ({v}).")
+        out.append("")
+    gaps = []
+    for t in GAP_TASKS:
+        a, b = costs(rows, t, "cem_original"), costs(rows, t, "cem_simple")
+        if len(a) and len(b):
+            gaps.append((t, welch_ci(a, b)))
+    if len(gaps) == len(GAP_TASKS):
+        out += ["### The gap grows with the task's difficulty", "",
+                "The paper: the CEM(Original) − CEM(Simple) gap grows from side to reflective to underneath folding.",
+                "", "| task | CEM(Original) − CEM(Simple) (m) | 95% CI (m) |", "|---|---|---|"]
+        out += [f"| {t} | {_f(g[0])} | [{_f(g[1])}, {_f(g[2])}] |" for t, g in gaps]
+        grows = all(gaps[i][1][0] < gaps[i + 1][1][0] for i in range(len(gaps) - 1))
+        out += ["", f"Ours: the mean gap {'grows' if grows else '**does not grow**'} in that order "
+                f"({' → '.join(_f(g[0]) for _, g in gaps)} m)" + ("." if grows else
+                                                                   ", which disagrees with the paper."), ""]
+        if not grows:
+            disagreements.append("the CEM(Original) − CEM(Simple) gap does not grow from side to reflective to "
+                                 f"underneath folding ({' → '.join(_f(g[0]) for _, g in gaps)} m).")
+    return out, disagreements
+
+
+def timing_section(rows, sweep_log: dict) -> list[str]:
+    out = ["## Timings", "",
+           f"Machine: {_cpu_name()}, {os.cpu_count()} cores, shared with other work while the sweep ran; "
+           "each run used one rollout thread (`workers=1`) with two runs in parallel, unless the scale "
+           "table says otherwise. The paper: Xeon E5-2650 with a GTX 1070, 8 rollout processes.", "",
+           "| quantity | paper | ours (measured) | ours at the paper's scale (extrapolated) |",
+           "|---|---|---|---|"]
+    for kind in ("rope", "cloth"):
+        kr = [r for r in rows if r["kind"] == kind and r["planner"] != "scripted" and r["mean_iteration_seconds"]]
+        if not kr:
+            continue
+        it = np.array([float(r["mean_iteration_seconds"]) for r in kr])
+        per_rollout = it / np.array([float(r["population"]) for r in kr])
+        parts = np.array([float(r["particles"]) for r in kr])
+        ext = per_rollout * PAPER_POPULATION[kind] * (PAPER_PARTICLES[kind] / parts)
+        m, lo, hi, _ = mean_ci(it)
+        paper_ms = PAPER_ITERATION_S[kind] / PAPER_POPULATION[kind] * 1e3
+        out.append(f"| CEM iteration, {kind} | {PAPER_ITERATION_S[kind]} s ({_g(paper_ms)} ms per rollout, "
+                   f"population {PAPER_POPULATION[kind]}, {PAPER_PARTICLES[kind]} particles) | {_g(float(m))} s "
+                   f"(95% CI [{_g(float(lo))}, {_g(float(hi))}]; population {_counts([r['population'] for r in kr])}, "
+                   f"{_counts([r['particles'] for r in kr])} particles; {_g(float(per_rollout.mean()) * 1e3)} ms "
+                   f"per rollout) | {_g(float(ext.mean()))} s (population {PAPER_POPULATION[kind]}, "
+                   f"{PAPER_PARTICLES[kind]} particles, assuming time linear in both) |")
+    for kind in ("rope", "cloth"):
+        s = np.concatenate([floats(r["simplify_seconds"]) for r in rows if r["kind"] == kind] or [np.zeros(0)])
+        if len(s):
+            parts = _counts([r["particles"] for r in rows if r["kind"] == kind])
+            out.append(f"| simplification, {kind} (per subgoal) | {PAPER_SIMPLIFY_S[kind]} s | {_g(float(s.mean()))} s "
+                       f"(median {_g(float(np.median(s)))} s; {parts} particles) | not extrapolated |")
+    wall = np.array([float(r["wall_seconds"]) for r in rows if r["wall_seconds"]])
+    out.append("")
+    inv = sweep_log.get("invocations", [])
+    if inv:
+        total = sum(float(i.get("wall_seconds", 0)) for i in inv)
+        out.append(f"The sweep took **{total / 60:.1f} min** of wall time over {len(inv)} invocation(s) of "
+                   f"`python -m experiments.sweep` (n_jobs {_counts([i.get('n_jobs') for i in inv])}); its "
+                   f"{len(rows)} finished runs add up to {wall.sum() / 60:.1f} min of run time "
+                   f"(median {np.median(wall):.1f} s per run).")
+    else:
+        out.append(f"No sweep.json was found, so the sweep's wall time is unknown; its {len(rows)} runs add up to "
+                   f"{wall.sum() / 60:.1f} min of run time.")
+    return out + [""]
+
+
+def copy_artifacts(sweep_dir: Path, csv_path: Path, docs: Path, prefix: str) -> tuple[list[Path], Path]:
+    """Copy the figures and the CSV into ``docs`` (atomically) and return their new paths."""
+    from kp_warp.io import atomic_write_bytes
+
+    figs = []
+    for p in sorted((sweep_dir / "figures").glob("*.png")):
+        figs.append(atomic_write_bytes(docs / "figures" / f"{prefix}{p.name}", p.read_bytes()))
+    csv_copy = atomic_write_bytes(docs / "results" / f"{prefix.rstrip('_') or 'sweep'}.csv", csv_path.read_bytes())
+    return figs, csv_copy
+
+
+FIGURE_CAPTIONS = {
+    "fig7_cost_per_iteration": "Best cost per CEM iteration, mean and 95% t-interval over seeds; scripted "
+                               "as a dashed line (paper Fig. 7).",
+    "final_cost": "Executed final cost per planner: seeds as dots, mean and 95% t-interval.",
+    "fig4_simplification": "Simplification error against N_S, the goal, and the key particles (paper Fig. 4).",
+    "plan_snapshots": "Start, goal and each planner's final state (the seed with the median final cost).",
+}
+
+
+def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_") -> Path:
+    from kp_warp.io import atomic_write_bytes
+
+    sweep_dir = Path(sweep_dir)
+    csv_path = Path(csv_path) if csv_path else sweep_dir / "results.csv"
+    out = Path(out) if out else REPO / "RESULTS.md"
+    docs = Path(docs) if docs else REPO / "docs"
+    all_rows = read_csv(csv_path)
+    rows = ok_rows(all_rows)
+    if not rows:
+        raise ValueError(f"{csv_path} holds no finished run")
+    log_path = sweep_dir / "sweep.json"
+    sweep_log = json.loads(log_path.read_text()) if log_path.exists() else {}
+    figs, csv_copy = copy_artifacts(sweep_dir, csv_path, docs, prefix)
+    rel = lambda p: os.path.relpath(p, out.parent)  # noqa: E731
+    seeds = sorted({int(r["seed"]) for r in rows})
+    lines = ["# Results", "",
+             f"Generated by `python -m experiments.make_results {sweep_dir}` on "
+             f"{time.strftime('%Y-%m-%d %H:%M %Z')} from {len(rows)} finished runs "
+             f"({len(all_rows) - len(rows)} failed or unfinished) at commit `{_git('rev-parse', '--short', 'HEAD')}`. "
+             f"Every number and verdict below is computed from the sweep table [{csv_copy.name}]({rel(csv_copy)}); "
+             "nothing here is written by hand. Paper numbers are from Sec. IV-C.", "",
+             f"Seeds: {len(seeds)} ({seeds[0]}–{seeds[-1]}). Tasks: {', '.join(tasks_of(rows))}.", ""]
+    lines += scale_section(rows)
+    key_lines, key_dis = key_section(rows)
+    plan_lines, plan_dis = planner_section(rows)
+    dis = key_dis + plan_dis
+    lines += ["## Where we disagree with the paper", ""]
+    lines += ([f"- {d}" for d in dis] if dis else ["Nowhere: every checked claim holds in our sweep."])
+    lines += ["", "Our scale is not the paper's wherever the scale table differs from 200 samples (rope) / "
+              "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
+    lines += key_lines + plan_lines + timing_section(rows, sweep_log)
+    gpu = [r for r in rows if str(r["device"]).startswith("cuda")]
+    lines += ["## GPU", "", (f"{len(gpu)} runs of this sweep ran on a GPU ({_counts([r['device'] for r in gpu])})."
+                             if gpu else "No GPU was lent to this task, so no paper-scale GPU run was made; "
+                                         "every run above ran on the CPU."), ""]
+    failed = [r for r in all_rows if r["status"] != "ok"]
+    if failed:
+        lines += ["## Runs that did not finish", ""]
+        lines += [f"- `{r['run_dir']}`: {r['status']} {r['error']}" for r in failed] + [""]
+    lines += ["## Figures", ""]
+    for p in figs:
+        stem = p.stem[len(prefix):] if p.stem.startswith(prefix) else p.stem
+        lines += [f"![{stem}]({rel(p)})", "", FIGURE_CAPTIONS.get(stem, stem), ""]
+    atomic_write_bytes(out, "\n".join(lines).encode())
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sweep_dir")
+    ap.add_argument("--csv", default=None, help="sweep CSV (default SWEEP_DIR/results.csv)")
+    ap.add_argument("--out", default=None, help="page to write (default RESULTS.md at the repository root)")
+    ap.add_argument("--docs", default=None, help="where figures/ and results/ copies go (default docs/)")
+    a = ap.parse_args(argv)
+    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs)}")
+
+
+if __name__ == "__main__":
+    main()

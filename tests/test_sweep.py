@@ -1,0 +1,316 @@
+"""Sweep tooling: aggregation to CSV, confidence intervals, figures from the CSV, RESULTS.md,
+the sweep command line, and resuming an interrupted multirun."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from experiments import aggregate as agg
+from experiments import make_results, plot, sweep
+
+REPO = Path(__file__).resolve().parents[1]
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+# --- synthetic sweeps ---------------------------------------------------------------
+
+def _rope_goal(n=41):
+    s = np.linspace(0, 0.5, n)
+    return np.stack([s - 0.25, np.full(n, 0.01), 0.1 * np.sin(6 * s)], axis=1)
+
+
+def _cloth_goal(dim=6):
+    r, c = np.meshgrid(np.arange(dim), np.arange(dim), indexing="ij")
+    q = np.stack([c.ravel() * 0.00625, np.full(dim * dim, 0.005), r.ravel() * 0.00625], axis=1)
+    q[c.ravel() < dim // 2, 1] += 0.05
+    return q
+
+
+def write_run(sweep_dir: Path, task: str, planner: str, seed: int, final_cost: float, iters: int = 5,
+              kind: str | None = None, with_plan: bool = True, n_elements: int = 4, key=(0, 13, 27, 40)):
+    """One run dir as experiments.run leaves it: config.yaml, plan.npz, results.json."""
+    kind = kind or ("rope" if task.startswith("rope") else "cloth")
+    d = sweep_dir / task / planner / f"seed{seed}"
+    d.mkdir(parents=True)
+    goal = _rope_goal() if kind == "rope" else _cloth_goal()
+    n = len(goal)
+    key = [k for k in key if k < n]
+    scripted = planner == "scripted"
+    hist = [final_cost] if scripted else list(final_cost * (1 + 2.0 * np.exp(-np.arange(iters))))
+    (d / "config.yaml").write_text(f"task:\n  name: {task}\n  horizon: 20\nplanner:\n  name: {planner}\n"
+                                   f"  cem:\n    elites: 4\nseed: {seed}\npreset_name: synthetic\n")
+    if with_plan:
+        states = np.stack([goal + 0.01 * seed, goal + 0.001])
+        np.savez(d / "plan.npz", states=states, goal_q=goal, start_q=goal + 0.02, rest_q=goal,
+                 kind=np.array(kind), subgoal_goals=goal[None])
+    sub = {"name": "goal", "key_particles": key, "n_candidates": len(key), "n_elements": n_elements,
+           "error_history": list(np.geomspace(0.02, 0.001, n_elements - 1)), "simplify_seconds": 0.05,
+           "cost_history": hist, "iteration_seconds": [0.5] * len(hist), "plan_cost": hist[-1],
+           "final_cost": final_cost, "rollouts": 8 * len(hist)}
+    res = {"task": task, "planner": planner, "seed": seed, "device": "cpu", "preset": "synthetic", "kind": kind,
+           "particles": n, "population": 1 if scripted else 8, "iterations": 1 if scripted else iters,
+           "key_particles": key, "key_particles_per_subgoal": [key], "cost_history": hist,
+           "final_cost": final_cost, "iteration_seconds": [0.5] * len(hist), "rollouts": 8 * len(hist),
+           "wall_seconds": 3.0 + seed, "subgoals": [sub], "config_hash": f"h{seed}"}
+    (d / "results.json").write_text(json.dumps(res))
+    return d
+
+
+MEANS = {"cem_simple": 0.02, "cem_original": 0.05, "cem_random": 0.08, "scripted": 0.04}
+
+
+def synthetic_sweep(root: Path, seeds=4, with_plan=True, tasks=("rope_fold", "cloth_side_fold")) -> Path:
+    rng = np.random.default_rng(1)
+    for t in tasks:
+        for p, m in MEANS.items():
+            if t.startswith("cloth") and p == "cem_original":
+                m = 0.01  # a disagreement with the paper, on purpose
+            for s in range(seeds):
+                write_run(root, t, p, s, float(m + 0.005 * rng.standard_normal()), with_plan=with_plan,
+                          n_elements=4 if t == "rope_fold" else 7)
+    failed = root / "rope_fold" / "cem_simple" / "seed99"
+    (failed / ".hydra").mkdir(parents=True)
+    (failed / ".hydra" / "config.yaml").write_text("task:\n  name: rope_fold\nplanner:\n  name: cem_simple\nseed: 99\n")
+    (failed / ".hydra" / "overrides.yaml").write_text("[]\n")
+    (failed / "failed.json").write_text(json.dumps({"error": "RuntimeError: went non-finite"}))
+    unfinished = root / "rope_fold" / "scripted" / "seed98" / ".hydra"
+    unfinished.mkdir(parents=True)
+    (unfinished / "overrides.yaml").write_text("[]\n")
+    return root
+
+
+# --- aggregation --------------------------------------------------------------------
+
+def test_aggregate_one_row_per_run(tmp_path):
+    sd = synthetic_sweep(tmp_path / "sw")
+    out = agg.aggregate(sd)
+    assert out == sd / "results.csv"
+    assert not [p for p in sd.iterdir() if p.name.startswith(".results.csv")], "temporary file left behind"
+    rows = agg.read_csv(out)
+    assert list(rows[0]) == agg.COLUMNS
+    assert len(rows) == 2 * 4 * 4 + 2
+    status = {r["run_dir"]: r["status"] for r in rows}
+    assert status["rope_fold/cem_simple/seed99"] == "failed"
+    assert status["rope_fold/scripted/seed98"] == "unfinished"
+    failed = next(r for r in rows if r["status"] == "failed")
+    assert failed["error"] == "RuntimeError: went non-finite" and failed["seed"] == "99"
+    ok = agg.ok_rows(rows)
+    assert len(ok) == 32
+    r = next(r for r in ok if r["task"] == "rope_fold" and r["planner"] == "cem_random" and r["seed"] == "2")
+    res = json.loads((sd / r["run_dir"] / "results.json").read_text())
+    np.testing.assert_allclose(agg.floats(r["cost_history"]), res["cost_history"], rtol=1e-7)
+    np.testing.assert_allclose(agg.floats(r["error_history"]), res["subgoals"][0]["error_history"], rtol=1e-5)
+    assert float(r["final_cost"]) == pytest.approx(res["final_cost"], rel=1e-7)
+    assert agg.ints(r["key_particles"]) == res["key_particles"]
+    assert r["n_key_particles"] == "4" and r["n_elements"] == "4" and r["elites"] == "4" and r["horizon"] == "20"
+    assert float(r["mean_iteration_seconds"]) == pytest.approx(0.5)
+    assert r["rollouts"] == "40" and r["population"] == "8" and r["iterations"] == "5"
+
+
+def test_aggregate_serialises_inf_and_reads_it_back(tmp_path):
+    write_run(tmp_path, "rope_fold", "cem_simple", 0, float("inf"))
+    rows = agg.read_csv(agg.aggregate(tmp_path))
+    assert rows[0]["final_cost"] == "inf" and np.isinf(agg.floats(rows[0]["cost_history"])).all()
+
+
+# --- confidence intervals -----------------------------------------------------------
+
+def test_mean_ci_matches_scipy_t_interval():
+    rng = np.random.default_rng(0)
+    x = rng.normal(1.0, 0.3, size=(10, 7))
+    m, lo, hi, n = agg.mean_ci(x)
+    ref_lo, ref_hi = stats.t.interval(0.95, 9, loc=x.mean(0), scale=stats.sem(x, axis=0))
+    np.testing.assert_allclose(m, x.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(lo, ref_lo, rtol=1e-10)
+    np.testing.assert_allclose(hi, ref_hi, rtol=1e-10)
+    assert (n == 10).all()
+
+
+def test_mean_ci_textbook_value_and_edge_cases():
+    # n = 10, s = 1: half-width t_{0.975, 9} / sqrt(10) = 2.2622 / 3.1623 (statistics tables)
+    x = np.array([-1.5, -1.0, -0.5, 0.0, 0.0, 0.0, 0.0, 0.5, 1.0, 1.5])
+    x = x / x.std(ddof=1)
+    m, lo, hi, _ = agg.mean_ci(x)
+    assert hi - m == pytest.approx(2.2622 / np.sqrt(10), abs=1e-4)
+    # non-finite samples are dropped, one sample has no interval
+    m, lo, hi, n = agg.mean_ci(np.array([1.0, 2.0, np.inf, np.nan, 3.0]))
+    assert n == 3 and m == pytest.approx(2.0)
+    assert (lo, hi) == pytest.approx(stats.t.interval(0.95, 2, loc=2.0, scale=stats.sem([1.0, 2.0, 3.0])))
+    m, lo, hi, n = agg.mean_ci(np.array([4.0]))
+    assert m == 4.0 and np.isnan(lo) and np.isnan(hi) and n == 1
+
+
+def test_welch_ci_matches_scipy():
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(0.02, 0.01, 10), rng.normal(0.05, 0.03, 7)
+    d, lo, hi, p = agg.welch_ci(a, b)
+    ref = stats.ttest_ind(a, b, equal_var=False)
+    ci = ref.confidence_interval(0.95)
+    assert d == pytest.approx(a.mean() - b.mean())
+    assert (lo, hi) == pytest.approx((ci.low, ci.high), rel=1e-9)
+    assert p == pytest.approx(ref.pvalue, rel=1e-9)
+    assert np.isnan(agg.welch_ci([1.0], [1.0, 2.0])[1])
+
+
+# --- figures and RESULTS.md -----------------------------------------------------------
+
+def _is_png(p: Path) -> bool:
+    return p.read_bytes()[:8] == PNG
+
+
+def test_plots_from_csv_alone(tmp_path):
+    sd = synthetic_sweep(tmp_path / "sw", with_plan=False)
+    csv_only = tmp_path / "only"
+    csv_only.mkdir()
+    shutil.copy(agg.aggregate(sd), csv_only / "results.csv")
+    written = plot.plot_sweep(csv_only)
+    names = sorted(p.name for p in written)
+    assert names == ["fig7_cost_per_iteration.png", "final_cost.png"]
+    for p in written:
+        assert p.parent == csv_only / "figures" and _is_png(p) and p.stat().st_size < 500_000
+    assert not [p for p in (csv_only / "figures").iterdir() if p.name.startswith(".")]
+
+
+def test_plots_with_plan_geometry(tmp_path):
+    sd = synthetic_sweep(tmp_path / "sw")
+    written = plot.plot_sweep(sd)
+    assert sorted(p.name for p in written) == ["fig4_simplification.png", "fig7_cost_per_iteration.png",
+                                                "final_cost.png", "plan_snapshots.png"]
+    assert all(_is_png(p) and p.stat().st_size < 500_000 for p in written)
+
+
+def test_history_matrix_pads_with_the_last_best_cost():
+    h = plot.history_matrix([np.array([3.0, 2.0, 1.0]), np.array([5.0, 4.0])])
+    np.testing.assert_array_equal(h, [[3, 2, 1], [5, 4, 4]])
+
+
+def test_make_results_states_scale_verdicts_and_disagreements(tmp_path):
+    sd = synthetic_sweep(tmp_path / "sw")
+    agg.aggregate(sd)
+    plot.plot_sweep(sd)
+    (sd / "sweep.json").write_text(json.dumps({"invocations": [{"wall_seconds": 600.0, "n_jobs": 2}]}))
+    out = make_results.make_results(sd, out=tmp_path / "RESULTS.md", docs=tmp_path / "docs")
+    text = out.read_text()
+    assert (tmp_path / "docs" / "figures" / "sweep_fig7_cost_per_iteration.png").exists()
+    assert (tmp_path / "docs" / "results" / "sweep.csv").exists()
+    assert "](docs/figures/sweep_fig7_cost_per_iteration.png)" in text
+    assert "10.8 s" in text and "171.3 s" in text and "0.125 s" in text and "0.73 s" in text
+    assert "10.0 min" in text  # the sweep's wall time from sweep.json
+    # rope_fold: 4 key particles, as the paper; cloth side fold: 7 triangles, not 6
+    assert "| rope_fold | 4 key particles | 4 | 4 | agrees |" in text
+    assert "**differs** (7 vs 6 triangles)" in text
+    # synthetic cloth: CEM(Original) is made better than CEM(Simple), which must be called out
+    dis = text.split("## Where we disagree with the paper")[1].split("## ")[0]
+    assert "cloth_side_fold: the paper says CEM(Simple) reaches a lower cost than CEM(Original)" in dis
+    assert "rope_fold: the paper says" not in dis
+    assert "Winner: **CEM(Simple)**" in text and "Winner: **CEM(Original)**" in text
+    assert "failed RuntimeError: went non-finite" in text
+
+
+def test_verdict_words():
+    a, b = np.array([1.0, 1.1, 0.9, 1.0]), np.array([2.0, 2.1, 1.9, 2.0])
+    assert make_results.verdict(a, b)[0] == "agrees"
+    assert make_results.verdict(b, a)[0] == "disagrees"
+    assert make_results.verdict(a, a + 0.01)[0] == "agrees, not significant"
+
+
+# --- the sweep command ------------------------------------------------------------------
+
+def test_sweep_command_is_seed_major_with_a_stable_dir(tmp_path):
+    opts, rest = sweep.parse_args(["sweep=s1", "tasks=rope_fold,cloth_side_fold", "planners=all", "seeds=3",
+                                   "n_jobs=2", "planner.cem.iterations=3"])
+    cmd = sweep.multirun_command(opts, rest)
+    i = cmd.index("--multirun")
+    assert cmd[i + 1:i + 4] == ["seed=0,1,2", "task=rope_fold,cloth_side_fold",
+                                "planner=cem_simple,cem_original,cem_random,scripted"]
+    assert f"hydra.sweep.dir={(Path('sweeps') / 's1').resolve()}" in cmd
+    assert "hydra/launcher=joblib" in cmd and "hydra.launcher.n_jobs=2" in cmd and "workers=1" in cmd
+    assert cmd[-1] == "planner.cem.iterations=3" and "preset=sweep" in cmd
+    one = sweep.multirun_command(*sweep.parse_args(["seeds=0,5", "n_jobs=1", f"dir={tmp_path}"]))
+    assert "seed=0,5" in one and "workers=1" not in one and f"hydra.sweep.dir={tmp_path.resolve()}" in one
+    with pytest.raises(ValueError, match="unknown tasks"):
+        sweep.multirun_command(*sweep.parse_args(["tasks=rope_knot"]))
+    with pytest.raises(ValueError, match="seeds"):
+        sweep.seed_list("ten")
+
+
+def test_sweep_preset_composes_with_equal_budgets():
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(REPO / "conf"), version_base=None):
+        budget = set()
+        for planner in ("cem_simple", "cem_original", "cem_random"):
+            for task, kind in (("rope_fold", "rope"), ("cloth_side_fold", "cloth")):
+                cfg = compose("config", overrides=[f"task={task}", f"planner={planner}", "preset=sweep"])
+                c = cfg.planner.cem
+                budget.add((kind, c.population, c.elites, c.iterations))
+                if kind == "cloth":
+                    assert cfg.task.dim == 20
+        assert budget == {("rope", 200, 20, 30), ("cloth", 32, 4, 10)}
+
+
+# --- resuming a multirun --------------------------------------------------------------
+
+def _run_sweep(args, timeout=240):
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "experiments.sweep", *args], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def _logs(sweep_dir: Path) -> str:
+    return "".join(p.read_text() for p in sorted(sweep_dir.rglob("*.log")))
+
+
+def _resume_check(sweep_dir: Path, args: list[str], n_runs: int):
+    first = _run_sweep(args)
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    results = sorted(sweep_dir.rglob("results.json"))
+    results = [p for p in results if p.parent != sweep_dir]
+    assert len(results) == n_runs, first.stdout[-2000:]
+    mtimes = {p: p.stat().st_mtime_ns for p in results}
+    # An interrupted sweep: one run lost its results.json (killed before its atomic write).
+    lost = results[1]
+    lost.unlink()
+    second = _run_sweep(args)
+    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
+    assert lost.exists()
+    for p, t in mtimes.items():
+        if p != lost:
+            assert p.stat().st_mtime_ns == t, f"{p} was re-run although it had finished"
+    assert _logs(sweep_dir).count("skipping:") == n_runs - 1
+    rows = agg.read_csv(sweep_dir / "results.csv")
+    assert len(rows) == n_runs and all(r["status"] == "ok" for r in rows)
+    log = json.loads((sweep_dir / "sweep.json").read_text())
+    assert len(log["invocations"]) == 2
+
+
+def test_resume_reruns_only_unfinished_runs_stub(tmp_path):
+    """Hydra joblib multirun through experiments.sweep, with a simulator-free entry point."""
+    sd = tmp_path / "sw"
+    _resume_check(sd, ["tasks=rope_fold", "planners=cem_simple,scripted", "seeds=2", "preset=tiny", "n_jobs=2",
+                       f"dir={sd}", "plot=false", "entry=tests.fixtures.sweep_stub"], 4)
+
+
+def _pipeline_ready() -> str:
+    try:
+        from kp_warp.simplify import reduce_action_space  # noqa: F401
+    except ImportError as e:
+        return f"the simplifier is not importable yet ({e})"
+    return ""
+
+
+@pytest.mark.skipif(bool(_pipeline_ready()), reason=_pipeline_ready() or "ready")
+def test_resume_reruns_only_unfinished_runs_real(tmp_path):
+    """The same with experiments.run at preset=tiny: 1 rope task x 2 planners x 2 seeds."""
+    sd = tmp_path / "sw"
+    _resume_check(sd, ["tasks=rope_straighten", "planners=cem_simple,scripted", "seeds=2", "preset=tiny",
+                       "n_jobs=2", f"dir={sd}", "plot=false"], 4)
