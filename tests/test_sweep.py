@@ -254,7 +254,7 @@ def test_sweep_preset_composes_with_equal_budgets():
                 c = cfg.planner.cem
                 budget.add((kind, c.population, c.elites, c.iterations))
                 if kind == "cloth":
-                    assert cfg.task.dim == 20
+                    assert cfg.task.dim == 16
         assert budget == {("rope", 200, 20, 30), ("cloth", 32, 4, 10)}
 
 
