@@ -49,6 +49,13 @@ class Snapshot:
     def face_count(self) -> int:
         return len(self.faces)
 
+    def positions(self, goal_q: np.ndarray) -> np.ndarray:
+        """(M, 3) vertex positions, metres: the particles' goal positions unless the
+        simplifier moved its vertices (``q`` set)."""
+        return goal_q[self.vertex_ids] if self.q is None else self.q
+
+    q: np.ndarray | None = None
+
 
 def face_normals(q: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals and areas.
@@ -87,15 +94,24 @@ def edge_table(faces: np.ndarray, n_vertices: int):
     return edges, keys, counts, inverse
 
 
-def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = BOUNDARY_WEIGHT) -> np.ndarray:
-    """Per-vertex quadrics: face planes (area weighted) plus boundary-constraint planes.
+def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = BOUNDARY_WEIGHT,
+                     face_weighting: str = "uniform") -> np.ndarray:
+    """Per-vertex quadrics: face planes plus boundary-constraint planes.
+
+    Args:
+        face_weighting: 'uniform' (every face plane weighs the mean face area) or 'area'.
 
     Returns:
         (N, 4, 4) float64.
     """
     n_v = len(q)
     nrm, area = face_normals(q, faces)
-    kf = _plane_quadrics(nrm, -np.einsum("ij,ij->i", nrm, q[faces[:, 0]]), area)
+    # Garland-Heckbert's original unweighted plane sum (scaled by the mean area to keep
+    # area x distance^2 units), not the area-weighted variant: on a folded grid the thin
+    # crease walls are made of few large, serrated triangles, and area weighting lets them
+    # outvote the flat layers, which then get slanted onto the crease.
+    weight = np.where(area > 0, np.mean(area), 0.0) if face_weighting == "uniform" else area
+    kf = _plane_quadrics(nrm, -np.einsum("ij,ij->i", nrm, q[faces[:, 0]]), weight)
     quad = np.zeros((n_v, 4, 4))
     for k in range(3):
         np.add.at(quad, faces[:, k], kf)
