@@ -71,11 +71,11 @@ def plot_snapshots(start: np.ndarray, goal: np.ndarray, final: np.ndarray, kind:
     """Start, goal (with key particles) and final configurations, top view coloured by height."""
     plt = _plt()
     lim = _limits(start, goal, final)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), layout="constrained")
     _draw(axes[0], start, kind, "start", lim=lim)
     _draw(axes[1], goal, kind, "goal", key=key, lim=lim)
     sc = _draw(axes[2], final, kind, "final", lim=lim)
-    fig.colorbar(sc, ax=axes, label="height y (m)", shrink=0.8)
+    fig.colorbar(sc, ax=axes, label="height y (m)", shrink=0.9)
     if title:
         fig.suptitle(title)
     fig.savefig(path, dpi=110)

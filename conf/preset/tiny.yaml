@@ -3,6 +3,7 @@
 preset_name: tiny
 task:
   dim: 12
+  horizon: 6
   settle_steps: 30
 planner:
   budget:
