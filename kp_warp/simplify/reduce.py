@@ -110,6 +110,7 @@ def reduce_action_space(
     n_samples: int | None = None,
     one_sided: bool = False,
     simplifier: str = "qem",
+    rope_polish: bool = False,
 ) -> ReductionResult:
     """Alg. 1: the simplest model that fits the goal, and its key particles.
 
@@ -136,6 +137,8 @@ def reduce_action_space(
         one_sided: cloth: use the one-sided Eq. 4 instead of the symmetric distance.
         simplifier: 'qem' (ours) or 'pymeshlab' (the authors' tool, if installed; each
             call runs in its own process).
+        rope_polish: refine the chosen rope model on the literal Eq. 3 with a warm-started
+            SLSQP (a few % lower error, about 10x the time of the rest of Alg. 1).
 
     Returns:
         a :class:`ReductionResult`.
@@ -147,7 +150,8 @@ def reduce_action_space(
     if max_elements < 2:
         raise ValueError(f"max_elements must be >= 2, got {max_elements}")
     if spec.faces is None:
-        res = _reduce_rope(spec.rest_q, spec.goal_q, threshold, max_elements, stop_on_flat, geodesic_min_dist, n_samples)
+        res = _reduce_rope(spec.rest_q, spec.goal_q, threshold, max_elements, stop_on_flat, geodesic_min_dist, n_samples,
+                           rope_polish)
     else:
         res = _reduce_cloth(spec.rest_q, spec.goal_q, spec.faces, threshold, max_elements, stop_on_flat,
                             geodesic_min_dist, seed, n_samples, one_sided, simplifier)
@@ -155,7 +159,7 @@ def reduce_action_space(
     return res
 
 
-def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist, n_samples) -> ReductionResult:
+def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist, n_samples, polish) -> ReductionResult:
     from kp_warp.simplify.rope import DEFAULT_ROPE_SAMPLES, RopeFitter
 
     thr = ROPE_THRESHOLD if threshold is None else float(threshold)
@@ -172,6 +176,9 @@ def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist
         if stop:
             break
     fit = fits[chosen]
+    if polish:
+        fit = fitter.polish(fit)
+        errors[chosen] = fit.error
     edges = np.stack([np.arange(n - 1), np.arange(1, n)], axis=1)
     # Line 7: the corners are particles already, so "nearest" is the corner itself.
     keys = extract_key_particles(goal_q[fit.corner_idx], goal_q, rest_q, edges, min_dist)

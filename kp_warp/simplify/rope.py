@@ -6,7 +6,7 @@ the mean distance between N_E samples evenly spaced by arc length on each model.
 
 How a fit is found for one N_S:
 1. **Dynamic programming over breakpoints** picks the corner indices. With corners pinned
-   to their particles' goal positions, the squared Eq.-3 residual of a segment only
+   to their particles' goal positions, the Eq.-3 residual of a segment only
    depends on its two end indices, so the sum over segments is separable and the DP is
    its exact global optimum (over all C(N-2, N_S-2) index choices).
 2. **One convex QP (OSQP)** then frees the corner positions for those indices: the
@@ -15,6 +15,8 @@ How a fit is found for one N_S:
    so least squares with a ground constraint (y >= 0) is a convex QP.
 3. A **local index search** moves each breakpoint by +-1 and re-solves the QP while Eq. 3
    improves, which repairs the rare cases where pinning made the DP choose differently.
+4. Optionally (:meth:`RopeFitter.polish`, used by Alg. 1 on the chosen model) a warm-started
+   SLSQP on the literal Eq. 3, whose mean of distances the squared QP only approximates.
 The returned model is the best by the literal Eq. 3 error of what was tried.
 """
 
@@ -113,7 +115,7 @@ class RopeFitter:
         self._dp()
 
     def _segment_costs(self) -> None:
-        # cost[i, j]: squared residual of the samples with u_i <= t < u_j (t <= 1 for the
+        # cost[i, j]: summed residual of the samples with u_i <= t < u_j (t <= 1 for the
         # last segment) against the chord p_i -> p_j at the same arc-length fraction.
         n, u, t, p, s = self.n, self.u, self.t, self.goal_q, self.samples
         i, j = np.triu_indices(n, k=1)
@@ -121,29 +123,56 @@ class RopeFitter:
         w = (t[None, :] - u[i, None]) / span[:, None]  # (pairs, N_E)
         inside = (t[None, :] >= u[i, None]) & ((t[None, :] < u[j, None]) | ((j[:, None] == n - 1) & (t[None, :] <= 1.0)))
         interp = p[i, None, :] * (1.0 - w[..., None]) + p[j, None, :] * w[..., None]
-        r2 = np.sum((interp - s[None]) ** 2, axis=2)
+        # Distances, not squared: Eq. 3 is a mean of distances, and the DP is then exact
+        # for it (with pinned corners).
+        r2 = np.linalg.norm(interp - s[None], axis=2)
         cost = np.full((n, n), np.inf)
         cost[i, j] = np.sum(np.where(inside, r2, 0.0), axis=1)
         self.cost = cost
+        # free_cost[i, j]: least-squares residual of the same samples against their own
+        # best line x(t) = alpha + beta t (segment ends not shared), from prefix sums. The
+        # DP over it is the classic optimal segmentation and finds breakpoints the
+        # pinned-corner cost can miss; both DPs are tried.
+        k_lo = np.searchsorted(t, u, side="left")
+        k_hi = np.where(np.arange(n) == n - 1, len(t), np.searchsorted(t, u, side="left"))
+        pre = lambda a: np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a, axis=0)])
+        c1, ct, ctt = pre(np.ones_like(t)), pre(t), pre(t * t)
+        cs, cts, css = pre(s), pre(t[:, None] * s), pre(np.sum(s * s, axis=1))
+        lo, hi = k_lo[i], k_hi[j]
+        m0, m1, m2 = c1[hi] - c1[lo], ct[hi] - ct[lo], ctt[hi] - ctt[lo]
+        b0, b1 = cs[hi] - cs[lo], cts[hi] - cts[lo]
+        det = m0 * m2 - m1 * m1
+        ok = det > 1e-18
+        safe = np.where(ok, det, 1.0)
+        # residual = sum|s|^2 - b^T M^-1 b, per coordinate, summed
+        quad = (m2[:, None] * b0 * b0 - 2 * m1[:, None] * b0 * b1 + m0[:, None] * b1 * b1) / safe[:, None]
+        res = (css[hi] - css[lo]) - np.sum(quad, axis=1)
+        few = np.where(m0 > 0, (css[hi] - css[lo]) - np.sum(b0 * b0, axis=1) / np.maximum(m0, 1), 0.0)
+        free = np.full((n, n), np.inf)
+        free[i, j] = np.maximum(np.where(ok, res, np.where(m0 >= 2, res, few)), 0.0)
+        self.free_cost = free
 
     def _dp(self) -> None:
         # best[m, j]: least cost of a polyline 0 -> j with m segments; arg = last breakpoint.
         n, m_max = self.n, self.max_corners - 1
-        best = np.full((m_max + 1, n), np.inf)
-        arg = np.zeros((m_max + 1, n), dtype=np.int64)
-        best[0, 0] = 0.0
-        for m in range(1, m_max + 1):
-            total = best[m - 1][:, None] + self.cost  # (i, j)
-            arg[m] = np.argmin(total, axis=0)
-            best[m] = total[arg[m], np.arange(n)]
-        self.best, self.arg = best, arg
+        self.args = []
+        for cost in (self.cost, self.free_cost):
+            best = np.full((m_max + 1, n), np.inf)
+            arg = np.zeros((m_max + 1, n), dtype=np.int64)
+            best[0, 0] = 0.0
+            for m in range(1, m_max + 1):
+                total = best[m - 1][:, None] + cost  # (i, j)
+                arg[m] = np.argmin(total, axis=0)
+                best[m] = total[arg[m], np.arange(n)]
+            self.args.append(arg)
 
-    def dp_indices(self, n_corners: int) -> np.ndarray:
-        """DP-optimal corner indices for ``n_corners`` (corners pinned to particles)."""
-        m = n_corners - 1
+    def dp_indices(self, n_corners: int, table: int = 0) -> np.ndarray:
+        """DP-optimal corner indices for ``n_corners``: table 0 = corners pinned to
+        particles, table 1 = free (unshared) segment lines."""
+        arg = self.args[table]
         idx = [self.n - 1]
-        for k in range(m, 0, -1):
-            idx.append(int(self.arg[k, idx[-1]]))
+        for k in range(n_corners - 1, 0, -1):
+            idx.append(int(arg[k, idx[-1]]))
         return np.array(idx[::-1], dtype=np.int64)
 
     def interpolation_matrix(self, corner_idx: np.ndarray) -> np.ndarray:
@@ -187,6 +216,18 @@ class RopeFitter:
         res = solver.solve()
         return np.asarray(res.x).reshape(m, 3)
 
+    def polish(self, fit: RopeFit) -> RopeFit:
+        """Refine the corner positions on the literal Eq. 3 (a mean of distances, not the
+        QP's squared surrogate), warm-started from ``fit`` with SLSQP; kept if better."""
+        from scipy.optimize import minimize
+
+        m = len(fit.corners_q)
+        res = minimize(lambda x: rope_error(self.goal_q, x.reshape(m, 3), self.n_samples),
+                       fit.corners_q.ravel(), method="SLSQP", options={"maxiter": 60, "ftol": 1e-9})
+        if np.all(np.isfinite(res.x)) and res.fun < fit.error:
+            return RopeFit(fit.corner_idx, res.x.reshape(m, 3), float(res.fun))
+        return fit
+
     def fit(self, n_corners: int, local_search: bool = True) -> RopeFit:
         """Best piece-wise line fit with ``n_corners`` corners (Alg. 1 line 3, rope).
 
@@ -200,7 +241,6 @@ class RopeFitter:
         n_corners = int(min(max(n_corners, 2), self.n))
         if n_corners - 1 > self.max_corners - 1:
             raise ValueError(f"n_corners={n_corners} is above max_corners={self.max_corners}")
-        idx = self.dp_indices(n_corners)
 
         def evaluate(ix: np.ndarray) -> RopeFit:
             pinned = self.goal_q[ix]
@@ -209,7 +249,7 @@ class RopeFitter:
             e_free = rope_error(self.goal_q, free, self.n_samples)
             return RopeFit(ix, free, e_free) if e_free <= e_pin else RopeFit(ix, pinned, e_pin)
 
-        best = evaluate(idx)
+        best = min((evaluate(self.dp_indices(n_corners, t)) for t in (0, 1)), key=lambda f: f.error)
         if not local_search or best.error < 1e-12:
             return best
         improved = True
