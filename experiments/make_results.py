@@ -84,7 +84,7 @@ def verdict(a: np.ndarray, b: np.ndarray) -> tuple[str, str]:
         return "untested", "not enough runs"
     nums = diff_text(a, b)
     if not np.isfinite(lo):
-        return ("agrees" if d < 0 else "disagrees"), nums + " (no interval)"
+        return "untested", nums + " (fewer than two runs on a side: no interval)"
     if hi < 0:
         return "agrees", nums
     if lo > 0:
@@ -124,7 +124,7 @@ def _mode(values):
 
 def _counts(values) -> str:
     c = Counter(values)
-    return ", ".join(f"{k} ({n} runs)" for k, n in sorted(c.items())) if len(c) > 1 else str(next(iter(c), "n/a"))
+    return ", ".join(f"{k} (×{n})" for k, n in sorted(c.items())) if len(c) > 1 else str(next(iter(c), "n/a"))
 
 
 def scale_section(rows) -> list[str]:
@@ -142,28 +142,57 @@ def scale_section(rows) -> list[str]:
     return out + [""]
 
 
-def key_section(rows) -> tuple[list[str], list[str]]:
-    out = ["## Key particles (paper Sec. IV-C.1, Fig. 4)", "",
-           "The paper reports the simplified model's size: key particles for the rope, triangles for the "
-           "cloth. Ours is N_S of the last subgoal (rope: corners = key particles) and the key particles kept "
-           "after the geodesic filter.", "",
-           "| task | paper | ours: N_S | ours: key particles | verdict |", "|---|---|---|---|---|"]
+def _key_table(rows, scale: str) -> tuple[list[str], list[str]]:
+    out = [f"| task | particles | paper | ours: N_S | ours: key particles | verdict |",
+           "|---|---|---|---|---|---|"]
     disagreements = []
     for t in tasks_of(rows):
         tr = [r for r in rows if r["task"] == t]
         n_el = [int(r["n_elements"]) for r in tr if r["n_elements"]]
         n_key = [int(r["n_key_particles"]) for r in tr if r["n_key_particles"]]
+        parts = _counts([r["particles"] for r in tr])
         paper = PAPER_ELEMENTS.get(t)
         if paper is None:
-            out.append(f"| {t} | n/a | {_counts(n_el)} | {_counts(n_key)} | no paper number |")
+            out.append(f"| {t} | {parts} | n/a | {_counts(n_el)} | {_counts(n_key)} | no paper number |")
             continue
-        ours = _mode(n_key if paper[1] == "key particles" else n_el)
-        ok = ours == paper[0]
-        v = "agrees" if ok else f"**differs** ({ours} vs {paper[0]} {paper[1]})"
-        if not ok:
-            disagreements.append(f"{t}: the simplified model has {ours} {paper[1]}, the paper {paper[0]}.")
-        out.append(f"| {t} | {paper[0]} {paper[1]} | {_counts(n_el)} | {_counts(n_key)} | {v} |")
+        ours = n_key if paper[1] == "key particles" else n_el
+        hits = sum(o == paper[0] for o in ours)
+        med = float(np.median(ours)) if ours else float("nan")
+        if ours and hits == len(ours):
+            v = "agrees"
+        elif 2 * hits >= len(ours) > 0:
+            v = f"agrees in {hits} of {len(ours)} runs"
+        else:
+            v = (f"**differs** (median {med:g} vs {paper[0]} {paper[1]}"
+                 + (f"; equal in {hits} of {len(ours)} runs)" if hits else ")"))
+            disagreements.append(f"{t} ({scale}, {parts} particles): the simplified model has {_counts(ours)} "
+                                 f"{paper[1]}, the paper {paper[0]}.")
+        out.append(f"| {t} | {parts} | {paper[0]} {paper[1]} | {_counts(n_el)} | {_counts(n_key)} | {v} |")
     return out + [""], disagreements
+
+
+def key_section(rows, paper_rows=None) -> tuple[list[str], list[str]]:
+    """Key-particle counts of the sweep's runs (last subgoal) and, if given, of the
+    simplification-only run at the paper's scale (``experiments.simplify_sweep``)."""
+    out = ["## Key particles (paper Sec. IV-C.1, Fig. 4)", "",
+           "The paper reports the simplified model's size: key particles for the rope, triangles for the "
+           "cloth. Ours is N_S (rope: corners = key particles; cloth: triangles) and the key particles kept "
+           "after the geodesic filter, for the last subgoal.", ""]
+    disagreements = []
+    if paper_rows:
+        last = {}
+        for r in paper_rows:  # the last subgoal of each task, as for the sweep's runs
+            last.setdefault(r["task"], []).append(r)
+        final = []
+        for t, rs in last.items():
+            name = rs[-1]["subgoal"]
+            final += [r for r in rs if r["subgoal"] == name]
+        lines, dis = _key_table(final, "paper scale")
+        out += ["### At the paper's scale (simplification only, `experiments.simplify_sweep`)", ""] + lines
+        disagreements += dis
+    lines, dis = _key_table(rows, "sweep scale")
+    out += ["### In the sweep (its goals, at the sweep's scale)", ""] + lines
+    return out, disagreements + dis
 
 
 def planner_section(rows) -> tuple[list[str], list[str]]:
@@ -224,7 +253,7 @@ def planner_section(rows) -> tuple[list[str], list[str]]:
     return out, disagreements
 
 
-def timing_section(rows, sweep_log: dict) -> list[str]:
+def timing_section(rows, sweep_log: dict, paper_rows=None) -> list[str]:
     out = ["## Timings", "",
            f"Machine: {_cpu_name()}, {os.cpu_count()} cores, shared with other work while the sweep ran; "
            "each run used one rollout thread (`workers=1`) with two runs in parallel, unless the scale "
@@ -253,6 +282,13 @@ def timing_section(rows, sweep_log: dict) -> list[str]:
             parts = _counts([r["particles"] for r in rows if r["kind"] == kind])
             out.append(f"| simplification, {kind} (per subgoal) | {PAPER_SIMPLIFY_S[kind]} s | {_g(float(s.mean()))} s "
                        f"(median {_g(float(np.median(s)))} s; {parts} particles) | not extrapolated |")
+    for kind in ("rope", "cloth"):
+        pr = [r for r in paper_rows or [] if r["task"].startswith(kind)]
+        if pr:
+            s = np.array([float(r["simplify_seconds"]) for r in pr])
+            out.append(f"| simplification, {kind} (per subgoal), paper scale | {PAPER_SIMPLIFY_S[kind]} s | "
+                       f"{_g(float(s.mean()))} s (median {_g(float(np.median(s)))} s; "
+                       f"{_counts([r['particles'] for r in pr])} particles) | measured at that scale |")
     wall = np.array([float(r["wall_seconds"]) for r in rows if r["wall_seconds"]])
     out.append("")
     inv = sweep_log.get("invocations", [])
@@ -302,6 +338,12 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     log_path = sweep_dir / "sweep.json"
     sweep_log = json.loads(log_path.read_text()) if log_path.exists() else {}
     figs, csv_copy = copy_artifacts(sweep_dir, csv_path, docs, prefix)
+    simp_path = sweep_dir / "simplify_paper.csv"
+    paper_rows = read_csv(simp_path) if simp_path.exists() else None
+    if paper_rows:
+        from kp_warp.io import atomic_write_bytes as _w
+
+        _w(docs / "results" / "simplify_paper.csv", simp_path.read_bytes())
     rel = lambda p: os.path.relpath(p, out.parent)  # noqa: E731
     seeds = sorted({int(r["seed"]) for r in rows})
     lines = ["# Results", "",
@@ -312,14 +354,14 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
              "nothing here is written by hand. Paper numbers are from Sec. IV-C.", "",
              f"Seeds: {len(seeds)} ({seeds[0]}–{seeds[-1]}). Tasks: {', '.join(tasks_of(rows))}.", ""]
     lines += scale_section(rows)
-    key_lines, key_dis = key_section(rows)
+    key_lines, key_dis = key_section(rows, paper_rows)
     plan_lines, plan_dis = planner_section(rows)
     dis = key_dis + plan_dis
     lines += ["## Where we disagree with the paper", ""]
     lines += ([f"- {d}" for d in dis] if dis else ["Nowhere: every checked claim holds in our sweep."])
     lines += ["", "Our scale is not the paper's wherever the scale table differs from 200 samples (rope) / "
               "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
-    lines += key_lines + plan_lines + timing_section(rows, sweep_log)
+    lines += key_lines + plan_lines + timing_section(rows, sweep_log, paper_rows)
     gpu = [r for r in rows if str(r["device"]).startswith("cuda")]
     lines += ["## GPU", "", (f"{len(gpu)} runs of this sweep ran on a GPU ({_counts([r['device'] for r in gpu])})."
                              if gpu else "No GPU was lent to this task, so no paper-scale GPU run was made; "

@@ -206,8 +206,8 @@ def test_make_results_states_scale_verdicts_and_disagreements(tmp_path):
     assert "10.8 s" in text and "171.3 s" in text and "0.125 s" in text and "0.73 s" in text
     assert "10.0 min" in text  # the sweep's wall time from sweep.json
     # rope_fold: 4 key particles, as the paper; cloth side fold: 7 triangles, not 6
-    assert "| rope_fold | 4 key particles | 4 | 4 | agrees |" in text
-    assert "**differs** (7 vs 6 triangles)" in text
+    assert "| rope_fold | 41 | 4 key particles | 4 | 4 | agrees |" in text
+    assert "**differs** (median 7 vs 6 triangles)" in text
     # synthetic cloth: CEM(Original) is made better than CEM(Simple), which must be called out
     dis = text.split("## Where we disagree with the paper")[1].split("## ")[0]
     assert "cloth_side_fold: the paper says CEM(Simple) reaches a lower cost than CEM(Original)" in dis
@@ -255,7 +255,7 @@ def test_sweep_preset_composes_with_equal_budgets():
                 budget.add((kind, c.population, c.elites, c.iterations))
                 if kind == "cloth":
                     assert cfg.task.dim == 16
-        assert budget == {("rope", 200, 20, 30), ("cloth", 32, 4, 10)}
+        assert budget == {("rope", 200, 20, 30), ("cloth", 24, 3, 10)}
 
 
 # --- resuming a multirun --------------------------------------------------------------

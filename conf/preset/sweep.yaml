@@ -10,6 +10,6 @@ task:
 planner:
   budget:
     rope: {population: 200, elites: 20, iterations: 30}
-    cloth: {population: 32, elites: 4, iterations: 10}
+    cloth: {population: 24, elites: 3, iterations: 10}
   cem:
     iterations: ${planner.budget.${task.kind}.iterations}
