@@ -21,6 +21,9 @@ import warp as wp
 
 from kernels.picking import effective_inv_mass
 
+# self-collision is never on the tape (kp_warp.sim.grad): no adjoints, a faster cold compile
+wp.set_module_options({"enable_backward": False})
+
 FIXED_SCALE = wp.constant(1099511627776.0)
 """2^40: contact pushes are summed as integers of 2^-40 m (about 1e-12 m)."""
 
@@ -55,6 +58,30 @@ def contact_push(d: wp.vec3, d_prev: wp.vec3, distance: float, share: float):
     return n * ((distance - s) * share)
 
 
+@wp.func
+def contact_friction(d: wp.vec3, d_prev: wp.vec3, distance: float, mu: float, share: float):
+    """Particle i's share of the Coulomb friction of a close pair (position based).
+
+    The pair's relative displacement since the last contact pass, ``d - d_prev``, loses its
+    tangential part up to ``mu`` times the penetration depth (all of it when smaller:
+    static friction). This is what keeps a folded layer from sliding off the one below.
+    """
+    lp = wp.length(d_prev)
+    n = d / wp.max(wp.length(d), 1.0e-9)
+    if lp > 1.0e-9:
+        n = d_prev / lp
+    s = wp.dot(d, n)
+    if s >= distance or mu <= 0.0:
+        return wp.vec3(0.0)
+    rel = d - d_prev
+    t = rel - n * wp.dot(rel, n)
+    lt = wp.length(t)
+    lim = mu * (distance - s)
+    if lt <= lim:
+        return -t * share
+    return -t * (share * lim / lt)
+
+
 @wp.kernel
 def shift_instances(
     particle_q: wp.array2d(dtype=wp.vec3),
@@ -82,10 +109,12 @@ def solve_self_collision(
     query_radius: float,
     exclusion: float,
     relaxation: float,
+    mu: float,
     # outputs
     particle_q_out: wp.array2d(dtype=wp.vec3),
 ):
-    """Push particle i out of every same-instance particle closer than ``distance``; dim = (B, N).
+    """Push particle i out of every same-instance particle closer than ``distance``, with
+    friction ``mu`` on the pair's tangential motion; dim = (B, N).
 
     Candidates are tested against the shifted points the grid was built from, distance
     first: a particle of another instance is metres away and fails that test, so neither
@@ -104,12 +133,17 @@ def solve_self_collision(
     # Queried around the point the grid was built from (once per step); the margin in
     # query_radius covers the drift of both particles since then.
     d2max = distance * distance
+    exclusion2 = exclusion * exclusion
     # Fixed-point sum: the grid visits candidates in an order that depends on where the
     # instance sits in it (its shard and slot), and float addition is not associative;
     # integer addition is, so an instance's result is bit-identical in any batch.
     sx = wp.int64(0)
     sy = wp.int64(0)
     sz = wp.int64(0)
+    fx = wp.int64(0)
+    fy = wp.int64(0)
+    fz = wp.int64(0)
+    contacts = int(0)
     query = wp.hash_grid_query(grid, xs, query_radius)
     index = int(0)
     while wp.hash_grid_query_next(query, index):
@@ -120,13 +154,24 @@ def solve_self_collision(
                 d = xi - particle_q[b, j]
                 l2 = wp.dot(d, d)
                 if l2 < d2max and l2 > 1.0e-18:
-                    if wp.length(rest_q[j] - rest_q[i]) >= exclusion:
+                    dr = rest_q[j] - rest_q[i]
+                    if wp.dot(dr, dr) >= exclusion2:
                         wj = effective_inv_mass(inv_mass, pick, j)
-                        p = contact_push(d, xi_prev - particle_q_prev[b, j], distance, wi / (wi + wj))
+                        dp = xi_prev - particle_q_prev[b, j]
+                        p = contact_push(d, dp, distance, wi / (wi + wj))
                         sx += wp.int64(p[0] * FIXED_SCALE)
                         sy += wp.int64(p[1] * FIXED_SCALE)
                         sz += wp.int64(p[2] * FIXED_SCALE)
+                        f = contact_friction(d, dp, distance, mu, wi / (wi + wj))
+                        if wp.length(f) > 0.0:
+                            fx += wp.int64(f[0] * FIXED_SCALE)
+                            fy += wp.int64(f[1] * FIXED_SCALE)
+                            fz += wp.int64(f[2] * FIXED_SCALE)
+                            contacts += 1
     dx = wp.vec3(float(sx), float(sy), float(sz)) / FIXED_SCALE
+    if contacts > 0:
+        # friction is averaged over the contacts: each alone would cancel the whole slip
+        dx = dx + wp.vec3(float(fx), float(fy), float(fz)) / (FIXED_SCALE * float(contacts))
     particle_q_out[b, i] = xi + dx * relaxation
 
 
@@ -140,6 +185,7 @@ def solve_self_collision_all_pairs(
     distance: float,
     exclusion: float,
     relaxation: float,
+    mu: float,
     # outputs
     particle_q_out: wp.array2d(dtype=wp.vec3),
 ):
@@ -156,15 +202,26 @@ def solve_self_collision_all_pairs(
     ri = rest_q[i]
     xi_prev = particle_q_prev[b, i]
     d2max = distance * distance
+    exclusion2 = exclusion * exclusion
     dx = wp.vec3(0.0)
+    df = wp.vec3(0.0)
+    contacts = int(0)
     for j in range(n):
         d = xi - particle_q[b, j]
         l2 = wp.dot(d, d)
         # squared distance first: almost every pair is far, and j == i has l2 = 0
         if l2 < d2max and l2 > 1.0e-18:
-            if wp.length(rest_q[j] - ri) >= exclusion:
+            dr = rest_q[j] - ri
+            if wp.dot(dr, dr) >= exclusion2:
                 wj = effective_inv_mass(inv_mass, pick, j)
-                dx = dx + contact_push(d, xi_prev - particle_q_prev[b, j], distance, wi / (wi + wj))
+                dp = xi_prev - particle_q_prev[b, j]
+                dx = dx + contact_push(d, dp, distance, wi / (wi + wj))
+                f = contact_friction(d, dp, distance, mu, wi / (wi + wj))
+                if wp.length(f) > 0.0:
+                    df = df + f
+                    contacts += 1
+    if contacts > 0:
+        dx = dx + df / float(contacts)
     particle_q_out[b, i] = xi + dx * relaxation
 
 
@@ -172,10 +229,12 @@ ALL_PAIRS_MAX = 128
 """Objects with at most this many particles use the all-pairs test instead of the grid."""
 
 
-CELL_FACTOR = 3.0
+CELL_FACTOR = 2.0
 """Hash-grid cell width as a multiple of the query radius. At 1 a query visits 3 x 3 x 3
 cells; at >= 2 it visits at most 2 x 2 x 2, and on the CPU the per-cell cost dominates the
-per-candidate cost: 100 x 100 cloth, B = 16, 1.6 M particles/s at 1, 3.0 M at 2, 3.6 M at 3."""
+per-candidate cost while the cloth is flat (100 x 100, B = 8, M particles/s at 1 / 2 / 3:
+2.3 / 5.9 / 6.2); once random actions have crumpled it (15 actions), bigger cells hold
+more candidates (1.25 / 1.86 / 1.36), so 2."""
 
 
 MAX_GRID_DIM = 256
@@ -236,7 +295,7 @@ def launch_self_collision(model, solver, collider: SelfCollision, q_in, q_prev, 
             solve_self_collision_all_pairs,
             dim=q_in.shape,
             inputs=[q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index, solver.collision_distance,
-                    solver.collision_exclusion, solver.collision_relaxation],
+                    solver.collision_exclusion, solver.collision_relaxation, solver.particle_friction],
             outputs=[q_out],
             device=model.device,
         )
@@ -246,7 +305,7 @@ def launch_self_collision(model, solver, collider: SelfCollision, q_in, q_prev, 
         dim=q_in.shape,
         inputs=[collider.grid.id, collider.points, q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index,
                 solver.collision_distance, query_radius,
-                solver.collision_exclusion, solver.collision_relaxation],
+                solver.collision_exclusion, solver.collision_relaxation, solver.particle_friction],
         outputs=[q_out],
         device=model.device,
     )

@@ -47,3 +47,44 @@ def launch_weighted_goal_distance(model, particle_q, goal_q, weight, loss, squar
         outputs=[loss],
         device=model.device,
     )
+
+
+@wp.kernel
+def distance_terms_loss(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    term_i: wp.array(dtype=int),
+    term_j: wp.array(dtype=int),
+    term_target: wp.array(dtype=wp.vec3),
+    term_length: wp.array(dtype=float),
+    term_weight: wp.array(dtype=float),
+    # outputs
+    loss: wp.array(dtype=float),
+):
+    """loss[b] += sum_k weight_k * | ||q[b, i_k] - p_k|| - length_k |, with p_k = q[b, j_k]
+    where j_k >= 0 and target_k otherwise (``kp_warp.tasks.metrics.DistanceTerms``);
+    dim = (B, K); ``loss`` must start at zero."""
+    b, k = wp.tid()
+    j = term_j[k]
+    p = term_target[k]
+    if j >= 0:
+        p = particle_q[b, j]
+    d = particle_q[b, term_i[k]] - p
+    l2 = wp.dot(d, d)
+    l = float(0.0)
+    if l2 > 0.0:
+        l = wp.sqrt(l2)
+    wp.atomic_add(loss, b, term_weight[k] * wp.abs(l - term_length[k]))
+
+
+def launch_distance_terms_loss(model, particle_q, terms, loss) -> None:
+    """Launcher for :func:`distance_terms_loss`; ``terms`` is a dict of wp arrays i, j
+    (int), target (vec3), length, weight (float), each (K,)."""
+    if particle_q.shape[0] == 0 or terms["i"].shape[0] == 0:
+        return
+    wp.launch(
+        distance_terms_loss,
+        dim=(particle_q.shape[0], terms["i"].shape[0]),
+        inputs=[particle_q, terms["i"], terms["j"], terms["target"], terms["length"], terms["weight"]],
+        outputs=[loss],
+        device=model.device,
+    )

@@ -296,13 +296,15 @@ def launch_solve_tethers(model, q_in, control, q_out, fresh: bool = False):
     """
     if q_in.shape[0] == 0:
         return q_in
+    anchors = [-1] + [int(x) for x in model.tether_anchors_np]
     src, dst = q_in, q_out
-    for a in [-1] + [int(x) for x in model.tether_anchors_np]:
+    for k, a in enumerate(anchors):
+        if k > 0:
+            src, dst = dst, (wp.zeros_like(q_in, requires_grad=True) if fresh else src)
         wp.launch(solve_tether, dim=q_in.shape,
                   inputs=[src, model.rest_q, model.inv_mass, control.pick_index, a],
                   outputs=[dst], device=model.device)
-        src, dst = dst, (wp.zeros_like(q_in, requires_grad=True) if fresh else src)
-    return src
+    return dst
 
 
 @wp.kernel

@@ -99,3 +99,30 @@ def test_bad_grad_inputs_are_named():
         rollout_grad(model, config, start, pick, wp.array(deltas[:, :2], dtype=wp.vec3), 2, goal)
     with pytest.raises(ValueError, match="pick out of range"):
         rollout_grad(model, config, start, pick + 20, wp.array(deltas, dtype=wp.vec3), 2, goal)
+
+
+def test_grad_of_distance_terms_matches_finite_differences():
+    """The task metrics' form: an end-to-end length term plus fixed targets, d - L inside |.|."""
+    from types import SimpleNamespace
+
+    model, config, start, pick, deltas, goal, weight = case("rope")
+    n = model.particle_count
+    terms = SimpleNamespace(i=np.array([0, 3, n - 1]), j=np.array([n - 1, -1, -1]),
+                            target=np.array([[0, 0, 0], goal[3], goal[n - 1]], float),
+                            length=np.array([0.2, 0.0, 0.01]), weight=np.array([1.0, 0.5, 2.0]))
+
+    def loss(d):
+        return rollout_grad(model, config, start, pick, wp.array(d, dtype=wp.vec3, requires_grad=True),
+                            2, terms=terms)
+
+    out = loss(deltas)
+    # the loss itself, against NumPy on the final positions
+    q = out.final_q
+    other = np.where((terms.j >= 0)[None, :, None], q[:, np.maximum(terms.j, 0)], terms.target[None])
+    expected = (terms.weight * np.abs(np.linalg.norm(q[:, terms.i] - other, axis=2) - terms.length)).sum(1)
+    np.testing.assert_allclose(out.loss, expected, rtol=1e-5)
+    for b, t, k in np.ndindex(deltas.shape):
+        fd = richardson(lambda d: loss(d).loss[b], (b, t, k), deltas)
+        assert abs(out.grad_deltas[b, t, k] - fd) <= RTOL * abs(fd) + ATOL, (b, t, k, out.grad_deltas[b, t, k], fd)
+    with pytest.raises(ValueError, match="exactly one of goal_q and terms"):
+        rollout_grad(model, config, start, pick, wp.array(deltas, dtype=wp.vec3), 2)

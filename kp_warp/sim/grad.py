@@ -9,7 +9,8 @@ Usage (a gradient step on CEM's elites, say)::
     out.grad_deltas     # (B, T, 3), d loss[b] / d deltas[b, t]
     out.grad_start_q    # (B, N, 3), d loss[b] / d start_q[b]
 
-``pick`` stays fixed (a discrete choice has no gradient). Each instance's loss depends only
+The loss may instead be a ``kp_warp.tasks.metrics.DistanceTerms`` (``terms=``), the task
+metrics' own form. ``pick`` stays fixed (a discrete choice has no gradient). Each instance's loss depends only
 on its own actions, so one backward pass of sum_b loss[b] gives every instance's gradient.
 
 What is differentiable: integration, springs (stretch, shear, bend), tethers, picking and
@@ -51,8 +52,9 @@ class GradResult:
 
 
 def rollout_grad(model: Model, config: SolverConfig, start_q: np.ndarray, pick: np.ndarray,
-                 deltas: wp.array, action_repeat: int, goal_q: np.ndarray,
-                 weight: np.ndarray | None = None, squared: bool = False, dt: float = DT) -> GradResult:
+                 deltas: wp.array, action_repeat: int, goal_q: np.ndarray | None = None,
+                 weight: np.ndarray | None = None, squared: bool = False, dt: float = DT,
+                 terms=None) -> GradResult:
     """Roll out B instances under ``wp.Tape`` and back-propagate a weighted goal distance.
 
     Args:
@@ -63,10 +65,13 @@ def rollout_grad(model: Model, config: SolverConfig, start_q: np.ndarray, pick: 
         deltas: (B, T) vec3 ``wp.array`` on ``model.device``, metres per sim step; its
             ``.grad`` is filled too when it has ``requires_grad=True``.
         action_repeat: sim steps per action.
-        goal_q: (N, 3) goal positions, metres.
+        goal_q: (N, 3) goal positions, metres: loss[b] = sum_i weight_i ||q[b, i] - goal_i||.
         weight: (N,) per-particle weights (1 if None), e.g. 1 on the key particles.
         squared: sum of squared distances instead of distances.
         dt: sim step, seconds.
+        terms: instead of ``goal_q``, a ``kp_warp.tasks.metrics.DistanceTerms`` (any object
+            with arrays i, j, target, length, weight): loss[b] = sum_k weight_k
+            | ||q[b, i_k] - p_k|| - length_k |, p_k = q[b, j_k] if j_k >= 0 else target_k.
 
     Returns:
         A :class:`GradResult`.
@@ -85,20 +90,35 @@ def rollout_grad(model: Model, config: SolverConfig, start_q: np.ndarray, pick: 
         q0 = np.broadcast_to(q0, (batch, n, 3))
     if q0.shape != (batch, n, 3) or not np.isfinite(q0).all():
         raise ValueError(f"start_q must be finite with shape ({n}, 3) or ({batch}, {n}, 3), got {q0.shape}")
-    goal = np.asarray(goal_q, dtype=np.float32)
-    if goal.shape != (n, 3):
-        raise ValueError(f"goal_q must have shape ({n}, 3), got {goal.shape}")
-    w = np.ones(n, np.float32) if weight is None else np.asarray(weight, dtype=np.float32)
-    if w.shape != (n,):
-        raise ValueError(f"weight must have shape ({n},), got {w.shape}")
+    if (goal_q is None) == (terms is None):
+        raise ValueError("give exactly one of goal_q and terms")
+    if terms is not None:
+        ti = np.asarray(terms.i, dtype=np.int32).ravel()
+        tj = np.asarray(terms.j, dtype=np.int32).ravel()
+        k = ti.size
+        if tj.size != k or (k and (ti.min() < 0 or ti.max() >= n or tj.min() < -1 or tj.max() >= n)):
+            raise ValueError(f"terms: i must lie in [0, {n}) and j in [-1, {n}), both of one length")
+        term_np = dict(i=ti, j=tj, target=np.asarray(terms.target, np.float32).reshape(k, 3),
+                       length=np.asarray(terms.length, np.float32).reshape(k),
+                       weight=np.asarray(terms.weight, np.float32).reshape(k))
+    else:
+        goal = np.asarray(goal_q, dtype=np.float32)
+        if goal.shape != (n, 3):
+            raise ValueError(f"goal_q must have shape ({n}, 3), got {goal.shape}")
+        w = np.ones(n, np.float32) if weight is None else np.asarray(weight, dtype=np.float32)
+        if w.shape != (n,):
+            raise ValueError(f"weight must have shape ({n},), got {w.shape}")
 
     cfg = SolverConfig(**{**config.__dict__, "self_collision": False})
     solver = Solver(model, cfg)
     with wp.ScopedDevice(dev):
         state = State.from_numpy(q0, dev, requires_grad=True)
         start = state
-        goal_wp = wp.array(goal, dtype=wp.vec3)
-        weight_wp = wp.array(w)
+        if terms is not None:
+            term_wp = {key: wp.array(v, dtype=wp.vec3) if key == "target" else wp.array(v)
+                       for key, v in term_np.items()}
+        else:
+            goal_wp, weight_wp = wp.array(goal, dtype=wp.vec3), wp.array(w)
         loss = wp.zeros(batch, dtype=float, requires_grad=True)
         picks = [wp.array(np.ascontiguousarray(pick[:, t])) for t in range(horizon)]
         tape = wp.Tape()
@@ -111,7 +131,10 @@ def rollout_grad(model: Model, config: SolverConfig, start_q: np.ndarray, pick: 
                     nxt = State.zeros(batch, n, dev, requires_grad=True)
                     solver.step(state, nxt, control, dt, requires_grad=True)
                     state = nxt
-            costs.launch_weighted_goal_distance(model, state.particle_q, goal_wp, weight_wp, loss, squared)
+            if terms is not None:
+                costs.launch_distance_terms_loss(model, state.particle_q, term_wp, loss)
+            else:
+                costs.launch_weighted_goal_distance(model, state.particle_q, goal_wp, weight_wp, loss, squared)
         tape.backward(grads={loss: wp.ones(batch, dtype=float)})
         result = GradResult(
             loss=loss.numpy().astype(np.float64),

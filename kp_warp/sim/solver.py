@@ -35,6 +35,8 @@ class SolverConfig:
         collision_margin: extra query radius, as a fraction of the distance (the grid is
             rebuilt from the current positions before every self-collision pass).
         collision_relaxation: scale of the self-collision push, (0, 1].
+        particle_friction: Coulomb friction between colliding particles (FleX's
+            "particle friction"; 1.0 in the authors' cloth scenes).
         collision_every: run self-collision every k-th substep (and always on the last).
         tethers: long-range attachments to the held and pinned particles after the spring
             iterations of every substep (:func:`kernels.springs.solve_tethers`).
@@ -50,6 +52,7 @@ class SolverConfig:
     collision_exclusion: float = 0.015
     collision_margin: float = 0.05
     collision_relaxation: float = 0.5
+    particle_friction: float = 0.0
     collision_every: int = 1
     tethers: bool = True
 
@@ -94,6 +97,7 @@ class Solver:
         self.damping, self.friction, self.relaxation = c.damping, c.friction, c.relaxation
         self.collision_distance, self.collision_exclusion = c.collision_distance, c.collision_exclusion
         self.collision_margin, self.collision_relaxation = c.collision_margin, c.collision_relaxation
+        self.particle_friction = c.particle_friction
         self._scratch: dict = {}
 
     def _buffers(self, batch: int):
