@@ -104,6 +104,8 @@ def _scale_note(rows) -> str:
 def plot_cost_per_iteration(rows: list[dict], path: Path, level: float = 0.95) -> Path:
     """Paper Fig. 7: mean best cost per CEM iteration with a t band; scripted as a line."""
     plt = _plt()
+    from matplotlib.ticker import MaxNLocator
+
     tasks = tasks_of(rows)
     fig, axes = _grid(len(tasks), plt)
     for ax, task in zip(axes, tasks):
@@ -126,6 +128,7 @@ def plot_cost_per_iteration(rows: list[dict], path: Path, level: float = 0.95) -
             ax.fill_between(it, lo, hi, color=color, alpha=0.2, lw=0)
         ax.set_title(f"{task}\n({_scale_note([r for r in tr if r['planner'] != 'scripted'] or tr)})", fontsize=9)
         ax.set_xlabel("CEM iteration")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel("best cost (m)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -224,6 +227,7 @@ def plot_simplification(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
         kind = row["kind"]
         ax.set_xlabel("N_S (rope: corners; cloth: triangles)" if j == 0 else "N_S", fontsize=7)
         ax.set_ylabel("error (mm)", fontsize=7)
+        ax.set_ylim(bottom=0.0, top=max(1e-3, 1.1 * float(np.nanmax(err, initial=0.0)) * 1000.0))
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_title(f"{task}\nsimplification error", fontsize=8)
         ax.tick_params(labelsize=6)
