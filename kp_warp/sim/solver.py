@@ -73,11 +73,16 @@ def rope_solver_config(**overrides) -> SolverConfig:
 
 def cloth_solver_config(**overrides) -> SolverConfig:
     """Recommended cloth settings (docs/sim.md): 2 substeps x 4 Jacobi iterations plus
-    tethers (max stretch strain 2.8% hanging from two corners), self-collision once per
-    sim step on the hash grid."""
+    tethers (max stretch strain 2.8% hanging from two corners), self-collision with
+    particle friction 1.0 (FleX's) and relaxation 0.5 on every substep.
+
+    Friction and a contact pass per substep are what keep a three-layer z-fold (the
+    reflective and underneath goals) folded while it settles; with one frictionless pass
+    per step the middle layer slides out and the fold opens (measured in docs/sim.md)."""
     values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=0.75,
                   self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
-                  collision_margin=0.05, collision_relaxation=1.0, collision_every=2, tethers=True)
+                  collision_margin=0.05, collision_relaxation=0.5, collision_every=1, tethers=True,
+                  particle_friction=1.0)
     values.update(overrides)
     return SolverConfig(**values)
 

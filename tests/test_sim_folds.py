@@ -1,0 +1,39 @@
+"""Folded goals hold under the recommended cloth settings: a settled fold stays folded.
+
+The reflective and underneath goals are three-layer z-folds; the simulator must keep
+them (contacts with friction), or no planner could reach them. The reference is the
+index-copy goal itself: after settling, every moved particle must still lie on its
+partner (fold distance near the stacked layer gap, far below the flat cloth's).
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from kp_warp.sim.model import build_cloth
+from kp_warp.sim.solver import cloth_solver_config
+from kp_warp.tasks import goals as G
+from kp_warp.tasks.metrics import FoldDistance
+from kp_warp.tasks.tasks import settle, stack_layers
+
+wp.config.quiet = True
+
+
+@pytest.mark.parametrize("name", ["side", "diagonal", "reflective", "underneath"])
+@pytest.mark.parametrize("dim", [24, 30])
+def test_settled_fold_stays_folded(name, dim):
+    fg = G.CLOTH_GOALS[name](dim)
+    model = build_cloth(dim, dim)
+    cfg = cloth_solver_config()
+    q = settle(model, cfg, stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), 100)
+    metric = FoldDistance(fg.pairs, fg.fixed, model.rest_q_np[fg.fixed])
+    flat = metric(model.rest_q_np[None])[0]
+    folded = metric(q[None])[0]
+    assert np.all(np.isfinite(q)) and q[:, 1].min() >= 0.0
+    # each pair term can read at most about two layer gaps when the fold holds
+    bound = 0.045 if name in ("reflective", "underneath") else 0.012
+    assert folded < bound, (folded, flat)
+    assert folded < 0.5 * flat
+    # the moved layer stays above what it was folded onto
+    moved, target = fg.pairs[-1]
+    assert np.mean(q[moved, 1] >= q[target, 1]) > 0.8
