@@ -88,7 +88,7 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
     mean = np.zeros(dim)
     std = np.full(dim, np.sqrt(config.init_var))
     best_a, best_c, best_steps = None, np.inf, horizon
-    history, seconds, rollouts = [], [], 0
+    history, seconds, rollouts, rollout_history = [], [], 0, []
     for it in range(config.iterations):
         t0 = time.perf_counter()
         samples = np.clip(mean + std * rng.standard_normal((config.population,) + dim), -1.0, 1.0)
@@ -115,9 +115,11 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
             mean = elites.mean(axis=0)
             std = np.maximum(elites.std(axis=0), config.min_std)
         history.append(best_c)
+        rollout_history.append(rollouts)
         seconds.append(time.perf_counter() - t0)
         if progress is not None:
             progress(it, best_c)
     if best_a is None:
         raise RuntimeError("every CEM rollout went non-finite; no plan to return")
-    return PlanResult(best_a, np.asarray(candidates), best_c, history, seconds, rollouts, best_steps)
+    return PlanResult(best_a, np.asarray(candidates), best_c, history, seconds, rollouts, best_steps,
+                      {"rollout_history": rollout_history})

@@ -1,0 +1,21 @@
+# CEM over the key particles, plus a few Adam steps on the best elites' deltas per iteration
+# (gradients through the batched rollout with wp.Tape; kp_warp/planners/grad.py).
+_target_: kp_warp.pipeline.PlannerSpec
+name: cem_grad
+candidates: key
+budget:
+  rope: {population: 200, elites: 20}
+  cloth: {population: 333, elites: 33}
+cem:
+  _target_: kp_warp.planners.CEMConfig
+  population: ${planner.budget.${task.kind}.population}
+  elites: ${planner.budget.${task.kind}.elites}
+  iterations: 30
+  init_var: 0.5
+  elitism: true
+  cost_mode: final
+refine:
+  elites: 4          # refined per iteration
+  steps: 5           # Adam steps each
+  lr: 0.05           # in normalised action units
+simplify: {}

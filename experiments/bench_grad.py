@@ -1,0 +1,100 @@
+"""CEM(Simple) against gradient-refined CEM (``cem_grad``) at equal settings.
+
+    python -m experiments.bench_grad [--seeds 3] [--tasks rope_fold cloth_side_fold] [--dim 30]
+
+For each task and seed both planners run with the same population and iterations (the
+small preset's: rope 200 x 30, cloth 30 x 30 with 64 x 15). Reported per task:
+- the rollouts ``cem_grad`` needed to reach ``cem_simple``'s final cost (each gradient
+  step counted as 3 rollouts: its taped forward pass plus the backward pass counted as
+  2; re-scoring refined samples counted as 1), as a fraction of ``cem_simple``'s budget;
+- the wall time of each planner, backward passes included.
+Ends with one line of JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+def run(task_name: str, planner: str, seed: int, dim: int, budget: dict, refine: dict, workers):
+    from kp_warp.pipeline import PlannerSpec, run_pipeline
+    from kp_warp.planners import CEMConfig
+    from kp_warp.tasks import make_task
+
+    task = make_task(task_name, dim=dim)
+    cem = CEMConfig(population=budget["population"], elites=budget["elites"], iterations=budget["iterations"])
+    spec = PlannerSpec(planner, "key", cem, refine=refine if planner == "cem_grad" else None)
+    t0 = time.perf_counter()
+    res = run_pipeline(task, spec, seed=seed, workers=workers)
+    wall = time.perf_counter() - t0
+    plan = res.subgoals[-1].plan
+    return {"cost_history": plan.cost_history, "rollout_history": plan.extra["rollout_history"],
+            "final_cost": res.final_cost, "plan_cost": plan.cost, "wall_s": wall, "rollouts": plan.rollouts}
+
+
+def rollouts_to_reach(history, rollouts, target):
+    """First cumulative rollout count at which the best cost is <= target (None if never)."""
+    for c, r in zip(history, rollouts):
+        if c <= target + 1e-12:
+            return int(r)
+    return None
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--tasks", nargs="+", default=["rope_fold", "cloth_side_fold"])
+    ap.add_argument("--dim", type=int, default=30, help="cloth side (the small preset's)")
+    ap.add_argument("--refine-elites", type=int, default=4)
+    ap.add_argument("--refine-steps", type=int, default=5)
+    ap.add_argument("--lr", type=float, default=0.05)
+    ap.add_argument("--workers", type=int, default=None)
+    args = ap.parse_args(argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    budgets = {"rope": dict(population=200, elites=20, iterations=30),
+               "cloth": dict(population=64, elites=8, iterations=15)}
+    refine = dict(elites=args.refine_elites, steps=args.refine_steps, lr=args.lr)
+    out = {"refine": refine, "tasks": {}}
+    print(f"{'task':18s} {'seed':>4s} {'simple cost':>12s} {'grad cost':>10s} {'grad rollouts to reach':>23s} "
+          f"{'budget':>7s} {'simple s':>9s} {'grad s':>8s}")
+    for name in args.tasks:
+        budget = budgets[name.split("_")[0]]
+        rows = []
+        for seed in range(args.seeds):
+            s = run(name, "cem_simple", seed, args.dim, budget, refine, args.workers)
+            g = run(name, "cem_grad", seed, args.dim, budget, refine, args.workers)
+            target = s["plan_cost"]
+            reach = rollouts_to_reach(g["cost_history"], g["rollout_history"], target)
+            budget_r = s["rollout_history"][-1]
+            rows.append({"seed": seed, "simple_cost": s["plan_cost"], "grad_cost": g["plan_cost"],
+                         "simple_final_cost": s["final_cost"], "grad_final_cost": g["final_cost"],
+                         "grad_rollouts_to_reach": reach, "simple_rollouts": budget_r,
+                         "grad_rollouts_total": g["rollouts"], "simple_wall_s": s["wall_s"], "grad_wall_s": g["wall_s"]})
+            print(f"{name:18s} {seed:4d} {s['plan_cost']:12.4f} {g['plan_cost']:10.4f} "
+                  f"{str(reach):>23s} {budget_r:7d} {s['wall_s']:9.1f} {g['wall_s']:8.1f}", flush=True)
+        reached = [r["grad_rollouts_to_reach"] / r["simple_rollouts"] for r in rows
+                   if r["grad_rollouts_to_reach"] is not None]
+        out["tasks"][name] = {
+            "rows": rows,
+            "seeds_reached": len(reached),
+            "mean_fraction_of_budget_to_reach": float(np.mean(reached)) if reached else None,
+            "max_fraction_of_budget_to_reach": float(np.max(reached)) if reached else None,
+            "mean_simple_wall_s": float(np.mean([r["simple_wall_s"] for r in rows])),
+            "mean_grad_wall_s": float(np.mean([r["grad_wall_s"] for r in rows])),
+        }
+        t = out["tasks"][name]
+        print(f"  -> {name}: cem_grad reached cem_simple's cost in {t['seeds_reached']}/{args.seeds} seeds, "
+              f"mean {t['mean_fraction_of_budget_to_reach']} of the budget; wall {t['mean_simple_wall_s']:.1f} s "
+              f"vs {t['mean_grad_wall_s']:.1f} s")
+    print(json.dumps(out))
+    return out
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+"""Gradient refinement of CEM elites (``planner=cem_grad``), in the spirit of GradCEM /
+CEM-GD: after each CEM iteration the best elites' continuous deltas take a few Adam steps
+on the task cost, differentiated with ``wp.Tape`` through the batched rollout
+(``kp_warp.sim.grad``), and the refined samples re-enter the elite set.
+
+How the gradient path treats the discrete parts:
+- picks are held fixed: which particle is held (and when it is released) is a discrete
+  choice with no gradient; CEM keeps searching over it;
+- self-collision is off on the tape (its neighbour search has no adjoint), so the
+  gradient is that of a slightly simpler model; every refined sample is then re-scored
+  by the full simulator, self-collision on, and only that cost is used;
+- the ground contact and friction are on and piecewise differentiable.
+Each gradient step costs one taped forward rollout plus one backward pass, counted as
+1 + 2 = 3 rollouts; the re-scoring costs one more.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kp_warp.sim.actions import decode_actions
+from kp_warp.tasks.metrics import finite_costs
+
+
+@dataclass
+class RefineConfig:
+    """Attributes:
+        elites: how many of the best elites to refine per iteration.
+        steps: Adam steps per refinement.
+        lr: Adam step size, in normalised action units (deltas live in [-1, 1]).
+        beta1, beta2, eps: Adam constants.
+    """
+
+    elites: int = 4
+    steps: int = 5
+    lr: float = 0.05
+    beta1: float = 0.9
+    beta2: float = 0.999
+    eps: float = 1e-8
+
+    def __post_init__(self):
+        if self.elites < 1 or self.steps < 1 or self.lr <= 0:
+            raise ValueError(f"refine needs elites >= 1, steps >= 1, lr > 0; got {self}")
+
+
+ROLLOUTS_PER_GRADIENT_STEP = 3
+"""A taped forward rollout (1) plus its backward pass (counted as 2)."""
+
+
+def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, subgoal, settings: dict):
+    """A ``refine(elite_actions, elite_costs) -> (actions, costs, rollouts)`` hook for ``cem_plan``."""
+    import warp as wp
+
+    from kp_warp.sim.grad import rollout_grad
+
+    cfg = RefineConfig(**settings)
+    metric = subgoal.make_metric(start_q)
+    terms = metric.terms(task.model.particle_count)
+    n = task.model.particle_count
+
+    def refine(elite_actions: np.ndarray, elite_costs: np.ndarray):
+        a = np.array(elite_actions[: cfg.elites], dtype=np.float64)
+        pick, _ = decode_actions(a, candidates, n, sim.max_delta)
+        m = np.zeros_like(a[..., 1:])
+        v = np.zeros_like(m)
+        for k in range(1, cfg.steps + 1):
+            deltas = wp.array((a[..., 1:] * sim.max_delta).astype(np.float32), dtype=wp.vec3,
+                              device=task.model.device, requires_grad=True)
+            out = rollout_grad(task.model, task.solver, start_q, pick, deltas, sim.action_repeat, terms=terms)
+            g = out.grad_deltas.astype(np.float64) * sim.max_delta      # d cost / d normalised delta
+            g[~np.isfinite(g)] = 0.0
+            m = cfg.beta1 * m + (1 - cfg.beta1) * g
+            v = cfg.beta2 * v + (1 - cfg.beta2) * g * g
+            step = cfg.lr * (m / (1 - cfg.beta1 ** k)) / (np.sqrt(v / (1 - cfg.beta2 ** k)) + cfg.eps)
+            a[..., 1:] = np.clip(a[..., 1:] - step, -1.0, 1.0)
+        res = sim.rollout(start_q, a, candidates)
+        costs = finite_costs(metric(res.final_q), res.finite)
+        return a, costs, len(a) * (cfg.steps * ROLLOUTS_PER_GRADIENT_STEP + 1)
+
+    return refine
