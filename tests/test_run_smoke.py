@@ -117,3 +117,13 @@ def test_bad_goal_file_names_the_problem(tmp_path):
     assert p.returncode != 0
     assert "NaN" in p.stdout + p.stderr or "finite" in p.stdout + p.stderr
     assert not (out / "results.json").exists()
+
+
+def test_cem_grad_runs_and_counts_gradient_rollouts(tmp_path):
+    run(["-m", "task=rope_fold,cloth_side_fold", "planner=cem_grad", "preset=tiny", "gif=false", "progress=false",
+         f"hydra.sweep.dir={tmp_path / 'mr'}"], tmp_path)
+    for task in ("rope_fold", "cloth_side_fold"):
+        r = json.loads((tmp_path / "mr" / task / "cem_grad" / "seed0" / "results.json").read_text())
+        # 8 samples x 2 iterations, plus per iteration 2 refined elites x (5 steps x 3 + 1 re-score)
+        assert r["rollouts"] == 8 * 2 + 2 * 2 * (5 * 3 + 1)
+        assert np.isfinite(r["final_cost"])
