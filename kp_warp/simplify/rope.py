@@ -216,17 +216,21 @@ class RopeFitter:
         res = solver.solve()
         return np.asarray(res.x).reshape(m, 3)
 
-    def polish(self, fit: RopeFit) -> RopeFit:
-        """Refine the corner positions on the literal Eq. 3 (a mean of distances, not the
-        QP's squared surrogate), warm-started from ``fit`` with SLSQP; kept if better."""
+    def polish(self, fit: RopeFit, n_starts: int = 3) -> RopeFit:
+        """Refine corner positions on the literal Eq. 3 (a mean of distances, not the QP's
+        squared surrogate) with SLSQP, warm-started from ``fit`` and from the next-best
+        index sets the last :meth:`fit` evaluated; the best result is kept."""
         from scipy.optimize import minimize
 
         m = len(fit.corners_q)
-        res = minimize(lambda x: rope_error(self.goal_q, x.reshape(m, 3), self.n_samples),
-                       fit.corners_q.ravel(), method="SLSQP", options={"maxiter": 60, "ftol": 1e-9})
-        if np.all(np.isfinite(res.x)) and res.fun < fit.error:
-            return RopeFit(fit.corner_idx, res.x.reshape(m, 3), float(res.fun))
-        return fit
+        starts = [fit] + [c for c in getattr(self, "_tried", {}).get(m, []) if c is not fit][: n_starts - 1]
+        best = fit
+        for start in starts:
+            res = minimize(lambda x: rope_error(self.goal_q, x.reshape(m, 3), self.n_samples),
+                           start.corners_q.ravel(), method="SLSQP", options={"maxiter": 60, "ftol": 1e-9})
+            if np.all(np.isfinite(res.x)) and res.fun < best.error:
+                best = RopeFit(start.corner_idx, res.x.reshape(m, 3), float(res.fun))
+        return best
 
     def fit(self, n_corners: int, local_search: bool = True) -> RopeFit:
         """Best piece-wise line fit with ``n_corners`` corners (Alg. 1 line 3, rope).
@@ -242,15 +246,24 @@ class RopeFitter:
         if n_corners - 1 > self.max_corners - 1:
             raise ValueError(f"n_corners={n_corners} is above max_corners={self.max_corners}")
 
+        tried: dict[tuple, RopeFit] = {}
+
         def evaluate(ix: np.ndarray) -> RopeFit:
             pinned = self.goal_q[ix]
             free = self.solve_positions(ix)
             e_pin = rope_error(self.goal_q, pinned, self.n_samples)
             e_free = rope_error(self.goal_q, free, self.n_samples)
-            return RopeFit(ix, free, e_free) if e_free <= e_pin else RopeFit(ix, pinned, e_pin)
+            out = RopeFit(ix, free, e_free) if e_free <= e_pin else RopeFit(ix, pinned, e_pin)
+            tried[tuple(ix)] = out
+            return out
+
+        if not hasattr(self, "_tried"):
+            self._tried = {}
+        self._tried[n_corners] = []
 
         best = min((evaluate(self.dp_indices(n_corners, t)) for t in (0, 1)), key=lambda f: f.error)
         if not local_search or best.error < 1e-12:
+            self._tried[n_corners] = sorted(tried.values(), key=lambda f: f.error)
             return best
         improved = True
         while improved:
@@ -264,4 +277,5 @@ class RopeFitter:
                     cand = evaluate(ix)
                     if cand.error < best.error - 1e-12:
                         best, improved = cand, True
+        self._tried[n_corners] = sorted(tried.values(), key=lambda f: f.error)
         return best
