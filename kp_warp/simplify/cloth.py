@@ -153,6 +153,31 @@ def _vertex_face_csr(faces: np.ndarray, n_v: int):
     return order // 3, start
 
 
+class _EdgeIndex:
+    """Neighbour lists and sorted edge keys of one mesh state, for link-condition counts."""
+
+    def __init__(self, edges: np.ndarray, n_v: int):
+        src = np.concatenate([edges[:, 0], edges[:, 1]])
+        dst = np.concatenate([edges[:, 1], edges[:, 0]])
+        order = np.argsort(src, kind="stable")
+        self.nbr = dst[order]
+        self.start = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n_v))])
+        self.keys = np.sort(edges[:, 0] * n_v + edges[:, 1])
+        self.n_v = n_v
+
+    def common(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(K,) number of common neighbours of each pair (u[k], v[k])."""
+        counts = self.start[u + 1] - self.start[u]
+        owner = np.repeat(np.arange(len(u)), counts)
+        offs = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        w = self.nbr[self.start[u][owner] + offs]
+        vv = v[owner]
+        key = np.minimum(vv, w) * self.n_v + np.maximum(vv, w)
+        pos = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
+        hit = (self.keys[pos] == key) & (w != vv)
+        return np.bincount(owner[hit], minlength=len(u))
+
+
 class _DenseAdjacency:
     """Row access like a CSR matrix's ``adj[u].multiply(adj[v]).sum(axis=1)``, for small meshes."""
 
@@ -166,6 +191,10 @@ class _DenseAdjacency:
 
 
 def _adjacency(edges: np.ndarray, n_v: int):
+    return _EdgeIndex(edges, n_v)
+
+
+def _adjacency_matrix(edges: np.ndarray, n_v: int):
     if n_v <= 1500:
         return _DenseAdjacency(edges, n_v)
     import scipy.sparse as sp
@@ -179,7 +208,7 @@ def _valid(q, faces, u, v, is_boundary_edge, boundary_vertex, adj, vf, vf_start,
     """Validity of collapses u -> v (vectors); see the module docstring."""
     ok = ~(boundary_vertex[u] & boundary_vertex[v] & ~is_boundary_edge)
     # Link condition: common neighbours = 1 opposite vertex on the boundary, else 2.
-    if isinstance(adj, _DenseAdjacency):
+    if isinstance(adj, (_DenseAdjacency, _EdgeIndex)):
         common = adj.common(u, v)
     else:
         common = np.asarray(adj[u].multiply(adj[v]).sum(axis=1)).ravel()
