@@ -6,8 +6,8 @@ grid: per substep a prediction, ``iterations`` Jacobi spring iterations, tethers
 held particle, and (every ``collision_every`` substeps) self-collision, then the velocity
 update with ground friction. Everything is whole-batch float32 array arithmetic on
 (B, rows, cols, 3) grid slices; self-collision finds pairs with scipy's ``cKDTree``, one
-tree per instance (the only Python loop, over instances). Pinned particles are not
-supported here (the benchmark has none).
+tree per instance (the only Python loop, over instances), with the same particle
+friction. Pinned particles are not supported here (the benchmark has none).
 """
 
 from __future__ import annotations
@@ -151,10 +151,29 @@ class NumpyClothSolver:
             lp = np.linalg.norm(dp, axis=1, keepdims=True)
             nrm = np.where(lp > 1e-9, dp / np.maximum(lp, 1e-9), d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9))
             s = np.einsum("pk,pk->p", d, nrm)
-            push = np.where(s < dist, dist - s, 0.0)[:, None] * nrm / (wi + wj)[:, None]
+            pen = np.where(s < dist, dist - s, 0.0).astype(np.float32)
+            share_i, share_j = (wi / (wi + wj))[:, None], (wj / (wi + wj))[:, None]
             acc = np.zeros_like(x[b])
-            np.add.at(acc, i, push * wi[:, None])
-            np.add.at(acc, j, -push * wj[:, None])
+            np.add.at(acc, i, nrm * pen[:, None] * share_i)
+            np.add.at(acc, j, -nrm * pen[:, None] * share_j)
+            mu = np.float32(c.particle_friction)
+            if mu > 0:
+                # Coulomb friction on the pair's tangential motion since the last contact
+                # pass, averaged over each particle's contacts (kernels.contact)
+                rel = d - dp
+                t = rel - nrm * np.einsum("pk,pk->p", rel, nrm)[:, None]
+                lt = np.linalg.norm(t, axis=1)
+                lim = mu * pen
+                fac = np.where(lt <= lim, 1.0, lim / np.maximum(lt, 1e-30)).astype(np.float32)[:, None]
+                active = (pen > 0)[:, None]
+                f_i = np.where(active, -t * share_i * fac, 0.0)
+                f_j = np.where(active, t * share_j * fac, 0.0)
+                fsum = np.zeros_like(x[b])
+                np.add.at(fsum, i, f_i)
+                np.add.at(fsum, j, f_j)
+                count = (np.bincount(i, np.linalg.norm(f_i, axis=1) > 0, minlength=x.shape[1])
+                         + np.bincount(j, np.linalg.norm(f_j, axis=1) > 0, minlength=x.shape[1]))
+                acc += fsum / np.maximum(count, 1)[:, None].astype(np.float32)
             out[b] += acc * np.float32(c.collision_relaxation)
         return out
 
