@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BOUNDARY_WEIGHT = 1e3
+BOUNDARY_WEIGHT = 1e4
 """Weight of a boundary-constraint plane relative to the area weight of a face plane."""
 
 
