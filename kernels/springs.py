@@ -120,11 +120,15 @@ def grid_spring(
     return wp.vec3(0.0)
 
 
-@wp.kernel
-def solve_grid_springs(
+@wp.func
+def grid_springs_update(
     particle_q: wp.array2d(dtype=wp.vec3),
     inv_mass: wp.array(dtype=float),
-    pick_index: wp.array(dtype=int),
+    b: int,
+    i: int,
+    pick: int,
+    xi: wp.vec3,
+    wi: float,
     cols: int,
     rows: int,
     rest_length: wp.vec3,
@@ -132,23 +136,8 @@ def solve_grid_springs(
     compliance: wp.vec3,
     relaxation: float,
     inv_h2: float,
-    # outputs
-    particle_q_out: wp.array2d(dtype=wp.vec3),
 ):
-    """:func:`solve_springs` for a rows x cols grid cloth with one rest length, stiffness and
-    compliance per kind (x: stretch, y: shear, z: bend); dim = (B, N).
-
-    The springs of particle (r, c) are found from its grid neighbours, so the loop reads no
-    topology arrays; the result equals :func:`solve_springs` to float32 rounding (the terms
-    are summed in another order).
-    """
-    b, i = wp.tid()
-    pick = pick_index[b]
-    xi = particle_q[b, i]
-    wi = effective_inv_mass(inv_mass, pick, i)
-    if wi == 0.0:
-        particle_q_out[b, i] = xi
-        return
+    """Particle i's position after one Jacobi iteration of its grid springs (wi > 0)."""
     r = i / cols
     c = i - r * cols
     a0 = compliance[0] * inv_h2
@@ -201,7 +190,114 @@ def solve_grid_springs(
     if r < rows - 2:
         dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i + 2 * cols, rest_length[2], stiffness[2], a2)
         count += k2
-    particle_q_out[b, i] = xi + dx * (relaxation / wp.max(count, 1.0))
+    return xi + dx * (relaxation / wp.max(count, 1.0))
+
+
+@wp.kernel
+def solve_grid_springs(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    cols: int,
+    rows: int,
+    rest_length: wp.vec3,
+    stiffness: wp.vec3,
+    compliance: wp.vec3,
+    relaxation: float,
+    inv_h2: float,
+    # outputs
+    particle_q_out: wp.array2d(dtype=wp.vec3),
+):
+    """:func:`solve_springs` for a rows x cols grid cloth with one rest length, stiffness and
+    compliance per kind (x: stretch, y: shear, z: bend); dim = (B, N).
+
+    The springs of particle (r, c) are found from its grid neighbours, so the loop reads no
+    topology arrays; the result equals :func:`solve_springs` to float32 rounding (the terms
+    are summed in another order).
+    """
+    b, i = wp.tid()
+    pick = pick_index[b]
+    xi = particle_q[b, i]
+    wi = effective_inv_mass(inv_mass, pick, i)
+    if wi == 0.0:
+        particle_q_out[b, i] = xi
+        return
+    particle_q_out[b, i] = grid_springs_update(particle_q, inv_mass, b, i, pick, xi, wi, cols, rows, rest_length,
+                                               stiffness, compliance, relaxation, inv_h2)
+
+
+@wp.kernel
+def solve_grid_springs_fused(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    cols: int,
+    rows: int,
+    rest_length: wp.vec3,
+    stiffness: wp.vec3,
+    compliance: wp.vec3,
+    relaxation: float,
+    inv_h2: float,
+    iterations: int,
+    # outputs
+    scratch: wp.array2d(dtype=wp.vec3),
+    particle_q_out: wp.array2d(dtype=wp.vec3),
+):
+    """``iterations`` Jacobi iterations of :func:`solve_grid_springs` in one launch; dim = B.
+
+    One thread per instance walks its particles once per iteration, ping-ponging between
+    ``particle_q_out`` and ``scratch`` (``particle_q`` is only read), and leaves the
+    result in ``particle_q_out``: on the CPU, where threads run one after another anyway,
+    this saves the per-launch and per-thread cost of ``iterations`` launches and keeps an
+    instance in cache. The arithmetic is :func:`grid_springs_update`'s, so the result is
+    bit-identical to ``iterations`` launches of :func:`solve_grid_springs`. Forward only.
+    """
+    b = wp.tid()
+    n = particle_q.shape[1]
+    pick = pick_index[b]
+    for it in range(iterations):
+        # the last iteration writes particle_q_out: count back from it
+        to_out = (iterations - 1 - it) % 2 == 0
+        for i in range(n):
+            xi = wp.vec3(0.0)
+            if it == 0:
+                xi = particle_q[b, i]
+            elif to_out:
+                xi = scratch[b, i]
+            else:
+                xi = particle_q_out[b, i]
+            wi = effective_inv_mass(inv_mass, pick, i)
+            xn = xi
+            if wi != 0.0:
+                if it == 0:
+                    xn = grid_springs_update(particle_q, inv_mass, b, i, pick, xi, wi, cols, rows, rest_length,
+                                             stiffness, compliance, relaxation, inv_h2)
+                elif to_out:
+                    xn = grid_springs_update(scratch, inv_mass, b, i, pick, xi, wi, cols, rows, rest_length,
+                                             stiffness, compliance, relaxation, inv_h2)
+                else:
+                    xn = grid_springs_update(particle_q_out, inv_mass, b, i, pick, xi, wi, cols, rows, rest_length,
+                                             stiffness, compliance, relaxation, inv_h2)
+            if to_out:
+                particle_q_out[b, i] = xn
+            else:
+                scratch[b, i] = xn
+
+
+def launch_solve_springs_fused(model, solver, q_in, control, scratch, q_out, h: float, iterations: int) -> None:
+    """Launcher for :func:`solve_grid_springs_fused` (grid models, forward only): all
+    ``iterations`` from ``q_in`` into ``q_out``, using ``scratch``; all (B, N)."""
+    if q_in.shape[0] == 0:
+        return
+    (rows, cols), rest, stiffness, compliance = model.grid_springs
+    wp.launch(
+        solve_grid_springs_fused,
+        dim=q_in.shape[0],
+        inputs=[q_in, model.inv_mass, control.pick_index, cols, rows, wp.vec3(*rest), wp.vec3(*stiffness),
+                wp.vec3(*compliance), solver.relaxation, 1.0 / (h * h), int(iterations)],
+        outputs=[scratch, q_out],
+        device=model.device,
+    )
 
 
 def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
