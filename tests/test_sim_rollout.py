@@ -98,3 +98,14 @@ def test_non_finite_instance_is_flagged_and_others_unaffected(name, request):
     assert np.isinf(result.step_costs[2, -1]) and np.isfinite(result.step_costs[[0, 1, 3]]).all()
     clean = sim.rollout(start, actions)
     np.testing.assert_array_equal(result.final_q[[0, 1, 3]], clean.final_q[[0, 1, 3]])
+
+
+@pytest.mark.parametrize("name", ["rope_sim", "cloth_sim"])
+def test_fused_springs_are_bit_identical(name, request):
+    """One launch for all spring iterations (CPU) gives exactly the per-iteration result."""
+    sim = request.getfixturevalue(name)
+    actions = random_actions(3, 4, 3)
+    plain = BatchedSimulator(sim.model, type(sim.config)(**{**sim.config.__dict__, "fused_springs": False}),
+                             sim.action_repeat, workers=1)
+    np.testing.assert_array_equal(plain.rollout(sim.model.rest_q_np, actions).final_q,
+                                  sim.rollout(sim.model.rest_q_np, actions).final_q)
