@@ -3,14 +3,17 @@
 # cores (python -m experiments.sweep, n_jobs=2, workers=1 per run).
 # Rope: the paper's own budget (41 particles, 200 samples, 20 elites, 30 iterations).
 # Cloth: a 24 x 24 grid (576 particles instead of 8100 / 10 000; below 24 the three-layer
-# reflective / underneath z-folds no longer hold when settled, tests/test_sim_folds.py) and a smaller CEM budget;
-# every CEM planner of a task gets the same population x iterations rollouts.
+# reflective / underneath z-folds no longer hold when settled, tests/test_sim_folds.py)
+# and a small CEM budget, 12 samples x 5 iterations per subgoal: measured on this machine,
+# one 576-particle cloth rollout (15 actions x 8 steps) takes about 0.4 s on one thread,
+# so the paper's 333 x 30 would take over an hour per subgoal and run.
+# Every CEM planner of a task gets the same population x iterations rollouts.
 preset_name: sweep
 task:
   dim: 24          # cloth side (ignored by rope tasks)
 planner:
   budget:
     rope: {population: 200, elites: 20, iterations: 30}
-    cloth: {population: 24, elites: 3, iterations: 10}
+    cloth: {population: 12, elites: 2, iterations: 5}
   cem:
     iterations: ${planner.budget.${task.kind}.iterations}
