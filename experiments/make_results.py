@@ -254,10 +254,13 @@ def planner_section(rows) -> tuple[list[str], list[str]]:
 
 
 def timing_section(rows, sweep_log: dict, paper_rows=None) -> list[str]:
+    inv = sweep_log.get("invocations", [])
+    jobs = _counts([i.get("n_jobs") for i in inv]) if inv else "unknown"
+    cpus = _counts([i.get("cpu_count") for i in inv]) if inv else str(os.cpu_count())
     out = ["## Timings", "",
-           f"Machine: {_cpu_name()}, {os.cpu_count()} cores, shared with other work while the sweep ran; "
-           "each run used one rollout thread (`workers=1`) with two runs in parallel, unless the scale "
-           "table says otherwise. The paper: Xeon E5-2650 with a GTX 1070, 8 rollout processes.", "",
+           f"Machine: {_cpu_name()}, {cpus} cores (shared with other work while the sweep ran), {jobs} runs "
+           "in parallel, each on one rollout thread (`workers=1`) when more than one ran at a time. "
+           "The paper: Xeon E5-2650 with a GTX 1070, 8 rollout processes.", "",
            "| quantity | paper | ours (measured) | ours at the paper's scale (extrapolated) |",
            "|---|---|---|---|"]
     for kind in ("rope", "cloth"):
@@ -291,7 +294,6 @@ def timing_section(rows, sweep_log: dict, paper_rows=None) -> list[str]:
                        f"{_counts([r['particles'] for r in pr])} particles) | measured at that scale |")
     wall = np.array([float(r["wall_seconds"]) for r in rows if r["wall_seconds"]])
     out.append("")
-    inv = sweep_log.get("invocations", [])
     if inv:
         total = sum(float(i.get("wall_seconds", 0)) for i in inv)
         out.append(f"The sweep took **{total / 60:.1f} min** of wall time over {len(inv)} invocation(s) of "
@@ -353,6 +355,9 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
              f"Every number and verdict below is computed from the sweep table [{csv_copy.name}]({rel(csv_copy)}); "
              "nothing here is written by hand. Paper numbers are from Sec. IV-C.", "",
              f"Seeds: {len(seeds)} ({seeds[0]}–{seeds[-1]}). Tasks: {', '.join(tasks_of(rows))}.", ""]
+    lines += ["Reproduce with `python -m experiments.sweep sweep=NAME` (resumable), "
+              "`python -m experiments.simplify_sweep sweeps/NAME/simplify_paper.csv` and "
+              "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
     lines += scale_section(rows)
     key_lines, key_dis = key_section(rows, paper_rows)
     plan_lines, plan_dis = planner_section(rows)
