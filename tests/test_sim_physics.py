@@ -63,11 +63,12 @@ def test_rope_hangs_as_catenary():
 
 def test_cloth_pinned_at_two_corners_stays_inextensible():
     """100 x 100 cloth hung from the two corners of one edge: after 2 s every stretch
-    spring within 5% of rest (recommended cloth settings, self-collision off for speed)."""
+    spring within 5% of rest (recommended cloth settings with tethers on, self-collision off
+    for speed)."""
     model = build_cloth(100, 100, pinned=[0, 99])
     q0 = model.rest_q_np.copy()[None]
     q0[..., 1] += 1.0
-    q, _, _ = simulate(model, cloth_solver_config(self_collision=False), q0, 200)
+    q, _, _ = simulate(model, cloth_solver_config(self_collision=False, tethers=True), q0, 200)
     assert np.isfinite(q).all()
     s = model.spring_indices[model.spring_kind == 0]
     rest = np.linalg.norm(model.rest_q_np[s[:, 0]] - model.rest_q_np[s[:, 1]], axis=1)

@@ -32,19 +32,17 @@ def scripted_actions(start_q: np.ndarray, goal_q: np.ndarray, key_particles: np.
     actions = np.tile(none, (horizon, 1))
     if not order:
         return actions
-    share = horizon // len(order)
     step = max_delta * action_repeat
     t = 0
     for slot in order:
-        if share < 2:
+        if horizon - t < 2:
             break
         p = key_particles[slot]
-        segments = [np.array([0.0, lift, 0.0]), goal_q[p] - start_q[p]]
         moves = []
-        for seg in segments:
+        for seg in (np.array([0.0, lift, 0.0]), goal_q[p] - start_q[p]):
             n = max(1, int(np.ceil(np.max(np.abs(seg)) / step - 1e-9)))
             moves += [seg / n] * n
-        moves = moves[: share - 1]              # the last action of the share releases
+        moves = moves[: horizon - t - 1]        # keep one action to release
         for d in moves:
             actions[t] = np.concatenate([[encode_pick(slot, k)], np.clip(d / step, -1, 1)])
             t += 1
