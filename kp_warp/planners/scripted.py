@@ -17,10 +17,9 @@ def scripted_actions(start_q: np.ndarray, goal_q: np.ndarray, key_particles: np.
     """Pick-lift-carry-lower-release per key particle, within ``horizon`` actions.
 
     Key particles that must move by less than ``min_move`` metres are skipped; the others
-    go in order of decreasing distance to travel and share the horizon equally. Each
-    action moves at most ``max_delta * action_repeat`` per axis; a move too long for its
-    share ends short. Goal positions are taken from ``goal_q`` plus ``lift`` in y, so the
-    particle is placed *above* its target and dropped.
+    go in order of decreasing distance to travel, each taking the actions it needs (lift
+    by ``lift``, carry to ``lift`` above its goal position, release) until the horizon
+    runs out. Each action moves at most ``max_delta * action_repeat`` per axis.
 
     Returns:
         (horizon, 4) normalised actions over the candidates ``key_particles``.
