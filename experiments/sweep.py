@@ -143,6 +143,19 @@ def _log_invocation(sweep_dir: Path, record: dict) -> None:
     atomic_write_json(path, log)
 
 
+def code_version() -> str:
+    """The git commit of the code the runs import (with ``+dirty`` for local changes), if known."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                             timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return (sha + ("+dirty" if dirty else "")) if sha else "unknown"
+
+
 def main(argv: list[str] | None = None) -> int:
     opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
     try:
@@ -169,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     _log_invocation(sweep_dir, {"command": cmd, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z",
                                                                           time.localtime(started)),
                                 "wall_seconds": wall, "returncode": rc, "n_jobs": int(opts["n_jobs"]),
-                                "launcher": opts["launcher"], "cpu_count": os.cpu_count()})
+                                "launcher": opts["launcher"], "cpu_count": os.cpu_count(),
+                                "code": code_version(), "code_dir": str(Path(__file__).resolve().parents[1])})
     from experiments.aggregate import aggregate, ok_rows, read_csv
 
     csv_path = aggregate(sweep_dir)
