@@ -1,0 +1,45 @@
+"""Atomic result files: an interrupted write leaves the earlier file whole and no debris."""
+
+import json
+
+import numpy as np
+import pytest
+
+from kp_warp.io import atomic_save_npz, atomic_write_json
+
+
+class Boom(Exception):
+    pass
+
+
+def test_interrupted_json_write_keeps_the_old_file(tmp_path):
+    path = tmp_path / "results.json"
+    atomic_write_json(path, {"final_cost": 1.0})
+
+    class Exploding:
+        pass
+
+    def explode(_):
+        raise Boom()
+
+    # an unserialisable value makes json.dumps fail before anything is written
+    with pytest.raises(TypeError):
+        atomic_write_json(path, {"final_cost": Exploding()})
+    assert json.loads(path.read_text()) == {"final_cost": 1.0}
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
+
+
+def test_interrupted_npz_write_keeps_the_old_file(tmp_path, monkeypatch):
+    path = tmp_path / "plan.npz"
+    atomic_save_npz(path, actions=np.zeros((3, 4)))
+
+    def fail(*args, **kwargs):
+        raise Boom("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", fail)
+    with pytest.raises(Boom):
+        atomic_save_npz(path, actions=np.ones((5, 4)))
+    monkeypatch.undo()
+    with np.load(path) as f:
+        assert f["actions"].shape == (3, 4)
+    assert [p.name for p in tmp_path.iterdir()] == ["plan.npz"]
