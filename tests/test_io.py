@@ -19,9 +19,6 @@ def test_interrupted_json_write_keeps_the_old_file(tmp_path):
     class Exploding:
         pass
 
-    def explode(_):
-        raise Boom()
-
     # an unserialisable value makes json.dumps fail before anything is written
     with pytest.raises(TypeError):
         atomic_write_json(path, {"final_cost": Exploding()})
