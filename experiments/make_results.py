@@ -64,6 +64,8 @@ GAP_TASKS = ["cloth_side_fold", "cloth_reflective_fold", "cloth_underneath_fold"
 def _f(x: float, nd: int = 4) -> str:
     if x is None or not np.isfinite(x):
         return "n/a"
+    if x != 0 and abs(x) < 10 ** -(nd - 1):  # e.g. a straightened rope's 1e-5 m error
+        return f"{x:.2e}"
     return f"{x:.{nd}f}"
 
 
@@ -195,6 +197,26 @@ def key_section(rows, paper_rows=None) -> tuple[list[str], list[str]]:
     return out, disagreements + dis
 
 
+def summary_section(rows) -> list[str]:
+    """One table: mean executed final cost [95% t-interval] per task and planner; the lowest mean in bold."""
+    ps = planners_of(rows)
+    out = ["## Summary: final cost per task and planner", "",
+           "Mean executed final cost in metres [95% Student-t interval] over seeds; lower is better, the lowest "
+           "mean in bold.", "", "| task | " + " | ".join(planner_label(p) for p in ps) + " |",
+           "|---|" + "---|" * len(ps)]
+    for t in tasks_of(rows):
+        cells, means = [], {}
+        for p in ps:
+            c = costs(rows, t, p)
+            m, lo, hi, n = mean_ci(c) if len(c) else (np.nan, np.nan, np.nan, 0)
+            means[p] = float(m)
+            cells.append(f"{_f(float(m))} [{_f(float(lo))}, {_f(float(hi))}]" if len(c) else "–")
+        best = min((p for p in ps if np.isfinite(means[p])), key=lambda p: means[p], default=None)
+        cells = [f"**{c}**" if p == best else c for p, c in zip(ps, cells)]
+        out.append(f"| {t} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def planner_section(rows) -> tuple[list[str], list[str]]:
     out = ["## Planners: final cost (paper Sec. IV-C.2, Fig. 7)", "",
            "Executed final cost in metres (the task metric after running the plan), mean over seeds with a "
@@ -204,7 +226,7 @@ def planner_section(rows) -> tuple[list[str], list[str]]:
     for t in tasks_of(rows):
         tr = [r for r in rows if r["task"] == t]
         ps = planners_of(tr)
-        out += [f"### {t}", "", "| planner | n | mean final cost (m) | 95% CI (m) | mean best cost, last CEM iteration (m) |",
+        out += [f"### {t}", "", "| planner | n | mean final cost (m) | 95% CI (m) | mean best cost at the last CEM iteration, last subgoal (m) |",
                 "|---|---|---|---|---|"]
         means = {}
         for p in ps:
@@ -319,7 +341,8 @@ def copy_artifacts(sweep_dir: Path, csv_path: Path, docs: Path, prefix: str) -> 
 
 FIGURE_CAPTIONS = {
     "fig7_cost_per_iteration": "Best cost per CEM iteration, mean and 95% t-interval over seeds; scripted "
-                               "as a dashed line (paper Fig. 7).",
+                               "as a dashed line (paper Fig. 7). Reflective and underneath folds show their "
+                               "last subgoal.",
     "final_cost": "Executed final cost per planner: seeds as dots, mean and 95% t-interval.",
     "fig4_simplification": "Simplification error against N_S, the goal, and the key particles (paper Fig. 4).",
     "plan_snapshots": "Start, goal and each planner's final state (the seed with the median final cost).",
@@ -360,7 +383,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     lines += ["Reproduce with `python -m experiments.sweep sweep=NAME` (resumable), "
               "`python -m experiments.simplify_sweep sweeps/NAME/simplify_paper.csv` and "
               "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
-    lines += scale_section(rows)
+    lines += scale_section(rows) + summary_section(rows)
     key_lines, key_dis = key_section(rows, paper_rows)
     plan_lines, plan_dis = planner_section(rows)
     dis = key_dis + plan_dis
