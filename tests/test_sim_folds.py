@@ -37,3 +37,21 @@ def test_settled_fold_stays_folded(name, dim):
     # the moved layer stays above what it was folded onto
     moved, target = fg.pairs[-1]
     assert np.mean(q[moved, 1] >= q[target, 1]) > 0.8
+
+
+def test_scripted_side_fold_leaves_the_fixed_half_in_place():
+    """Carrying the free half over must not drag the fixed half (tethers to the held
+    particle did: 0.30 m final cost on 30 x 30). A regression guard on the cloth settings."""
+    from kp_warp.planners.scripted import scripted_actions
+    from kp_warp.sim.rollout import BatchedSimulator
+
+    dim = 24
+    fg = G.cloth_side_fold_goal(dim)
+    model = build_cloth(dim, dim)
+    key = np.array([0, dim - 1, dim * (dim - 1), dim * dim - 1, dim // 2 - 1, dim * (dim - 1) + dim // 2 - 1])
+    acts = scripted_actions(model.rest_q_np, fg.goal_q, key, horizon=15, action_repeat=8)
+    res = BatchedSimulator(model, cloth_solver_config(), action_repeat=8, workers=1).rollout(
+        model.rest_q_np, acts[None], key)
+    q = res.final_q[0]
+    drift = np.linalg.norm(q[fg.fixed] - model.rest_q_np[fg.fixed], axis=1).mean()
+    assert drift < 0.02, drift

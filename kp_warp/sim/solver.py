@@ -75,16 +75,21 @@ def rope_solver_config(**overrides) -> SolverConfig:
 
 
 def cloth_solver_config(**overrides) -> SolverConfig:
-    """Recommended cloth settings (docs/sim.md): 2 substeps x 4 Jacobi iterations plus
-    tethers (max stretch strain 2.8% hanging from two corners), self-collision with
-    particle friction 1.0 (FleX's) and relaxation 0.5 on every substep.
+    """Recommended cloth settings (docs/sim.md): 2 substeps x 4 Jacobi iterations,
+    self-collision with particle friction 1.0 (FleX's) and relaxation 0.5 on every
+    substep, tethers off.
 
     Friction and a contact pass per substep are what keep a three-layer z-fold (the
     reflective and underneath goals) folded while it settles; with one frictionless pass
-    per step the middle layer slides out and the fold opens (measured in docs/sim.md)."""
+    per step the middle layer slides out and the fold opens (measured in docs/sim.md).
+
+    Tethers hold every particle within its rest distance of the held one: right for a
+    hanging cloth (``tethers=True`` meets the 5% strain bound pinned at two corners), wrong
+    once it is folded, where they drag the folded half along (scripted side fold on the
+    30 x 30 cloth: final cost 0.30 m with tethers, 0.023 m without)."""
     values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=0.75,
                   self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
-                  collision_margin=0.05, collision_relaxation=0.5, collision_every=1, tethers=True,
+                  collision_margin=0.05, collision_relaxation=0.5, collision_every=1, tethers=False,
                   particle_friction=1.0)
     values.update(overrides)
     return SolverConfig(**values)
