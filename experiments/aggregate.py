@@ -26,12 +26,14 @@ COLUMNS = [
     "iterations", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
     "n_candidates", "n_elements", "final_cost", "plan_cost", "subgoal_final_costs", "rollouts",
     "wall_seconds", "mean_iteration_seconds", "simplify_seconds", "cost_history", "error_history",
-    "error", "config_hash", "run_dir",
+    "element_counts", "error", "config_hash", "run_dir",
 ]
 """CSV columns, in order. ``status`` is ``ok`` (results.json), ``failed`` (failed.json) or
 ``unfinished`` (a started Hydra job with neither). Costs are metres (the task metric),
 times seconds; ``cost_history`` is the best cost after each CEM iteration of the last
-subgoal, ``error_history`` the simplification error per N_S of the last subgoal."""
+subgoal, ``error_history`` the simplification error of each model Alg. 1 tried for the
+last subgoal, at the N_S listed in ``element_counts`` (empty where the run did not record
+them)."""
 
 
 def _num(x, fmt: str = ".6g") -> str:
@@ -120,6 +122,7 @@ def run_row(run_dir: Path, sweep_dir: Path) -> dict:
         simplify_seconds=_join([s.get("simplify_seconds") for s in subs], ".5g"),
         cost_history=_join(r.get("cost_history", []), ".8g"),
         error_history=_join(last.get("error_history", []), ".6g"),
+        element_counts=_ints(last.get("element_counts", [])),
         config_hash=r.get("config_hash", ""),
     )
     return row

@@ -219,13 +219,20 @@ def plot_simplification(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
     for j, (task, row, plan) in enumerate(picked):
         ax = axes[0, j]
         err = floats(row["error_history"])
-        n_s = np.arange(2, 2 + len(err))  # Alg. 1 grows N_S from 2
-        ax.plot(n_s, err * 1000.0, "o-", ms=3, color="tab:red")
-        if row["n_elements"]:
-            ax.axvline(int(row["n_elements"]), color="0.4", ls=":", lw=1, label=f"N_S = {row['n_elements']}")
-            ax.legend(fontsize=7)
+        counts = ints(row.get("element_counts", ""))
         kind = row["kind"]
-        ax.set_xlabel("N_S (rope: corners; cloth: triangles)" if j == 0 else "N_S", fontsize=7)
+        if len(counts) == len(err) and len(err):
+            x, xlabel = np.array(counts), "N_S (rope: corners; cloth: triangles)"
+            if row["n_elements"]:
+                ax.axvline(int(row["n_elements"]), color="0.4", ls=":", lw=1, label=f"chosen N_S = {row['n_elements']}")
+        else:
+            # results.json without element_counts: Alg. 1 grows N_S from 2, but not by one
+            # at a time for a cloth, so the model's N_S is only known for the chosen one.
+            x, xlabel = np.arange(1, len(err) + 1), "Alg. 1 step (models tried, N_S growing)"
+            ax.plot([], [], " ", label=f"chosen N_S = {row['n_elements']}")
+        ax.plot(x, err * 1000.0, "o-", ms=3, color="tab:red")
+        ax.legend(fontsize=7)
+        ax.set_xlabel(xlabel, fontsize=7)
         ax.set_ylabel("error (mm)", fontsize=7)
         ax.set_ylim(bottom=0.0, top=max(1e-3, 1.1 * float(np.nanmax(err, initial=0.0)) * 1000.0))
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
@@ -304,7 +311,7 @@ def plot_plan_snapshots(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
     if sc is not None:
         cax = fig.add_axes((0.925, 0.2, 0.012, 0.6))
         fig.colorbar(sc, cax=cax, label="height y (m)")
-    return _save(fig, path, dpi=80)
+    return _save(fig, path, dpi=72)
 
 
 def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:

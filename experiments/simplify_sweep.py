@@ -5,7 +5,7 @@ Simplification needs no planning, so it can run at the paper's scale (90 x 90 an
 subgoals, build the goal (``kp_warp.tasks.make_task``; goals are cached), run
 ``kp_warp.simplify.reduce_action_space`` with the planners' default settings, and time it.
 One CSV row per (task, subgoal, seed): ``task, subgoal, particles, seed, n_elements,
-n_key_particles, key_particles, simplify_seconds, error_history``. ``experiments.make_results``
+n_key_particles, key_particles, simplify_seconds, error_history, element_counts``. ``experiments.make_results``
 puts these next to the paper's counts and its 0.125 s / 0.730 s when
 ``SWEEP_DIR/simplify_paper.csv`` exists.
 """
@@ -22,7 +22,7 @@ from experiments.aggregate import _ints, _join
 from experiments.sweep import TASKS
 
 COLUMNS = ["task", "subgoal", "particles", "seed", "n_elements", "n_key_particles", "key_particles",
-           "simplify_seconds", "error_history"]
+           "simplify_seconds", "error_history", "element_counts"]
 
 
 def simplify_rows(tasks=TASKS, dim: int | None = None, seeds: int = 3) -> list[dict]:
@@ -44,7 +44,8 @@ def simplify_rows(tasks=TASKS, dim: int | None = None, seeds: int = 3) -> list[d
                 rows.append({"task": name, "subgoal": sg.name, "particles": int(task.model.particle_count),
                              "seed": seed, "n_elements": int(red.n_elements), "n_key_particles": len(key),
                              "key_particles": _ints(key), "simplify_seconds": f"{seconds:.5g}",
-                             "error_history": _join(red.error_history)})
+                             "error_history": _join(red.error_history),
+                             "element_counts": _ints(red.element_counts)})
                 print(f"{name}/{sg.name} seed {seed}: N_S = {red.n_elements}, {len(key)} key particles, "
                       f"{seconds:.3f} s", flush=True)
     return rows

@@ -54,6 +54,7 @@ def write_run(sweep_dir: Path, task: str, planner: str, seed: int, final_cost: f
                  kind=np.array(kind), subgoal_goals=goal[None])
     sub = {"name": "goal", "key_particles": key, "n_candidates": len(key), "n_elements": n_elements,
            "error_history": list(np.geomspace(0.02, 0.001, n_elements - 1)), "simplify_seconds": 0.05,
+           "element_counts": list(range(2, n_elements + 1)) if kind == "cloth" else [],
            "cost_history": hist, "iteration_seconds": [0.5] * len(hist), "plan_cost": hist[-1],
            "final_cost": final_cost, "rollouts": 8 * len(hist)}
     res = {"task": task, "planner": planner, "seed": seed, "device": "cpu", "preset": "synthetic", "kind": kind,
@@ -112,6 +113,9 @@ def test_aggregate_one_row_per_run(tmp_path):
     assert float(r["final_cost"]) == pytest.approx(res["final_cost"], rel=1e-7)
     assert agg.ints(r["key_particles"]) == res["key_particles"]
     assert r["n_key_particles"] == "4" and r["n_elements"] == "4" and r["elites"] == "4" and r["horizon"] == "20"
+    assert r["element_counts"] == ""  # rope runs here did not record them
+    cloth = next(r for r in ok if r["task"] == "cloth_side_fold")
+    assert agg.ints(cloth["element_counts"]) == list(range(2, 8))
     assert float(r["mean_iteration_seconds"]) == pytest.approx(0.5)
     assert r["rollouts"] == "40" and r["population"] == "8" and r["iterations"] == "5"
 
