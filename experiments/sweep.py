@@ -172,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     if opts["launcher"] == "joblib" and int(opts["n_jobs"]) > 1:
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")  # BLAS threads would oversubscribe the cores too
+    code = code_version()  # before the runs: later commits do not reach runs already imported
     started = time.time()
     t0 = time.perf_counter()
     try:
@@ -183,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                           time.localtime(started)),
                                 "wall_seconds": wall, "returncode": rc, "n_jobs": int(opts["n_jobs"]),
                                 "launcher": opts["launcher"], "cpu_count": os.cpu_count(),
-                                "code": code_version(), "code_dir": str(Path(__file__).resolve().parents[1])})
+                                "code": code, "code_dir": str(Path(__file__).resolve().parents[1])})
     from experiments.aggregate import aggregate, ok_rows, read_csv
 
     csv_path = aggregate(sweep_dir)
