@@ -102,6 +102,10 @@ def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, w
         subs.append({
             "name": sg.name, "key_particles": sg.key_particles.tolist(), "n_candidates": int(len(sg.candidates)),
             "n_elements": int(sg.reduction.n_elements), "error_history": list(map(float, sg.reduction.error_history)),
+            "element_counts": [int(c) for c in sg.reduction.element_counts],
+            "simplified_ids": np.asarray(sg.reduction.simplified_ids, dtype=int).tolist(),
+            "simplified_faces": (None if sg.reduction.simplified_faces is None
+                                 else np.asarray(sg.reduction.simplified_faces, dtype=int).tolist()),
             "simplify_seconds": sg.simplify_seconds, "cost_history": sg.plan.cost_history,
             "iteration_seconds": sg.plan.iteration_seconds, "plan_cost": sg.plan.cost,
             "final_cost": sg.final_cost, "rollouts": sg.plan.rollouts, "executed_actions": int(len(sg.states) - 1),
