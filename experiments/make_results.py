@@ -349,6 +349,40 @@ FIGURE_CAPTIONS = {
 }
 
 
+def grad_section(docs: Path) -> list[str]:
+    """cem_grad against cem_simple, from ``docs/results/bench_grad_*.json`` (experiments.bench_grad)."""
+    files = sorted((docs / "results").glob("bench_grad_*.json"))
+    if not files:
+        return []
+    lines = ["## Gradient-refined CEM (`cem_grad`) against CEM(Simple)", "",
+             "From `python -m experiments.bench_grad` (the JSON files in docs/results). Same population and "
+             "iterations for both; each gradient step counts as 3 rollouts (taped forward + backward counted as 2), "
+             "each re-scored refined sample as 1. Target: `cem_grad` reaches `cem_simple`'s final cost within half "
+             "of `cem_simple`'s rollout budget.", "",
+             "| task | seed | CEM(Simple) cost (m) | cem_grad cost (m) | cem_grad rollouts to reach it | budget | "
+             "wall s (Simple / grad) |", "|---|---|---|---|---|---|---|"]
+    verdicts = []
+    for f in files:
+        data = json.loads(f.read_text())
+        for task, t in data["tasks"].items():
+            for r in t["rows"]:
+                reach = r["grad_rollouts_to_reach"]
+                lines.append(f"| {task} | {r['seed']} | {_f(r['simple_cost'])} | {_f(r['grad_cost'])} | "
+                             f"{reach if reach is not None else 'not reached'} | {r['simple_rollouts']} | "
+                             f"{r['simple_wall_s']:.1f} / {r['grad_wall_s']:.1f} |")
+            fracs = [r["grad_rollouts_to_reach"] / r["simple_rollouts"] for r in t["rows"]
+                     if r["grad_rollouts_to_reach"] is not None]
+            n = len(t["rows"])
+            met = len(fracs) == n and max(fracs) <= 0.5
+            better = sum(r["grad_cost"] < r["simple_cost"] for r in t["rows"])
+            verdicts.append(f"- {task}: cem_grad ends lower in {better} of {n} seeds; it reaches CEM(Simple)'s "
+                            f"cost in {len(fracs)} of {n} seeds"
+                            + (f", after {np.mean(fracs):.2f} of the budget on average (max {max(fracs):.2f})"
+                               if fracs else "")
+                            + f": the 0.5 target is **{'met' if met else 'missed'}**.")
+    return lines + [""] + verdicts + [""]
+
+
 def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_") -> Path:
     from kp_warp.io import atomic_write_bytes
 
@@ -391,7 +425,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     lines += ([f"- {d}" for d in dis] if dis else ["Nowhere: every checked claim holds in our sweep."])
     lines += ["", "Our scale is not the paper's wherever the scale table differs from 200 samples (rope) / "
               "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
-    lines += key_lines + plan_lines + timing_section(rows, sweep_log, paper_rows)
+    lines += key_lines + plan_lines + timing_section(rows, sweep_log, paper_rows) + grad_section(docs)
     gpu = [r for r in rows if str(r["device"]).startswith("cuda")]
     lines += ["## GPU", "", (f"{len(gpu)} runs of this sweep ran on a GPU ({_counts([r['device'] for r in gpu])})."
                              if gpu else "No GPU was lent to this task, so no paper-scale GPU run was made; "
