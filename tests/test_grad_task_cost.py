@@ -11,18 +11,9 @@ from kp_warp.sim.solver import cloth_solver_config, rope_solver_config
 from kp_warp.tasks import goals as G
 from kp_warp.tasks.metrics import EndpointLengthError, FoldDistance, MeanParticleDistance
 
+from test_sim_grad import ATOL, RTOL, richardson  # the same finite-difference reference
+
 wp.config.quiet = True
-EPS = 1e-3
-RTOL, ATOL = 2e-3, 5e-3
-
-
-def richardson(f, index, base):
-    def central(eps):
-        plus, minus = base.copy(), base.copy()
-        plus[index] += eps
-        minus[index] -= eps
-        return (f(plus) - f(minus)) / (2 * eps)
-    return (4.0 * central(EPS / 2) - central(EPS)) / 3.0
 
 
 def cases():
