@@ -47,6 +47,8 @@ from pathlib import Path
 TASKS = ["rope_straighten", "rope_fold", "cloth_diagonal_fold", "cloth_side_fold", "cloth_reflective_fold",
          "cloth_underneath_fold"]
 PLANNERS = ["cem_simple", "cem_original", "cem_random", "scripted"]
+"""``planners=all``: the paper's four. Any planner config in conf/planner/ may be named."""
+PLANNER_CONFIGS = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "conf" / "planner").glob("*.yaml"))
 DEFAULTS = {
     "sweep": "default", "tasks": "all", "planners": "all", "seeds": "10", "preset": "sweep", "n_jobs": "2",
     "launcher": "joblib", "dir": None, "cpus": "4", "gif": "false", "plot": "true", "dry_run": "false",
@@ -63,11 +65,12 @@ def _bool(s: str) -> bool:
     raise ValueError(f"expected true or false, got {s!r}")
 
 
-def _names(value: str, allowed: list[str], what: str) -> list[str]:
+def _names(value: str, allowed: list[str], what: str, known: list[str] | None = None) -> list[str]:
+    """``all`` -> ``allowed``; else a comma list, each in ``known`` (default ``allowed``)."""
     names = allowed if value == "all" else [v for v in value.strip("[]").split(",") if v]
-    bad = [n for n in names if n not in allowed]
+    bad = [n for n in names if n not in (known or allowed)]
     if bad or not names:
-        raise ValueError(f"unknown {what} {bad or value!r}; expected 'all' or a comma list of {allowed}")
+        raise ValueError(f"unknown {what} {bad or value!r}; expected 'all' or a comma list of {known or allowed}")
     return names
 
 
@@ -103,7 +106,7 @@ def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
 def multirun_command(opts: dict, passthrough: list[str]) -> list[str]:
     """The Hydra multirun command line of the sweep."""
     tasks = _names(opts["tasks"], TASKS, "tasks")
-    planners = _names(opts["planners"], PLANNERS, "planners")
+    planners = _names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS)
     seeds = seed_list(opts["seeds"])
     n_jobs = int(opts["n_jobs"])
     if n_jobs < 1:
@@ -190,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     csv_path = aggregate(sweep_dir)
     rows = read_csv(csv_path)
     n_ok = len(ok_rows(rows))
-    expected = (len(_names(opts["tasks"], TASKS, "tasks")) * len(_names(opts["planners"], PLANNERS, "planners"))
+    expected = (len(_names(opts["tasks"], TASKS, "tasks")) * len(_names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS))
                 * len(seed_list(opts["seeds"])))
     print(f"sweep {sweep_dir}: {n_ok}/{expected} runs finished in this dir, multirun exit {rc}, "
           f"{wall:.0f} s this invocation; table {csv_path}", flush=True)
