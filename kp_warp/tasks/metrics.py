@@ -68,8 +68,25 @@ def _terms(i, j=None, target=None, length=None, weight=1.0) -> DistanceTerms:
     )
 
 
+class TermsMetric:
+    """Base of the metrics that define ``terms(particle_count)``; evaluates them in NumPy.
+
+    The terms depend only on the metric's fixed data, so they are built once per particle
+    count and reused: the planner calls a metric every iteration (and, in best-step mode,
+    at every action boundary).
+    """
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        q = _as_batch(q)
+        cache = self.__dict__.setdefault("_terms_cache", {})
+        n = q.shape[1]
+        if n not in cache:
+            cache[n] = self.terms(n)
+        return cache[n].evaluate(q)
+
+
 @dataclass
-class EndpointLengthError:
+class EndpointLengthError(TermsMetric):
     """Rope straightening: | ||p_0 - p_{N-1}|| - L |, metres (REFERENCE.md task 1).
 
     Attributes:
@@ -81,13 +98,9 @@ class EndpointLengthError:
     def terms(self, particle_count: int) -> DistanceTerms:
         return _terms([0], [particle_count - 1], length=[self.length])
 
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        q = _as_batch(q)
-        return self.terms(q.shape[1]).evaluate(q)
-
 
 @dataclass
-class MeanParticleDistance:
+class MeanParticleDistance(TermsMetric):
     """Mean distance of each particle to its own goal position (Eq. 2 by index), metres.
 
     Attributes:
@@ -99,10 +112,6 @@ class MeanParticleDistance:
     def terms(self, particle_count: int) -> DistanceTerms:
         n = len(self.goal_q)
         return _terms(np.arange(n), target=self.goal_q, weight=1.0 / n)
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        q = _as_batch(q)
-        return self.terms(q.shape[1]).evaluate(q)
 
 
 @dataclass
@@ -137,7 +146,7 @@ class BipartiteDistance:
 
 
 @dataclass
-class FoldDistance:
+class FoldDistance(TermsMetric):
     """Cloth fold distance (REFERENCE.md tasks 3-6):
 
         sum_k mean_i ||q[moved_k,i] - q[target_k,i]|| + w * mean_j ||q[fixed_j] - start[fixed_j]||
@@ -162,10 +171,6 @@ class FoldDistance:
         if len(self.fixed):
             parts.append(_terms(self.fixed, target=self.fixed_start, weight=self.fixed_weight / len(self.fixed)))
         return DistanceTerms.concat(parts)
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        q = _as_batch(q)
-        return self.terms(q.shape[1]).evaluate(q)
 
 
 def finite_costs(cost: np.ndarray, finite: np.ndarray | None = None) -> np.ndarray:
