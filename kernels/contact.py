@@ -59,27 +59,28 @@ def contact_push(d: wp.vec3, d_prev: wp.vec3, distance: float, share: float):
 
 
 @wp.func
-def contact_friction(d: wp.vec3, d_prev: wp.vec3, distance: float, mu: float, share: float):
-    """Particle i's share of the Coulomb friction of a close pair (position based).
-
-    The pair's relative displacement since the last contact pass, ``d - d_prev``, loses its
-    tangential part up to ``mu`` times the penetration depth (all of it when smaller:
-    static friction). This is what keeps a folded layer from sliding off the one below.
-    """
+def contact_slip(d: wp.vec3, d_prev: wp.vec3, distance: float, share: float):
+    """Particle i's share of the tangential slip of a close pair since the last contact
+    pass (zero for a pair not in contact)."""
     lp = wp.length(d_prev)
     n = d / wp.max(wp.length(d), 1.0e-9)
     if lp > 1.0e-9:
         n = d_prev / lp
-    s = wp.dot(d, n)
-    if s >= distance or mu <= 0.0:
+    if wp.dot(d, n) >= distance:
         return wp.vec3(0.0)
     rel = d - d_prev
-    t = rel - n * wp.dot(rel, n)
-    lt = wp.length(t)
-    lim = mu * (distance - s)
+    return (rel - n * wp.dot(rel, n)) * share
+
+
+@wp.func
+def coulomb_limit(slip: wp.vec3, normal: float, mu: float):
+    """The friction correction that cancels the mean ``slip`` up to ``mu`` times the total
+    normal correction ``normal`` (all of it when smaller: static friction)."""
+    lt = wp.length(slip)
+    lim = mu * normal
     if lt <= lim:
-        return -t * share
-    return -t * (share * lim / lt)
+        return -slip
+    return -slip * (lim / lt)
 
 
 @wp.kernel
@@ -143,6 +144,7 @@ def solve_self_collision(
     fx = wp.int64(0)
     fy = wp.int64(0)
     fz = wp.int64(0)
+    pn = wp.int64(0)
     contacts = int(0)
     query = wp.hash_grid_query(grid, xs, query_radius)
     index = int(0)
@@ -162,7 +164,8 @@ def solve_self_collision(
                         sx += wp.int64(p[0] * FIXED_SCALE)
                         sy += wp.int64(p[1] * FIXED_SCALE)
                         sz += wp.int64(p[2] * FIXED_SCALE)
-                        f = contact_friction(d, dp, distance, mu, wi / (wi + wj))
+                        pn += wp.int64(wp.length(p) * FIXED_SCALE)
+                        f = contact_slip(d, dp, distance, wi / (wi + wj))
                         if wp.length(f) > 0.0:
                             fx += wp.int64(f[0] * FIXED_SCALE)
                             fy += wp.int64(f[1] * FIXED_SCALE)
@@ -170,8 +173,11 @@ def solve_self_collision(
                             contacts += 1
     dx = wp.vec3(float(sx), float(sy), float(sz)) / FIXED_SCALE
     if contacts > 0:
-        # friction is averaged over the contacts: each alone would cancel the whole slip
-        dx = dx + wp.vec3(float(fx), float(fy), float(fz)) / (FIXED_SCALE * float(contacts))
+        # Coulomb: the mean slip over the contacts is cancelled up to mu times the
+        # particle's whole normal correction (a per-contact limit, averaged, would divide
+        # the friction by the number of contacts)
+        fr = wp.vec3(float(fx), float(fy), float(fz)) / (FIXED_SCALE * float(contacts))
+        dx = dx + coulomb_limit(fr, float(pn) / FIXED_SCALE, mu)
     particle_q_out[b, i] = xi + dx * relaxation
 
 
@@ -205,6 +211,7 @@ def solve_self_collision_all_pairs(
     exclusion2 = exclusion * exclusion
     dx = wp.vec3(0.0)
     df = wp.vec3(0.0)
+    normal = float(0.0)
     contacts = int(0)
     for j in range(n):
         d = xi - particle_q[b, j]
@@ -215,13 +222,15 @@ def solve_self_collision_all_pairs(
             if wp.dot(dr, dr) >= exclusion2:
                 wj = effective_inv_mass(inv_mass, pick, j)
                 dp = xi_prev - particle_q_prev[b, j]
-                dx = dx + contact_push(d, dp, distance, wi / (wi + wj))
-                f = contact_friction(d, dp, distance, mu, wi / (wi + wj))
+                p = contact_push(d, dp, distance, wi / (wi + wj))
+                dx = dx + p
+                normal += wp.length(p)
+                f = contact_slip(d, dp, distance, wi / (wi + wj))
                 if wp.length(f) > 0.0:
                     df = df + f
                     contacts += 1
     if contacts > 0:
-        dx = dx + df / float(contacts)
+        dx = dx + coulomb_limit(df / float(contacts), normal, mu)
     particle_q_out[b, i] = xi + dx * relaxation
 
 

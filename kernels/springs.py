@@ -7,7 +7,8 @@ deterministic result, and an out-of-place write that ``wp.Tape`` can differentia
 
     dx_i = omega / n_i * sum_s  -k_s * w_i / (w_i + w_j + alpha_s / h^2) * (|x_i - x_j| - L_s) * n_ij
 
-with n_ij the unit vector from j to i and n_i the number of springs at i with k_s > 0. With
+with n_ij the unit vector from j to i and n_i the count of the springs at i with k_s > 0,
+each weighted by its share of a rigid spring's correction (:func:`compliant_count`). With
 alpha = 0 this is PBD; with alpha > 0 and the multiplier reset each iteration it is the
 small-step XPBD form.
 """
@@ -17,6 +18,18 @@ from __future__ import annotations
 import warp as wp
 
 from kernels.picking import effective_inv_mass
+
+
+@wp.func
+def compliant_count(wi: float, alpha_h2: float):
+    """What one spring adds to the Jacobi average's count: 1 for a rigid spring, its share
+    2 w / (2 w + alpha / h^2) of a rigid one's correction for a compliant one. A bend spring
+    whose compliance makes it nearly slack at small substeps then no longer dilutes the
+    stretch corrections (at 16 substeps the 4 bend springs of a grid particle count 0.004
+    each instead of 1: 8 instead of 12 springs share the average)."""
+    if alpha_h2 <= 0.0:
+        return 1.0
+    return 2.0 * wi / (2.0 * wi + alpha_h2)
 
 
 @wp.kernel
@@ -56,11 +69,12 @@ def solve_springs(
         d = xi - particle_q[b, j]
         l = wp.length(d)
         stiffness = adj_stiffness[k]
+        alpha = adj_compliance[k] * inv_h2
         if stiffness > 0.0:
-            count += 1.0
+            count += compliant_count(wi, alpha)
         if l > 1.0e-9:
             c = l - adj_rest_length[k]
-            denom = wi + wj + adj_compliance[k] * inv_h2
+            denom = wi + wj + alpha
             dx = dx - d * (stiffness * wi * c / (denom * l))
     # averaged over the springs that act (a zero-stiffness spring must not dilute the rest)
     particle_q_out[b, i] = xi + dx * (relaxation / wp.max(count, 1.0))
@@ -149,11 +163,11 @@ def grid_springs_update(
     k1 = float(0.0)
     k2 = float(0.0)
     if stiffness[0] > 0.0:
-        k0 = 1.0
+        k0 = compliant_count(wi, a0)
     if stiffness[1] > 0.0:
-        k1 = 1.0
+        k1 = compliant_count(wi, a1)
     if stiffness[2] > 0.0:
-        k2 = 1.0
+        k2 = compliant_count(wi, a2)
     if c > 0:
         dx += grid_spring(xi, wi, particle_q, inv_mass, b, pick, i - 1, rest_length[0], stiffness[0], a0)
         count += k0
@@ -440,14 +454,25 @@ def spring_corrections(
 def apply_spring_corrections(
     particle_q: wp.array2d(dtype=wp.vec3),
     particle_dx: wp.array2d(dtype=wp.vec3),
-    acting_count: wp.array(dtype=float),
+    inv_mass: wp.array(dtype=float),
+    pick_index: wp.array(dtype=int),
+    adj_offset: wp.array(dtype=int),
+    adj_stiffness: wp.array(dtype=float),
+    adj_compliance: wp.array(dtype=float),
     relaxation: float,
+    inv_h2: float,
     # outputs
     particle_q_out: wp.array2d(dtype=wp.vec3),
 ):
-    """x_out = x + omega dx / n_i (n_i: acting springs at i); dim = (B, N)."""
+    """x_out = x + omega dx / n_i, n_i the compliance-weighted count of the acting springs
+    at i, as in :func:`solve_springs`; dim = (B, N)."""
     b, i = wp.tid()
-    particle_q_out[b, i] = particle_q[b, i] + particle_dx[b, i] * (relaxation / wp.max(acting_count[i], 1.0))
+    wi = effective_inv_mass(inv_mass, pick_index[b], i)
+    count = float(0.0)
+    for k in range(adj_offset[i], adj_offset[i + 1]):
+        if adj_stiffness[k] > 0.0:
+            count += compliant_count(wi, adj_compliance[k] * inv_h2)
+    particle_q_out[b, i] = particle_q[b, i] + particle_dx[b, i] * (relaxation / wp.max(count, 1.0))
 
 
 def launch_solve_springs_scatter(model, solver, q_in, control, q_out, h: float) -> None:
@@ -463,4 +488,7 @@ def launch_solve_springs_scatter(model, solver, q_in, control, q_out, h: float) 
                       1.0 / (h * h)],
               outputs=[dx], device=model.device)
     wp.launch(apply_spring_corrections, dim=q_in.shape,
-              inputs=[q_in, dx, model.acting_count, solver.relaxation], outputs=[q_out], device=model.device)
+              inputs=[q_in, dx, model.inv_mass, control.pick_index, model.adj_offset, model.adj_stiffness,
+                      model.adj_compliance, solver.relaxation, 1.0 / (h * h)],
+              outputs=[q_out], device=model.device)
+

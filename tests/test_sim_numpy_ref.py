@@ -16,7 +16,9 @@ wp.config.quiet = True
 @pytest.mark.parametrize("collide", [False, True])
 def test_warp_step_matches_numpy_step(collide):
     model = build_cloth(12, 10)
-    cfg = cloth_solver_config(self_collision=collide)
+    # the same algorithm at 2 substeps: Coulomb's stick-slip switch turns float32 rounding
+    # into 1e-5 m differences once it has been crossed over the 48 substeps of 3 default steps
+    cfg = cloth_solver_config(self_collision=collide, substeps=2, collision_every=1)
     rng = np.random.default_rng(0)
     B = 3
     q = np.broadcast_to(model.rest_q_np, (B, model.particle_count, 3)).astype(np.float32).copy()

@@ -26,11 +26,16 @@ def numpy_spring_iteration(model, q, pick, relaxation, h):
     alpha = model.spring_compliance.numpy().astype(np.float64)
     out = np.empty_like(q, dtype=np.float64)
     acting = k > 0
-    count = np.bincount(np.concatenate([i[acting], j[acting]]), minlength=model.particle_count)
+    a = alpha / h**2
     for b in range(q.shape[0]):
         w = model.inv_mass_np.astype(np.float64).copy()
         if pick[b] >= 0:
             w[pick[b]] = 0.0
+        # each acting spring counts by its share 2 w / (2 w + alpha / h^2) of a rigid one
+        share_i = np.where(a > 0, 2 * w[i] / (2 * w[i] + a), 1.0)
+        share_j = np.where(a > 0, 2 * w[j] / (2 * w[j] + a), 1.0)
+        count = (np.bincount(i[acting], share_i[acting], minlength=model.particle_count)
+                 + np.bincount(j[acting], share_j[acting], minlength=model.particle_count))
         x = q[b].astype(np.float64)
         d = x[i] - x[j]
         l = np.linalg.norm(d, axis=1)

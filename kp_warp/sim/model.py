@@ -39,7 +39,6 @@ class Model:
         tether_anchors: (A,) int, the pinned particles (inverse mass 0), anchors of the
             long-range attachments.
         spring_i, spring_j: (S,) int, the two particles of each spring (gradient path).
-        acting_count: (N,) float, springs with stiffness > 0 at each particle.
         grid_springs: for a :func:`build_cloth` grid or a :func:`build_rope` chain (a
             1 x n grid), ((rows, cols), (L_stretch, L_shear, L_bend), (k_stretch, k_shear,
             k_bend), (alpha_stretch, alpha_shear, alpha_bend)): the springs are then solved
@@ -74,7 +73,6 @@ class Model:
     tether_anchors_np: np.ndarray = field(default=None, repr=False)
     spring_i: wp.array = field(default=None, repr=False)
     spring_j: wp.array = field(default=None, repr=False)
-    acting_count: wp.array = field(default=None, repr=False)
 
     @property
     def particle_count(self) -> int:
@@ -162,7 +160,6 @@ def build_model(
             tether_anchors_np=anchors,
             spring_i=wp.array(springs[:, 0].copy()),
             spring_j=wp.array(springs[:, 1].copy()),
-            acting_count=wp.array(np.bincount(ends[np.concatenate([k, k]) > 0], minlength=n).astype(np.float32)),
         )
 
 

@@ -51,14 +51,21 @@ class NumpyClothSolver:
         self.alpha = np.asarray(alpha, np.float32)
         rows, cols = self.rows, self.cols
         self.inv_mass = model.inv_mass_np.reshape(rows, cols).astype(np.float32)
-        count = np.zeros((rows, cols), np.float32)
+        self.rest_q = model.rest_q_np.astype(np.float32)
+
+    def _scale(self, w: np.ndarray, h: np.float32) -> np.ndarray:
+        """omega / n_i per particle, n_i the compliance-weighted spring count
+        (``kernels.springs.compliant_count``): (B, rows, cols, 1)."""
+        count = np.zeros(w.shape, np.float32)
+        inv_h2 = np.float32(1.0 / (h * h))
         for dr, dc, kind in FAMILIES:
             if self.k[kind] > 0:
-                a, b = _slices(dr, dc, rows, cols)
-                count[a] += 1
-                count[b] += 1
-        self.scale = (config.relaxation / np.maximum(count, 1.0)).astype(np.float32)[None, :, :, None]
-        self.rest_q = model.rest_q_np.astype(np.float32)
+                a, b = _slices(dr, dc, self.rows, self.cols)
+                alpha = self.alpha[kind] * inv_h2
+                share = np.ones_like(w) if alpha <= 0 else 2.0 * w / (2.0 * w + alpha)
+                count[:, a[0], a[1]] += share[:, a[0], a[1]]
+                count[:, b[0], b[1]] += share[:, b[0], b[1]]
+        return (self.config.relaxation / np.maximum(count, 1.0)).astype(np.float32)[..., None]
 
     def step(self, q: np.ndarray, qd: np.ndarray, pick: np.ndarray, delta: np.ndarray, dt: float):
         """One sim step of the population.
@@ -82,6 +89,7 @@ class NumpyClothSolver:
         w.reshape(B, n)[hb, hp] = 0.0
         w4 = w[..., None]
         contact_q = q
+        scale = self._scale(w, h)
         g = np.asarray(self.model.gravity, np.float32)
         for sub in range(c.substeps):
             x0 = q
@@ -91,7 +99,7 @@ class NumpyClothSolver:
             x = np.where(pinned[..., None], x0, x)
             x[hb, hp] = x0[hb, hp] + delta[hb] * np.float32(1.0 / c.substeps)
             for _ in range(c.iterations):
-                x = self._springs(x.reshape(B, rows, cols, 3), w, w4, h).reshape(B, n, 3)
+                x = self._springs(x.reshape(B, rows, cols, 3), w, w4, h, scale).reshape(B, n, 3)
             if c.tethers and hb.size:
                 x = self._tethers(x, hb, hp, pinned)
             collide = c.self_collision and ((sub + 1) % c.collision_every == 0 or sub == c.substeps - 1)
@@ -102,7 +110,7 @@ class NumpyClothSolver:
                 contact_q = q
         return q, qd
 
-    def _springs(self, x, w, w4, h):
+    def _springs(self, x, w, w4, h, scale):
         dx = np.zeros_like(x)
         inv_h2 = np.float32(1.0 / (h * h))
         for dr, dc, kind in FAMILIES:
@@ -117,7 +125,7 @@ class NumpyClothSolver:
             corr = d * lam[..., None]
             dx[:, a[0], a[1]] -= corr * wa[..., None]
             dx[:, b[0], b[1]] += corr * wb[..., None]
-        return x + dx * self.scale * (w4 > 0)
+        return x + dx * scale * (w4 > 0)
 
     def _tethers(self, x, hb, hp, pinned):
         anchor = x[hb, hp][:, None, :]
@@ -158,22 +166,27 @@ class NumpyClothSolver:
             np.add.at(acc, j, -nrm * pen[:, None] * share_j)
             mu = np.float32(c.particle_friction)
             if mu > 0:
-                # Coulomb friction on the pair's tangential motion since the last contact
-                # pass, averaged over each particle's contacts (kernels.contact)
+                # Coulomb friction (kernels.contact): each particle's mean tangential slip
+                # over its contacts since the last pass, cancelled up to mu times the sum of
+                # its normal pushes
                 rel = d - dp
                 t = rel - nrm * np.einsum("pk,pk->p", rel, nrm)[:, None]
-                lt = np.linalg.norm(t, axis=1)
-                lim = mu * pen
-                fac = np.where(lt <= lim, 1.0, lim / np.maximum(lt, 1e-30)).astype(np.float32)[:, None]
                 active = (pen > 0)[:, None]
-                f_i = np.where(active, -t * share_i * fac, 0.0)
-                f_j = np.where(active, t * share_j * fac, 0.0)
-                fsum = np.zeros_like(x[b])
-                np.add.at(fsum, i, f_i)
-                np.add.at(fsum, j, f_j)
-                count = (np.bincount(i, np.linalg.norm(f_i, axis=1) > 0, minlength=x.shape[1])
-                         + np.bincount(j, np.linalg.norm(f_j, axis=1) > 0, minlength=x.shape[1]))
-                acc += fsum / np.maximum(count, 1)[:, None].astype(np.float32)
+                s_i = np.where(active, t * share_i, 0.0)
+                s_j = np.where(active, -t * share_j, 0.0)
+                n_p = x.shape[1]
+                slip = np.zeros_like(x[b])
+                np.add.at(slip, i, s_i)
+                np.add.at(slip, j, s_j)
+                count = (np.bincount(i, np.linalg.norm(s_i, axis=1) > 0, minlength=n_p)
+                         + np.bincount(j, np.linalg.norm(s_j, axis=1) > 0, minlength=n_p))
+                normal = (np.bincount(i, pen * share_i[:, 0], minlength=n_p)
+                          + np.bincount(j, pen * share_j[:, 0], minlength=n_p))
+                slip /= np.maximum(count, 1)[:, None].astype(np.float32)
+                lt = np.linalg.norm(slip, axis=1)
+                lim = mu * normal
+                fac = np.where(lt <= lim, 1.0, lim / np.maximum(lt, 1e-30)).astype(np.float32)[:, None]
+                acc -= slip * fac
             out[b] += acc * np.float32(c.collision_relaxation)
         return out
 

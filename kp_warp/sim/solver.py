@@ -75,21 +75,27 @@ def rope_solver_config(**overrides) -> SolverConfig:
 
 
 def cloth_solver_config(**overrides) -> SolverConfig:
-    """Recommended cloth settings (docs/sim.md): 2 substeps x 4 Jacobi iterations,
-    self-collision with particle friction 1.0 (FleX's) and relaxation 0.5 on every
-    substep, tethers off.
+    """Recommended cloth settings (docs/sim.md): small steps, 16 substeps x 4 Jacobi
+    iterations per 0.01 s step, self-collision every 4th substep with Coulomb particle
+    friction 1.0 (FleX's), ground friction 0.75 (FleX's), velocity damping 4/s, tethers off.
 
-    Friction and a contact pass per substep are what keep a three-layer z-fold (the
-    reflective and underneath goals) folded while it settles; with one frictionless pass
-    per step the middle layer slides out and the fold opens (measured in docs/sim.md).
+    Chosen by the fidelity scenarios (``kp_warp.sim.fidelity``, ``tests/test_sim_fidelity.py``):
+    a corner carried at full picker speed across the 90 x 90 cloth stretches its edges by
+    2.0% on average (99th percentile 21%) and the released corner moves 7 mm, where 2 x 4
+    stretched them 19-fold and the corner snapped back 0.39 m. Small steps are what carries
+    the picker's pull across the cloth: each substep's velocity update moves the tension on
+    where more iterations of one step only redistribute it. The damping of 4/s stands for
+    air drag on a light cloth (about 3.6/s for 0.2 kg/m^2 at 1 m/s, face on); with 1/s a
+    flap carried at 1.4 m/s overshoots the place it was put down by 2-5 cm.
 
-    Tethers hold every particle within its rest distance of the held one: right for a
-    hanging cloth (``tethers=True`` meets the 5% strain bound pinned at two corners), wrong
-    once it is folded, where they drag the folded half along (scripted side fold on the
-    30 x 30 cloth: final cost 0.30 m with tethers, 0.023 m without)."""
-    values = dict(substeps=2, iterations=4, relaxation=1.5, damping=1.0, friction=0.75,
+    Friction and contacts every few substeps are what keep a three-layer z-fold (the
+    reflective and underneath goals) folded while it settles. Tethers stay off: they hold
+    every particle within its rest distance of the held one, which with self-collision on
+    pulled particles through the layer below and blew the carried cloth apart (mean strain
+    169%)."""
+    values = dict(substeps=16, iterations=4, relaxation=1.5, damping=4.0, friction=0.75,
                   self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
-                  collision_margin=0.05, collision_relaxation=0.5, collision_every=1, tethers=False,
+                  collision_margin=0.05, collision_relaxation=0.5, collision_every=4, tethers=False,
                   particle_friction=1.0)
     values.update(overrides)
     return SolverConfig(**values)

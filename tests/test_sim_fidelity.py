@@ -1,0 +1,79 @@
+"""Physical fidelity of the default cloth settings under the task's own actions
+(``kp_warp.sim.fidelity``): a picked cloth follows the picker, stretches a few per cent,
+and stays where it is put down; ground friction obeys Coulomb's law.
+
+The bounds are the fidelity issue's: mean edge strain <= 2% and 99th percentile <= 25% at
+every action boundary of a corner carried at full picker speed; the released corner moves
+<= 1 cm in the next action; the same motion, the one-pick diagonal fold, ends at a fold
+cost <= 0.025 m with the fixed half in place.
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from kp_warp.sim.fidelity import coulomb_stopping_distance, corner_carry, ground_slide
+from kp_warp.sim.model import build_cloth
+from kp_warp.sim.solver import cloth_solver_config
+
+wp.config.quiet = True
+
+
+def check_carry(dim, mean_bound=0.02):
+    r = corner_carry(build_cloth(dim, dim), cloth_solver_config())
+    assert np.isfinite(r.states).all()
+    # the corner went where the picker took it (it is kinematic while held)
+    assert r.corner_error_m < 1e-4, r.corner_error_m
+    # the cloth followed it: a fold happened, not a string pulled out of a flat sheet
+    assert r.fold_cost <= 0.025, r.fold_cost
+    assert r.fixed_drift_m <= 0.005, r.fixed_drift_m
+    assert r.p99_strain.max() <= 0.25, r.p99_strain
+    assert r.snap_back_m <= 0.01, r.snap_back_m
+    assert r.mean_strain.max() <= mean_bound, r.mean_strain
+    return r
+
+
+def test_corner_carry_90():
+    """The diagonal task's own cloth (90 x 90, 3.2 s per rollout here). Measured at the
+    defaults: mean strain 2.0%, p99 21%, snap-back 7 mm, fold cost 0.016 m."""
+    check_carry(90)
+
+
+@pytest.mark.slow
+def test_corner_carry_100_without_mean_strain():
+    """The other tasks' cloth (100 x 100): everything but the mean-strain bound, which it
+    misses by a hair (see the xfail below)."""
+    check_carry(100, mean_bound=np.inf)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="100 x 100 at the defaults: mean edge strain 2.01% > 2% (p99 22.7%, "
+                   "snap-back 8.7 mm, fold 0.019 m pass); 16 x 5 passes it but moves the 90 x 90 corner 1.9 cm")
+def test_corner_carry_100_mean_strain():
+    check_carry(100)
+
+
+def test_small_cloth_carry_strain():
+    """At 30 x 30 (a 0.18 m napkin) the strain bounds hold too; the whole light napkin is
+    dragged along by the flap's momentum, so its corner moves 5 cm after release and the fold
+    scores 0.057 m: what a coarse cloth needs is the cloth-results issue's."""
+    r = corner_carry(build_cloth(30, 30), cloth_solver_config())
+    assert r.mean_strain.max() <= 0.02 and r.p99_strain.max() <= 0.25, (r.mean_strain, r.p99_strain)
+
+
+@pytest.mark.parametrize("damping", [0.0, 4.0])
+def test_ground_friction_stops_at_coulomb_distance(damping):
+    """A flat cloth launched sideways at 1 m/s on the ground stops after v0^2 / (2 mu g)
+    (0.068 m at mu = 0.75), or the damped form with the solver's velocity damping."""
+    cfg = cloth_solver_config(damping=damping, self_collision=False)
+    r = ground_slide(build_cloth(20, 20), cfg, v0=1.0, seconds=0.5)
+    expected = coulomb_stopping_distance(1.0, 0.75, damping)
+    assert abs(r.expected_m - expected) < 1e-12
+    assert abs(r.distance_m - expected) <= 0.1 * expected, (r.distance_m, expected)
+
+
+def test_coulomb_stopping_distance_formula():
+    # undamped: v0^2 / (2 mu g); damped: below it, and tends to it as the damping vanishes
+    assert coulomb_stopping_distance(2.0, 0.5, 0.0, 10.0) == pytest.approx(0.4)
+    assert coulomb_stopping_distance(2.0, 0.5, 1e-4, 10.0) == pytest.approx(0.4, rel=1e-3)
+    assert coulomb_stopping_distance(2.0, 0.5, 4.0, 10.0) < 0.4
