@@ -37,7 +37,11 @@ def resolve_device(name: str) -> str:
 
 
 def build_task(cfg: DictConfig, device: str):
-    """The task object; ``task=custom`` reads and checks the goal file first."""
+    """The task object; ``task=custom`` reads and checks the goal file first.
+
+    Both calls pass ``_convert_="all"``: without it Hydra wraps the solver overrides back
+    into a DictConfig, and the library takes plain arguments.
+    """
     if cfg.task.name == "custom":
         from kp_warp.simplify import load_goal_file
 
@@ -57,9 +61,10 @@ def build_task(cfg: DictConfig, device: str):
         t = cfg.task
         return instantiate({"_target_": t._target_}, rest_q=spec.rest_q, goal_q=spec.goal_q, faces=spec.faces,
                            start_q=start, horizon=t.horizon, action_repeat=t.action_repeat,
-                           solver=OmegaConf.to_container(t.solver), device=device)
+                           solver=OmegaConf.to_container(t.solver, resolve=True), device=device,
+                           _convert_="all")
     args = OmegaConf.to_container(cfg.task, resolve=True)
-    return instantiate(args, device=device, solver=args.pop("solver"))
+    return instantiate(args, device=device, solver=args.pop("solver"), _convert_="all")
 
 
 def planner_spec(cfg: DictConfig):
