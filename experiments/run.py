@@ -36,28 +36,45 @@ def resolve_device(name: str) -> str:
     raise ValueError(f"device must be 'cpu' or 'cuda', got {name!r}")
 
 
-def build_task(cfg: DictConfig, device: str):
-    """The task object; ``task=custom`` reads and checks the goal file first.
+def read_custom_goal(cfg: DictConfig):
+    """For ``task=custom``: the checked goal (and start) file, with ``task.kind`` set from it.
+
+    Runs before the planner is built and before the config is hashed: the planner budget
+    interpolates ``${task.kind}``, so a cloth goal file must have made the kind "cloth"
+    (rope without faces, cloth with) before the budget resolves.
+
+    Returns:
+        (GoalSpec, start_q (N, 3) or None), or None for the six named tasks.
+    """
+    if cfg.task.name != "custom":
+        return None
+    from kp_warp.simplify import load_goal_file
+
+    if not cfg.goal_file:
+        raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
+    spec = load_goal_file(cfg.goal_file)
+    start = None
+    if cfg.start_file:
+        with np.load(cfg.start_file) as f:
+            key = "start_q" if "start_q" in f else ("q" if "q" in f else None)
+            if key is None:
+                raise ValueError(f"start_file {cfg.start_file} needs an array 'start_q' (N, 3)")
+            start = f[key]
+        if start.shape != spec.rest_q.shape or not np.all(np.isfinite(start)):
+            raise ValueError(f"start_file start_q must be finite with shape {spec.rest_q.shape}, got {start.shape}")
+    OmegaConf.update(cfg, "task.kind", "rope" if spec.faces is None else "cloth", force_add=True)
+    return spec, start
+
+
+def build_task(cfg: DictConfig, device: str, custom=None):
+    """The task object; ``task=custom`` builds from :func:`read_custom_goal`'s result
+    (read here when not given).
 
     Both calls pass ``_convert_="all"``: without it Hydra wraps the solver overrides back
     into a DictConfig, and the library takes plain arguments.
     """
     if cfg.task.name == "custom":
-        from kp_warp.simplify import load_goal_file
-
-        if not cfg.goal_file:
-            raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
-        spec = load_goal_file(cfg.goal_file)
-        start = None
-        if cfg.start_file:
-            with np.load(cfg.start_file) as f:
-                key = "start_q" if "start_q" in f else ("q" if "q" in f else None)
-                if key is None:
-                    raise ValueError(f"start_file {cfg.start_file} needs an array 'start_q' (N, 3)")
-                start = f[key]
-            if start.shape != spec.rest_q.shape or not np.all(np.isfinite(start)):
-                raise ValueError(f"start_file start_q must be finite with shape {spec.rest_q.shape}, got {start.shape}")
-        OmegaConf.update(cfg, "task.kind", "rope" if spec.faces is None else "cloth", force_add=True)
+        spec, start = custom if custom is not None else read_custom_goal(cfg)
         t = cfg.task
         return instantiate({"_target_": t._target_}, rest_q=spec.rest_q, goal_q=spec.goal_q, faces=spec.faces,
                            start_q=start, horizon=t.horizon, action_repeat=t.action_repeat,
@@ -172,6 +189,7 @@ def finished(out: Path, cfg: DictConfig) -> dict | None:
 def main(cfg: DictConfig) -> dict:
     t0 = time.perf_counter()
     out = Path(HydraConfig.get().runtime.output_dir)
+    custom = read_custom_goal(cfg)    # sets task.kind, on which the budget and the config hash depend
     if cfg.get("resume", True):
         done = finished(out, cfg)
         if done is not None:
@@ -179,7 +197,7 @@ def main(cfg: DictConfig) -> dict:
             return done
     device = resolve_device(str(cfg.device))
     spec = planner_spec(cfg)          # bad planner settings fail before any simulation
-    task = build_task(cfg, device)
+    task = build_task(cfg, device, custom)
     from kp_warp.pipeline import run_pipeline
 
     log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,

@@ -58,3 +58,22 @@ def test_make_custom_task_gets_plain_arguments(monkeypatch, tmp_path):
     assert type(got["solver"]) is dict and got["solver"] == {"iterations": 2}
     assert isinstance(got["rest_q"], np.ndarray) and got["rest_q"].shape == (41, 3)
     assert all(_no_omegaconf(v) for v in got.values()), {k: type(v) for k, v in got.items()}
+
+
+@pytest.mark.parametrize("kind, budget", [("rope", (200, 20)), ("cloth", (333, 33))])
+def test_custom_goal_gets_its_kinds_planner_budget(tmp_path, kind, budget):
+    """The budget interpolates ${task.kind}; a custom goal file sets the kind before it resolves."""
+    from kp_warp.geometry import cloth_rest_positions, grid_faces, rope_rest_positions
+
+    goal = tmp_path / "goal.npz"
+    if kind == "rope":
+        q = rope_rest_positions(11)
+        np.savez(goal, rest_q=q, goal_q=q)
+    else:
+        q = cloth_rest_positions(4, 4)
+        np.savez(goal, rest_q=q, goal_q=q, faces=grid_faces(4, 4))
+    cfg = _compose(["task=custom", f"goal_file={goal}", "planner=cem_simple"])
+    R.read_custom_goal(cfg)
+    spec = R.planner_spec(cfg)
+    assert cfg.task.kind == kind
+    assert (spec.cem.population, spec.cem.elites) == budget
