@@ -4,11 +4,15 @@ A :class:`Task` bundles the object (a sim ``Model`` and solver settings), its st
 configuration, and the ordered subgoals it plans through (paper Sec. III-D). Goals are
 made by index copy plus a layer offset (``kp_warp.tasks.goals``) and then settled by our
 own simulator; settled goals are cached outside the package (``~/.cache/kp_warp/goals``,
-or ``$XDG_CACHE_HOME``), keyed by a hash of everything that produced them.
+or ``$XDG_CACHE_HOME``), keyed by a hash of everything that produced them: the task key, the
+solver settings, the starting positions, every array and parameter of the ``Model``, and
+the source of the kernels and the solver that settle them.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -30,7 +34,7 @@ TASK_NAMES = (
     "rope_straighten", "rope_fold",
     "cloth_diagonal_fold", "cloth_side_fold", "cloth_reflective_fold", "cloth_underneath_fold",
 )
-GOAL_CACHE_VERSION = 1
+GOAL_CACHE_VERSION = 2
 
 
 @dataclass
@@ -102,12 +106,94 @@ def settle(model: Model, solver: SolverConfig, q: np.ndarray, steps: int) -> np.
     return res.final_q[0].astype(np.float64)
 
 
-def settled(key: dict, model: Model, solver: SolverConfig, q: np.ndarray, steps: int) -> np.ndarray:
-    """:func:`settle`, cached by a hash of ``key``, the solver, the steps and ``q``."""
-    blob = json.dumps({"key": key, "solver": asdict(solver), "steps": steps, "v": GOAL_CACHE_VERSION},
+def _hash_value(h, x) -> None:
+    """Feed ``x`` to hash ``h``: arrays by dtype, shape and bytes, records field by field."""
+    import warp as wp
+
+    if isinstance(x, wp.array):
+        x = x.numpy()
+    if isinstance(x, np.ndarray):
+        x = np.ascontiguousarray(x)
+        h.update(f"array{x.dtype.str}{x.shape}:".encode())
+        h.update(x.tobytes())
+    elif dataclasses.is_dataclass(x) and not isinstance(x, type):
+        h.update(f"{type(x).__name__}(".encode())
+        for f in dataclasses.fields(x):
+            h.update(f"{f.name}=".encode())
+            _hash_value(h, getattr(x, f.name))
+        h.update(b")")
+    elif isinstance(x, (tuple, list)):
+        h.update(f"{type(x).__name__}{len(x)}(".encode())
+        for v in x:
+            _hash_value(h, v)
+        h.update(b")")
+    elif isinstance(x, dict):
+        h.update(f"dict{len(x)}(".encode())
+        for k in sorted(x, key=repr):
+            h.update(f"{k!r}:".encode())
+            _hash_value(h, x[k])
+        h.update(b")")
+    else:
+        h.update(f"{x!r};".encode())
+
+
+def model_digest(model: Model) -> str:
+    """Hash of every field of ``model`` (topology, rest lengths, stiffness, compliance,
+    masses, radius, gravity, grid springs, ...), whatever fields ``Model`` holds.
+
+    The device is left out: the arrays are hashed by value, so a goal settled on one
+    device serves the other.
+    """
+    h = hashlib.sha256()
+    for f in dataclasses.fields(model):
+        if f.name != "device":
+            h.update(f"{f.name}=".encode())
+            _hash_value(h, getattr(model, f.name))
+    return h.hexdigest()
+
+
+def code_files() -> list[Path]:
+    """The source that turns a model and a start into a settled goal: every ``.py`` file of
+    the imported ``kernels`` package, and the solver and rollout modules that launch them."""
+    import kernels
+    from kp_warp.sim import rollout, solver
+
+    root = Path(kernels.__file__).parent
+    return sorted(root.rglob("*.py")) + [Path(solver.__file__), Path(rollout.__file__)]
+
+
+def code_digest(files=None) -> str:
+    """Hash of the names and contents of ``files`` (default :func:`code_files`, read once
+    per process)."""
+    if files is None:
+        return _default_code_digest()
+    h = hashlib.sha256()
+    for path in files:
+        h.update(f"{Path(path).name}:".encode())
+        h.update(Path(path).read_bytes())
+    return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=1)
+def _default_code_digest() -> str:
+    return code_digest(code_files())
+
+
+def goal_cache_path(key: dict, model: Model, solver: SolverConfig, q: np.ndarray, steps: int,
+                    code: str | None = None) -> Path:
+    """Where :func:`settled` keeps this goal: a hash of ``key``, the solver, the steps, ``q``,
+    :func:`model_digest` and ``code`` (default :func:`code_digest`), so a changed model
+    parameter or kernel never reads a goal the old one settled."""
+    blob = json.dumps({"key": key, "solver": asdict(solver), "steps": steps, "v": GOAL_CACHE_VERSION,
+                       "model": model_digest(model), "code": code if code is not None else code_digest()},
                       sort_keys=True, default=str).encode() + np.ascontiguousarray(q, np.float64).tobytes()
     digest = hashlib.sha256(blob).hexdigest()[:16]
-    path = cache_dir() / f"{key.get('task', 'goal')}-{digest}.npz"
+    return cache_dir() / f"{key.get('task', 'goal')}-{digest}.npz"
+
+
+def settled(key: dict, model: Model, solver: SolverConfig, q: np.ndarray, steps: int) -> np.ndarray:
+    """:func:`settle`, cached at :func:`goal_cache_path`."""
+    path = goal_cache_path(key, model, solver, q, steps)
     if path.exists():
         try:
             return np.load(path)["q"]
