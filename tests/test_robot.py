@@ -262,16 +262,7 @@ def test_entry_point_smoke(tmp_path):
     assert s["max_velocity_fraction"] <= 0.25 + 1e-9
 
 
-def _pipeline_ready() -> bool:
-    try:
-        from kp_warp.simplify import reduce_action_space  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not _pipeline_ready(), reason="task pipeline (simplify) not available")
 @pytest.mark.parametrize("task", ["cloth_diagonal_fold", "cloth_side_fold"])
 def test_real_task_run_gives_verified_trajectory(tmp_path, task):
     """experiments.run with robot=panda on a tiny real task run: the plan.npz it writes

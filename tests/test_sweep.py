@@ -304,15 +304,6 @@ def test_resume_reruns_only_unfinished_runs_stub(tmp_path):
                        f"dir={sd}", "plot=false", "entry=tests.fixtures.sweep_stub"], 4)
 
 
-def _pipeline_ready() -> str:
-    try:
-        from kp_warp.simplify import reduce_action_space  # noqa: F401
-    except ImportError as e:
-        return f"the simplifier is not importable yet ({e})"
-    return ""
-
-
-@pytest.mark.skipif(bool(_pipeline_ready()), reason=_pipeline_ready() or "ready")
 def test_resume_reruns_only_unfinished_runs_real(tmp_path):
     """The same with experiments.run at preset=tiny: 1 rope task x 2 planners x 2 seeds."""
     sd = tmp_path / "sw"
