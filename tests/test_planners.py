@@ -6,6 +6,7 @@ import pytest
 from kp_warp.planners import CEMConfig, cem_plan, scripted_actions
 from kp_warp.sim.actions import decode_actions, decode_pick, encode_pick
 from kp_warp.sim.rollout import RolloutResult
+from kp_warp.tasks.metrics import finite_costs
 
 
 class QuadraticSim:
@@ -96,3 +97,41 @@ def test_scripted_moves_each_key_particle_above_its_goal():
     np.testing.assert_allclose(moved, goal[0] - start[0] + [0, 0.04, 0], atol=1e-6)
     assert not np.any(pick[0] == 2)
     assert pick[0][-1] == -1                              # released at the end
+
+
+@pytest.mark.parametrize("poison", ["grad", "loss"])
+def test_refined_sample_with_nonfinite_gradient_costs_inf(monkeypatch, poison):
+    """cem_grad: a refined sample whose taped gradient (or loss) goes NaN is dropped with cost
+    +inf, never kept with its NaN gradient zeroed; the other samples are refined as usual."""
+    import kp_warp.sim.grad as sim_grad
+    from kp_warp.geometry import rope_rest_positions
+    from kp_warp.planners.grad import make_refiner
+    from kp_warp.tasks import make_custom_task
+    from kp_warp.tasks.goals import rope_fold_goal
+
+    rest = rope_rest_positions(11)
+    task = make_custom_task(rest, rope_fold_goal(11), horizon=3)
+    sim = task.simulator(workers=1)
+    real, calls = sim_grad.rollout_grad, []
+
+    def poisoned(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:                       # sample 1 goes non-finite at the second step
+            if poison == "grad":
+                out.grad_deltas[1, 0, 0] = np.nan
+            else:
+                out.loss[1] = np.nan
+        return out
+
+    monkeypatch.setattr(sim_grad, "rollout_grad", poisoned)
+    cand = np.array([0, 5, 10])
+    refine = make_refiner(task, sim, task.start_q, cand, task.subgoals[0], {"elites": 3, "steps": 3})
+    elites = np.random.default_rng(0).uniform(-1, 1, (3, 3, 4))
+    elites[:, :, 0] = -1.0                        # every action holds candidate 0
+    before = finite_costs(task.subgoals[0].make_metric(task.start_q)(sim.rollout(task.start_q, elites, cand).final_q))
+    a, costs, spent = refine(elites, before)
+    assert len(calls) == 3 and spent == 3 * (3 * 3 + 1)
+    assert costs[1] == np.inf                     # the zeroed-gradient sample would have scored finite
+    assert np.all(np.isfinite(costs[[0, 2]])) and np.all(np.isfinite(a))
+    assert not np.array_equal(a[0], elites[0])    # the healthy samples still took their steps

@@ -65,18 +65,22 @@ def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, subgoal
         pick, _ = decode_actions(a, candidates, n, sim.max_delta)
         m = np.zeros_like(a[..., 1:])
         v = np.zeros_like(m)
+        # A sample whose taped loss or gradient goes non-finite is dropped: it stops moving
+        # and costs +inf, so it can never be an elite (a zeroed NaN gradient would keep it).
+        dropped = np.zeros(len(a), dtype=bool)
         for k in range(1, cfg.steps + 1):
             deltas = wp.array((a[..., 1:] * sim.max_delta).astype(np.float32), dtype=wp.vec3,
                               device=task.model.device, requires_grad=True)
             out = rollout_grad(task.model, task.solver, start_q, pick, deltas, sim.action_repeat, terms=terms)
             g = out.grad_deltas.astype(np.float64) * sim.max_delta      # d cost / d normalised delta
-            g[~np.isfinite(g)] = 0.0
-            m = cfg.beta1 * m + (1 - cfg.beta1) * g
-            v = cfg.beta2 * v + (1 - cfg.beta2) * g * g
-            step = cfg.lr * (m / (1 - cfg.beta1 ** k)) / (np.sqrt(v / (1 - cfg.beta2 ** k)) + cfg.eps)
-            a[..., 1:] = np.clip(a[..., 1:] - step, -1.0, 1.0)
+            dropped |= ~np.isfinite(out.loss) | ~np.isfinite(g).all(axis=(1, 2))
+            live = ~dropped
+            m[live] = cfg.beta1 * m[live] + (1 - cfg.beta1) * g[live]
+            v[live] = cfg.beta2 * v[live] + (1 - cfg.beta2) * g[live] ** 2
+            step = cfg.lr * (m[live] / (1 - cfg.beta1 ** k)) / (np.sqrt(v[live] / (1 - cfg.beta2 ** k)) + cfg.eps)
+            a[live, :, 1:] = np.clip(a[live, :, 1:] - step, -1.0, 1.0)
         res = sim.rollout(start_q, a, candidates)
-        costs = finite_costs(metric(res.final_q), res.finite)
+        costs = finite_costs(metric(res.final_q), res.finite & ~dropped)
         return a, costs, len(a) * (cfg.steps * ROLLOUTS_PER_GRADIENT_STEP + 1)
 
     return refine
