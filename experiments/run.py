@@ -49,19 +49,21 @@ def read_custom_goal(cfg: DictConfig):
     if cfg.task.name != "custom":
         return None
     from kp_warp.simplify import load_goal_file
+    from kp_warp.tasks.validate import check_custom_object
 
     if not cfg.goal_file:
         raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
     spec = load_goal_file(cfg.goal_file)
-    start = None
+    start, key = None, "start_q"
     if cfg.start_file:
+        if not Path(cfg.start_file).is_file():
+            raise ValueError(f"start_file {cfg.start_file!r} does not exist")
         with np.load(cfg.start_file) as f:
             key = "start_q" if "start_q" in f else ("q" if "q" in f else None)
             if key is None:
                 raise ValueError(f"start_file {cfg.start_file} needs an array 'start_q' (N, 3)")
             start = f[key]
-        if start.shape != spec.rest_q.shape or not np.all(np.isfinite(start)):
-            raise ValueError(f"start_file start_q must be finite with shape {spec.rest_q.shape}, got {start.shape}")
+    check_custom_object(spec.rest_q, spec.goal_q, spec.faces, start, start_name=f"start_file's {key}")
     OmegaConf.update(cfg, "task.kind", "rope" if spec.faces is None else "cloth", force_add=True)
     return spec, start
 

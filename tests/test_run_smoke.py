@@ -119,6 +119,50 @@ def test_bad_goal_file_names_the_problem(tmp_path):
     assert not (out / "results.json").exists()
 
 
+def _only_hydras_own_files(out):
+    """Hydra writes .hydra/ and run.log before the entry point starts; nothing else may exist."""
+    return not out.exists() or {p.name for p in out.iterdir()} <= {".hydra", "run.log"}
+
+
+def _custom_inputs(tmp_path, case):
+    from kp_warp.geometry import rope_rest_positions
+
+    rope = rope_rest_positions(41)
+    goal, start = tmp_path / "goal.npz", tmp_path / "start.npz"
+    if case == "one_point":
+        np.savez(goal, rest_q=np.zeros((41, 3)), goal_q=np.zeros((41, 3)))
+    elif case == "huge":
+        np.savez(goal, rest_q=rope * 1e6, goal_q=rope * 1e6)
+    else:
+        np.savez(goal, rest_q=rope, goal_q=rope)
+    args = ["task=custom", f"goal_file={goal}"]
+    if case == "inf_start":
+        q = rope.copy()
+        q[3, 2] = np.inf
+        np.savez(start, start_q=q)
+        args.append(f"start_file={start}")
+    elif case == "short_start":
+        np.savez(start, start_q=rope[:40])
+        args.append(f"start_file={start}")
+    return args
+
+
+@pytest.mark.parametrize("case, message", [
+    ("one_point", "rest_q has 40 zero-length edges/springs of 40 (first: edge 0"),
+    ("huge", "rest_q spans 5e+05 m"),
+    ("inf_start", "start_file's start_q holds non-finite values (NaN or inf) at 1 particle; the first is particle 3"),
+    ("short_start", "start_file's start_q must have shape (41, 3), got (40, 3)"),
+])
+def test_bad_custom_input_is_refused_before_any_output(tmp_path, case, message):
+    out = tmp_path / "run"
+    p = run(_custom_inputs(tmp_path, case) + ["preset=tiny", f"hydra.run.dir={out}"], tmp_path, check=False)
+    text = p.stdout + p.stderr
+    assert p.returncode != 0
+    assert message in text, text[-2000:]
+    assert "Traceback" not in text and "Logging error" not in text, text[-2000:]
+    assert _only_hydras_own_files(out), sorted(p.name for p in out.iterdir())
+
+
 def test_cem_grad_runs_and_counts_gradient_rollouts(tmp_path):
     run(["-m", "task=rope_fold,cloth_side_fold", "planner=cem_grad", "preset=tiny", "gif=false", "progress=false",
          f"hydra.sweep.dir={tmp_path / 'mr'}"], tmp_path)

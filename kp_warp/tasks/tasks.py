@@ -29,6 +29,7 @@ from kp_warp.sim.rollout import BatchedSimulator
 from kp_warp.sim.solver import SolverConfig
 from kp_warp.tasks import goals as G
 from kp_warp.tasks.metrics import BipartiteDistance, EndpointLengthError, FoldDistance, MeanParticleDistance
+from kp_warp.tasks.validate import check_custom_object
 
 TASK_NAMES = (
     "rope_straighten", "rope_fold",
@@ -334,12 +335,16 @@ def make_custom_task(
     A file without faces is a rope in index order (stretch + bend springs, the rope
     folding parameters); with faces, a cloth with stretch springs on the edges and bend
     springs across them. The metric is the mean particle distance to ``goal_q`` (Eq. 2).
+
+    Raises:
+        ValueError: positions of the wrong shape, non-finite, wider than a tabletop
+            object, or rest edges of zero length or too fine
+            (:func:`kp_warp.tasks.validate.check_custom_object`).
     """
+    check_custom_object(rest_q, goal_q, faces, start_q)
     rest_q = np.asarray(rest_q, dtype=np.float64)
     kind = "rope" if faces is None else "cloth"
     n = len(rest_q)
-    if start_q is not None and np.asarray(start_q).shape != rest_q.shape:
-        raise ValueError(f"start_q must have shape {rest_q.shape}, got {np.asarray(start_q).shape}")
     if kind == "rope":
         i = np.arange(n)
         springs = np.concatenate([np.stack([i[:-1], i[1:]], 1), np.stack([i[:-2], i[2:]], 1)])
