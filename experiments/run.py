@@ -188,9 +188,17 @@ def finished(out: Path, cfg: DictConfig) -> dict | None:
     return results if results.get("config_hash") == config_hash(cfg) else None
 
 
+def check_seed(seed) -> int:
+    """The seed, refused unless it is an integer >= 0 (``seed=abc`` would fail deep in the run)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return seed
+
+
 def main(cfg: DictConfig) -> dict:
     t0 = time.perf_counter()
     out = Path(HydraConfig.get().runtime.output_dir)
+    seed = check_seed(cfg.seed)
     custom = read_custom_goal(cfg)    # sets task.kind, on which the budget and the config hash depend
     if cfg.get("resume", True):
         done = finished(out, cfg)
@@ -203,8 +211,8 @@ def main(cfg: DictConfig) -> dict:
     from kp_warp.pipeline import run_pipeline
 
     log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
-             task.model.particle_count, spec.name, cfg.seed, device)
-    result = run_pipeline(task, spec, seed=int(cfg.seed), workers=cfg.workers,
+             task.model.particle_count, spec.name, seed, device)
+    result = run_pipeline(task, spec, seed=seed, workers=cfg.workers,
                           progress_factory=tqdm_progress(bool(cfg.progress)), log=log.info)
     results = write_outputs(out, cfg, task, spec, result, device, time.perf_counter() - t0, bool(cfg.gif))
     log.info("final cost %.4f m; wrote %s", result.final_cost, out)

@@ -144,6 +144,8 @@ def _custom_inputs(tmp_path, case):
     elif case == "short_start":
         np.savez(start, start_q=rope[:40])
         args.append(f"start_file={start}")
+    elif case == "seed":
+        args.append("seed=abc")
     return args
 
 
@@ -152,6 +154,7 @@ def _custom_inputs(tmp_path, case):
     ("huge", "rest_q spans 5e+05 m"),
     ("inf_start", "start_file's start_q holds non-finite values (NaN or inf) at 1 particle; the first is particle 3"),
     ("short_start", "start_file's start_q must have shape (41, 3), got (40, 3)"),
+    ("seed", "seed must be an integer >= 0, got 'abc'"),
 ])
 def test_bad_custom_input_is_refused_before_any_output(tmp_path, case, message):
     out = tmp_path / "run"
