@@ -10,10 +10,7 @@ particles, and the error curve. A malformed goal file is reported and nothing is
 
 from __future__ import annotations
 
-import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import hydra
@@ -37,19 +34,6 @@ def task_goal(name: str):
         dim = goals.CLOTH_DIMS[name]
         return cloth_rest_positions(dim, dim), goals.CLOTH_GOALS[name](dim).goal_q, grid_faces(dim, dim)
     raise ValueError(f"unknown goal {name!r}; expected one of {TASK_GOALS} or 'all'")
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write JSON through a temporary file and ``os.replace``, so readers never see half a file."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=1)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def plot_reduction(path: Path, goal_q: np.ndarray, faces, res, title: str, y_scale: float = 4.0) -> None:
@@ -120,6 +104,7 @@ def plot_reduction(path: Path, goal_q: np.ndarray, faces, res, title: str, y_sca
 
 
 def run_one(out: Path, stem: str, rest_q, goal_q, faces, cfg: DictConfig) -> dict:
+    from kp_warp.io import atomic_write_json
     from kp_warp.simplify import reduce_action_space
 
     res = reduce_action_space(
@@ -129,7 +114,7 @@ def run_one(out: Path, stem: str, rest_q, goal_q, faces, cfg: DictConfig) -> dic
         one_sided=bool(cfg.one_sided), simplifier=str(cfg.simplifier),
     )
     data = res.to_json()
-    write_json_atomic(out / f"{stem}key_particles.json", data)
+    atomic_write_json(out / f"{stem}key_particles.json", data)
     plot_reduction(out / f"{stem}simplified.png", goal_q, faces, res, stem.rstrip("_") or "goal", float(cfg.y_scale))
     print(f"{stem or 'goal '}: N_S={res.n_elements} key_particles={data['key_particles']} "
           f"errors={[round(e, 5) for e in data['error_history']]} {res.seconds * 1e3:.1f} ms")

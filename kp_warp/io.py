@@ -1,5 +1,8 @@
 """Atomic result files: written to a temporary sibling, then renamed into place, so an
-interrupted run never leaves a half-written file and never destroys an earlier one."""
+interrupted run never leaves a half-written file and never destroys an earlier one.
+
+This is the project's one atomic writer; everything that writes results goes through it.
+"""
 
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ def _atomic(path, write, suffix: str) -> Path:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are ordinary result files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -28,13 +32,19 @@ def _atomic(path, write, suffix: str) -> Path:
     return path
 
 
+def json_bytes(data) -> bytes:
+    """``data`` as indented JSON; NumPy arrays and scalars and paths become plain values."""
+    return json.dumps(data, indent=2, default=_jsonable).encode()
+
+
 def atomic_write_json(path, data: dict) -> Path:
     """Write ``data`` as indented JSON to ``path`` atomically."""
-    text = json.dumps(data, indent=2, default=_jsonable).encode()
+    text = json_bytes(data)
     return _atomic(path, lambda f: f.write(text), ".json")
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
     return _atomic(path, lambda f: f.write(data), ".tmp")
 
 

@@ -7,9 +7,6 @@ time stamps under the velocity limits -> checks -> atomic writes.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -265,7 +262,7 @@ def check_trajectory(traj: PandaTrajectory, max_joint_step_rad: float = 0.1) -> 
         raise TrajectoryCheckError("; ".join(problems))
 
 
-def _plot(traj: PandaTrajectory, path: Path) -> None:
+def _plot(traj: PandaTrajectory, path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -288,47 +285,39 @@ def _plot(traj: PandaTrajectory, path: Path) -> None:
 
 
 def write_trajectory(run_dir: Path | str, traj: PandaTrajectory) -> dict[str, Path]:
-    """Write the trajectory files into `run_dir`, each atomically (temp file + replace).
+    """Write the trajectory files into `run_dir`, each atomically (``kp_warp.io``).
 
     Files: ``panda_trajectory.npz``, ``panda_trajectory.csv`` (t, q1..q7, gripper),
-    ``panda_summary.json``, ``panda_joints.png``. All are rendered to temporary files
-    first, so a failure leaves none of them half written.
+    ``panda_summary.json``, ``panda_joints.png``. All are rendered in memory first, so a
+    failure while rendering writes none of them.
 
     Returns:
         Name -> final path.
     """
+    from io import BytesIO, StringIO
+
+    from kp_warp.io import atomic_write_bytes, json_bytes
+
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    names = ["panda_trajectory.npz", "panda_trajectory.csv", "panda_summary.json",
-             "panda_joints.png"]
-    tmp = {}
-    try:
-        for n in names:
-            fd, p = tempfile.mkstemp(prefix=f".{n}.", suffix=".tmp", dir=run_dir)
-            os.close(fd)
-            os.chmod(p, 0o644)  # mkstemp makes 0600; these are ordinary results
-            tmp[n] = Path(p)
-        with open(tmp["panda_trajectory.npz"], "wb") as f:
-            np.savez(f, t=traj.t, q=traj.q, gripper=traj.gripper,
-                     target_pos=traj.target_pos, target_rot=traj.target_rot,
-                     fk_pos=traj.fk_pos, pos_error=traj.pos_error,
-                     rot_error=traj.rot_error, kind=traj.kind, pick=traj.pick, stop=traj.stop,
-                     kind_names=np.array(KIND_NAMES), q_min=Q_MIN, q_max=Q_MAX,
-                     sim_to_robot_scale=traj.frame.scale,
-                     sim_to_robot_rotation=traj.frame.rotation,
-                     sim_to_robot_translation=traj.frame.translation)
-        table = np.column_stack([traj.t, traj.q, traj.gripper])
-        np.savetxt(tmp["panda_trajectory.csv"], table, delimiter=",",
-                   header="t,q1,q2,q3,q4,q5,q6,q7,gripper", comments="",
-                   fmt=["%.6f"] + ["%.8f"] * 7 + ["%d"])
-        tmp["panda_summary.json"].write_text(json.dumps(traj.summary(), indent=2) + "\n")
-        _plot(traj, tmp["panda_joints.png"])
-        out = {}
-        for n in names:
-            os.replace(tmp[n], run_dir / n)
-            out[n] = run_dir / n
-        return out
-    finally:
-        for p in tmp.values():
-            if p.exists():
-                p.unlink()
+    npz = BytesIO()
+    np.savez(npz, t=traj.t, q=traj.q, gripper=traj.gripper,
+             target_pos=traj.target_pos, target_rot=traj.target_rot,
+             fk_pos=traj.fk_pos, pos_error=traj.pos_error,
+             rot_error=traj.rot_error, kind=traj.kind, pick=traj.pick, stop=traj.stop,
+             kind_names=np.array(KIND_NAMES), q_min=Q_MIN, q_max=Q_MAX,
+             sim_to_robot_scale=traj.frame.scale,
+             sim_to_robot_rotation=traj.frame.rotation,
+             sim_to_robot_translation=traj.frame.translation)
+    table = StringIO()
+    np.savetxt(table, np.column_stack([traj.t, traj.q, traj.gripper]), delimiter=",",
+               header="t,q1,q2,q3,q4,q5,q6,q7,gripper", comments="",
+               fmt=["%.6f"] + ["%.8f"] * 7 + ["%d"])
+    png = BytesIO()
+    _plot(traj, png)
+    files = {
+        "panda_trajectory.npz": npz.getvalue(),
+        "panda_trajectory.csv": table.getvalue().encode(),
+        "panda_summary.json": json_bytes(traj.summary()) + b"\n",
+        "panda_joints.png": png.getvalue(),
+    }
+    return {n: atomic_write_bytes(run_dir / n, data) for n, data in files.items()}
