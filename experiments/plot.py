@@ -22,7 +22,6 @@ message, when the run directories are not there.
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
 
 import numpy as np
@@ -58,12 +57,11 @@ def _plt():
 
 
 def _save(fig, path: Path, dpi: int = 100) -> Path:
-    from kp_warp.io import atomic_write_bytes
+    from kp_warp.io import atomic_savefig
 
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    out = atomic_savefig(path, fig, dpi=dpi)
     _plt().close(fig)
-    return atomic_write_bytes(path, buf.getvalue())
+    return out
 
 
 def _ordered(values, order):

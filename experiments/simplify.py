@@ -18,6 +18,8 @@ import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from kp_warp.io import atomic_savefig, atomic_write_json
+
 TASK_GOALS = ("rope_straight", "rope_fold", "diagonal", "side", "reflective", "underneath")
 
 
@@ -99,12 +101,11 @@ def plot_reduction(path: Path, goal_q: np.ndarray, faces, res, title: str, y_sca
     ax2.set_title("error history")
     fig.suptitle(f"{title}: {res.seconds * 1e3:.1f} ms")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(path, fig, dpi=110)
     plt.close(fig)
 
 
 def run_one(out: Path, stem: str, rest_q, goal_q, faces, cfg: DictConfig) -> dict:
-    from kp_warp.io import atomic_write_json
     from kp_warp.simplify import reduce_action_space
 
     res = reduce_action_space(

@@ -48,6 +48,16 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     return _atomic(path, lambda f: f.write(data), ".tmp")
 
 
+def atomic_savefig(path, fig, **savefig_kwargs) -> Path:
+    """A matplotlib figure rendered to bytes (PNG unless ``format=`` says otherwise), then
+    written to ``path`` atomically. The caller closes the figure."""
+    from io import BytesIO
+
+    buf = BytesIO()
+    fig.savefig(buf, **{"format": "png", **savefig_kwargs})
+    return atomic_write_bytes(path, buf.getvalue())
+
+
 def atomic_save_npz(path, **arrays) -> Path:
     """``np.savez_compressed`` to ``path`` atomically."""
     return _atomic(path, lambda f: np.savez_compressed(f, **arrays), ".npz")

@@ -5,9 +5,12 @@ matplotlib is imported inside each function (Agg backend), so the library import
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
+
+from kp_warp.io import atomic_savefig, atomic_write_bytes
 
 
 def _plt():
@@ -62,7 +65,7 @@ def plot_cost_curves(histories: dict, path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    atomic_savefig(path, fig, dpi=120)
     plt.close(fig)
 
 
@@ -78,7 +81,7 @@ def plot_snapshots(start: np.ndarray, goal: np.ndarray, final: np.ndarray, kind:
     fig.colorbar(sc, ax=axes, label="height y (m)", shrink=0.9)
     if title:
         fig.suptitle(title)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(path, fig, dpi=110)
     plt.close(fig)
 
 
@@ -102,9 +105,6 @@ def write_gif(states: np.ndarray, kind: str, path: Path, goal: np.ndarray | None
         fig.canvas.draw()
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)
-    from kp_warp.io import atomic_write_bytes
-    import io
-
     buf = io.BytesIO()
     imageio.mimsave(buf, frames, format="GIF", duration=1.0 / fps, loop=0)
     atomic_write_bytes(path, buf.getvalue())

@@ -79,8 +79,10 @@ def synthetic_cloth_plan(fold: str = "diagonal", side_m: float = 0.6, grid: int 
 
 
 def save_plan(path, plan: Plan) -> None:
-    """Write `plan` as a ``plan.npz`` (same keys as a task run writes)."""
-    np.savez(path, actions=plan.actions, pick_particles=plan.pick_particles,
-             deltas=plan.deltas, action_repeat=np.int64(plan.action_repeat),
-             dt=np.float64(plan.dt), states=plan.states, rest_q=plan.rest_q,
-             goal_q=plan.goal_q, kind=np.str_(plan.kind))
+    """Write `plan` as a ``plan.npz`` (same keys as a task run writes), atomically."""
+    from kp_warp.io import atomic_save_npz
+
+    atomic_save_npz(path, actions=plan.actions, pick_particles=plan.pick_particles,
+                    deltas=plan.deltas, action_repeat=np.int64(plan.action_repeat),
+                    dt=np.float64(plan.dt), states=plan.states, rest_q=plan.rest_q,
+                    goal_q=plan.goal_q, kind=np.str_(plan.kind))

@@ -280,7 +280,7 @@ def _plot(traj: PandaTrajectory, path) -> None:
     axes[7].set_xlabel("t [s]")
     fig.suptitle("Panda joint trajectory (dashed: Franka joint limits)")
     fig.tight_layout()
-    fig.savefig(path, dpi=80, format="png")
+    fig.savefig(path, dpi=80, format="png")  # into memory: write_trajectory writes it
     plt.close(fig)
 
 
