@@ -57,6 +57,13 @@ def test_instantiate_task_tiny(task, tmp_path, monkeypatch):
         assert sg.make_metric(t.start_q)(sg.goal_q[None]).shape == (1,)
 
 
+@pytest.mark.parametrize("task", [t for t in TASKS if t.startswith("cloth_")])
+def test_cloth_task_files_hold_no_rope_only_keys(task):
+    """rope_metric and start_seed (the crumpled rope start) mean nothing to a cloth task."""
+    keys = set(OmegaConf.load(Path(CONF, "task", f"{task}.yaml")))
+    assert not keys & {"rope_metric", "start_seed"}
+
+
 def test_wrong_names_fail_clearly():
     from hydra.errors import MissingConfigException
 

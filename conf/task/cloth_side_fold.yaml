@@ -6,6 +6,4 @@ dim: 100
 horizon: 15          # actions T per subgoal
 action_repeat: 8     # sim steps per action
 settle_steps: 100
-rope_metric: index
-start_seed: 0
 solver: {}
