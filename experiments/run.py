@@ -36,30 +36,54 @@ def resolve_device(name: str) -> str:
     raise ValueError(f"device must be 'cpu' or 'cuda', got {name!r}")
 
 
-def build_task(cfg: DictConfig, device: str):
-    """The task object; ``task=custom`` reads and checks the goal file first."""
-    if cfg.task.name == "custom":
-        from kp_warp.simplify import load_goal_file
+def read_custom_goal(cfg: DictConfig):
+    """For ``task=custom``: the checked goal (and start) file, with ``task.kind`` set from it.
 
-        if not cfg.goal_file:
-            raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
-        spec = load_goal_file(cfg.goal_file)
-        start = None
-        if cfg.start_file:
-            with np.load(cfg.start_file) as f:
-                key = "start_q" if "start_q" in f else ("q" if "q" in f else None)
-                if key is None:
-                    raise ValueError(f"start_file {cfg.start_file} needs an array 'start_q' (N, 3)")
-                start = f[key]
-            if start.shape != spec.rest_q.shape or not np.all(np.isfinite(start)):
-                raise ValueError(f"start_file start_q must be finite with shape {spec.rest_q.shape}, got {start.shape}")
-        OmegaConf.update(cfg, "task.kind", "rope" if spec.faces is None else "cloth", force_add=True)
+    Runs before the planner is built and before the config is hashed: the planner budget
+    interpolates ``${task.kind}``, so a cloth goal file must have made the kind "cloth"
+    (rope without faces, cloth with) before the budget resolves.
+
+    Returns:
+        (GoalSpec, start_q (N, 3) or None), or None for the six named tasks.
+    """
+    if cfg.task.name != "custom":
+        return None
+    from kp_warp.simplify import load_goal_file
+    from kp_warp.tasks.validate import check_custom_object
+
+    if not cfg.goal_file:
+        raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
+    spec = load_goal_file(cfg.goal_file)
+    start, key = None, "start_q"
+    if cfg.start_file:
+        if not Path(cfg.start_file).is_file():
+            raise ValueError(f"start_file {cfg.start_file!r} does not exist")
+        with np.load(cfg.start_file) as f:
+            key = "start_q" if "start_q" in f else ("q" if "q" in f else None)
+            if key is None:
+                raise ValueError(f"start_file {cfg.start_file} needs an array 'start_q' (N, 3)")
+            start = f[key]
+    check_custom_object(spec.rest_q, spec.goal_q, spec.faces, start, start_name=f"start_file's {key}")
+    OmegaConf.update(cfg, "task.kind", "rope" if spec.faces is None else "cloth", force_add=True)
+    return spec, start
+
+
+def build_task(cfg: DictConfig, device: str, custom=None):
+    """The task object; ``task=custom`` builds from :func:`read_custom_goal`'s result
+    (read here when not given).
+
+    Both calls pass ``_convert_="all"``: without it Hydra wraps the solver overrides back
+    into a DictConfig, and the library takes plain arguments.
+    """
+    if cfg.task.name == "custom":
+        spec, start = custom if custom is not None else read_custom_goal(cfg)
         t = cfg.task
         return instantiate({"_target_": t._target_}, rest_q=spec.rest_q, goal_q=spec.goal_q, faces=spec.faces,
                            start_q=start, horizon=t.horizon, action_repeat=t.action_repeat,
-                           solver=OmegaConf.to_container(t.solver), device=device)
+                           solver=OmegaConf.to_container(t.solver, resolve=True), device=device,
+                           _convert_="all")
     args = OmegaConf.to_container(cfg.task, resolve=True)
-    return instantiate(args, device=device, solver=args.pop("solver"))
+    return instantiate(args, device=device, solver=args.pop("solver"), _convert_="all")
 
 
 def planner_spec(cfg: DictConfig):
@@ -164,9 +188,18 @@ def finished(out: Path, cfg: DictConfig) -> dict | None:
     return results if results.get("config_hash") == config_hash(cfg) else None
 
 
+def check_seed(seed) -> int:
+    """The seed, refused unless it is an integer >= 0 (``seed=abc`` would fail deep in the run)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    return seed
+
+
 def main(cfg: DictConfig) -> dict:
     t0 = time.perf_counter()
     out = Path(HydraConfig.get().runtime.output_dir)
+    seed = check_seed(cfg.seed)
+    custom = read_custom_goal(cfg)    # sets task.kind, on which the budget and the config hash depend
     if cfg.get("resume", True):
         done = finished(out, cfg)
         if done is not None:
@@ -174,12 +207,12 @@ def main(cfg: DictConfig) -> dict:
             return done
     device = resolve_device(str(cfg.device))
     spec = planner_spec(cfg)          # bad planner settings fail before any simulation
-    task = build_task(cfg, device)
+    task = build_task(cfg, device, custom)
     from kp_warp.pipeline import run_pipeline
 
     log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
-             task.model.particle_count, spec.name, cfg.seed, device)
-    result = run_pipeline(task, spec, seed=int(cfg.seed), workers=cfg.workers,
+             task.model.particle_count, spec.name, seed, device)
+    result = run_pipeline(task, spec, seed=seed, workers=cfg.workers,
                           progress_factory=tqdm_progress(bool(cfg.progress)), log=log.info)
     results = write_outputs(out, cfg, task, spec, result, device, time.perf_counter() - t0, bool(cfg.gif))
     log.info("final cost %.4f m; wrote %s", result.final_cost, out)
