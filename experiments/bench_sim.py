@@ -1,27 +1,28 @@
 """Simulator benchmark: ``python -m experiments.bench_sim [device=cpu|cuda] [quick=true]``.
 
-Prints a table, then one line of JSON (the last line). Measured on whatever else the
-machine is doing: compare only ratios taken within one run.
+Prints a table, then one line of JSON (the last line). Every figure is taken with the
+default settings (``cloth_solver_config()``, ``rope_solver_config()``), the ones that pass
+the fidelity tests (``tests/test_sim_fidelity.py``). Measured on whatever else the machine
+is doing: compare only ratios taken within one run. One function per figure:
 
-- rope_iteration_s: one paper-size rope CEM iteration, 200 rollouts x 20 actions x 2 sim
-  steps, recommended rope settings, all cores; median of 3.
-- cloth_iteration_s: one paper-size cloth CEM iteration, 100 x 100, 333 rollouts x 15
-  actions x 8 sim steps, extrapolated linearly in the rollout count from a measured
-  32-rollout population (16 per core) over the full horizon (quick: 4 rollouts x 2
-  actions); the full 333-rollout population is then run for one action as a check that
-  the per-particle cost is flat in B.
-- cloth_particle_steps_per_s: particles x sim steps per wall second of that measurement,
-  self-collision on.
-- numpy_speedup: Warp's sim step over NumPy's (kp_warp.sim.numpy_ref: same algorithm and
-  counts, grid slices, cKDTree contacts), cloth B = 32, one core each; ``_all_cores``
-  gives Warp both cores; with and without self-collision.
-- newton_speedup: Newton 1.8 (if installed), same 100 x 100 cloth, B = 32 worlds, its
-  semi-implicit solver at the cheapest setting that holds the cloth's stretch near ours
-  (NEWTON_SPRING_KE, NEWTON_SUBSTEPS), self-collision off on both sides, wall time per
-  simulated second, one core each.
-- cold_start_s / warm_start_s: a subprocess, empty / warm kernel cache, from ``import
-  warp`` to the first finished rope rollout.
-- two_core_speedup: the same cloth population on 1 vs 2 workers.
+- :func:`cloth_fidelity`: ``cloth_carry_mean_strain``, ``cloth_carry_p99_strain`` (worst
+  action boundary), ``cloth_carry_snap_back_m``, ``cloth_one_pick_fold_cost``: the corner
+  carry / one-pick diagonal fold of ``kp_warp.sim.fidelity`` on the 90 x 90 cloth.
+- :func:`rope_iteration`: one paper-size rope CEM iteration, 200 rollouts x 20 actions x 2
+  sim steps, all cores; median of 3.
+- :func:`cloth_iteration`: one paper-size cloth CEM iteration, 100 x 100, self-collision
+  on: all 333 rollouts of random actions over 3 actions x 8 sim steps (quick: 32 x 1),
+  from a mid-fold state (the corner carry's state after 5 actions), scaled by the horizon
+  only (x 15 / 3). No scaling in the rollout count.
+- :func:`two_core_speedup`: the same 16 cloth rollouts on 1 vs 2 workers.
+- :func:`numpy_speedup`: Warp's sim step over NumPy's (``kp_warp.sim.numpy_ref``: same
+  algorithm and counts), cloth B = 32, one core each, with and without self-collision.
+- :func:`start_times`: ``cold_start_s`` / ``warm_start_s``, a subprocess with an empty /
+  warm kernel cache, from ``import warp`` to the first finished rope rollout.
+
+``newton_speedup`` is null: the comparison has to be against a Newton solver configured to
+pass the same corner carry (docs/sim.md), which is not measured yet; the earlier
+hanging-cloth proxy was dropped.
 """
 
 from __future__ import annotations
@@ -81,168 +82,115 @@ def start_times(device):
     return cold, warm
 
 
-NEWTON_SPRING_KE = 1.0e6
-NEWTON_SUBSTEPS = 64
-"""Newton's semi-implicit cloth (springs ke, triangles ke / 10), chosen by a sweep of
-ke in 1e3..1e6 and 1, 4, 16, 64 substeps per 0.01 s, hanging by one edge for 0.25 s:
-everything below 64 substeps, or softer, stretched >= 100% (ke 1e5 at 16: 114%; 1e4 at 4:
-350%); ke 1e6 at 64 substeps is the cheapest setting that holds the stretch near ours
-(12%, against <= 3% for kp-warp's cloth settings)."""
+def cloth_fidelity(device, out, rows):
+    from kp_warp.sim.fidelity import corner_carry
+    from kp_warp.sim.model import build_cloth
+    from kp_warp.sim.solver import cloth_solver_config
+
+    r = corner_carry(build_cloth(90, 90, device=device), cloth_solver_config()).summary()
+    out.update({"cloth_carry_mean_strain": r["carry_mean_strain"], "cloth_carry_p99_strain": r["carry_p99_strain"],
+                "cloth_carry_snap_back_m": r["carry_snap_back_m"], "cloth_one_pick_fold_cost": r["one_pick_fold_cost"],
+                "cloth_carry_rollout_s": r["rollout_s"]})
+    rows.append(("corner carry 90 x 90: mean / p99 edge strain", f"{r['carry_mean_strain']:.2%} / "
+                 f"{r['carry_p99_strain']:.1%}", "target <= 2% / <= 25%"))
+    rows.append(("  released corner moves", f"{1000 * r['carry_snap_back_m']:.1f} mm", "target <= 10 mm"))
+    rows.append(("  one-pick diagonal fold cost", f"{r['one_pick_fold_cost']:.4f} m", "target <= 0.025 m"))
+    rows.append(("  one rollout (15 actions x 8 steps)", f"{r['rollout_s']:.2f} s", "one core"))
 
 
-def newton_rate(device, batch, sim_time, rows=100, cols=100):
-    """Wall seconds per simulated second of Newton's semi-implicit cloth, B worlds.
+def rope_iteration(device, rng, quick, out, rows):
+    from kp_warp.sim.model import build_rope
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.sim.solver import rope_solver_config
 
-    Returns (seconds per simulated second or None, description, max strain of the probe).
-    """
-    try:
-        import newton
-        import warp as wp
-    except Exception as e:  # noqa: BLE001 - any import failure means "not available"
-        return None, f"newton not importable: {type(e).__name__}: {e}", None
-
-    def build(worlds):
-        cloth = newton.ModelBuilder()
-        cloth.add_cloth_grid(pos=wp.vec3(0.0, 0.0, 1.0), rot=wp.quat_identity(), vel=wp.vec3(0.0),
-                             dim_x=cols - 1, dim_y=rows - 1, cell_x=0.00625, cell_y=0.00625, mass=1.0,
-                             fix_left=True, particle_radius=0.005, add_springs=True,
-                             spring_ke=NEWTON_SPRING_KE, spring_kd=0.0, tri_ke=NEWTON_SPRING_KE / 10)
-        scene = newton.ModelBuilder()
-        scene.replicate(cloth, worlds)
-        model = scene.finalize(device=device)
-        model.particle_grid = None  # particle-particle self-contact off (Newton's documented switch)
-        return model
-
-    def simulate(model, steps):
-        solver = newton.solvers.SolverSemiImplicit(model, enable_tri_contact=False)
-        s0, s1 = model.state(), model.state()
-        control = model.control()
-        h = 0.01 / NEWTON_SUBSTEPS
-        for _ in range(steps * NEWTON_SUBSTEPS):
-            s0.clear_forces()
-            solver.step(s0, s1, control, None, h)
-            s0, s1 = s1, s0
-        wp.synchronize()
-        return s0.particle_q.numpy()
-
-    probe = build(1)
-    q = simulate(probe, 25)
-    pairs = probe.spring_indices.numpy().reshape(-1, 2)
-    strain = float((np.linalg.norm(q[pairs[:, 0]] - q[pairs[:, 1]], axis=1) / probe.spring_rest_length.numpy() - 1).max())
-    model = build(batch)
-    simulate(model, 1)  # warm
-    steps = max(1, int(round(sim_time / 0.01)))
-    t = time.perf_counter()
-    simulate(model, steps)
-    wall = time.perf_counter() - t
-    return (wall / (steps * 0.01),
-            f"SolverSemiImplicit, springs ke {NEWTON_SPRING_KE:g}, {NEWTON_SUBSTEPS} substeps per 0.01 s "
-            f"(max strain {strain:.0%} hanging 0.25 s)", strain)
-
-
-def main(argv=None):
-    device, quick = parse_args(sys.argv[1:] if argv is None else argv)
-    import warp as wp
-
-    wp.config.quiet = True
-    wp.init()
-    from kp_warp.sim.model import build_cloth, build_rope
-    from kp_warp.sim.numpy_ref import NumpyClothSolver
-    from kp_warp.sim.rollout import DT, BatchedSimulator, default_workers, load_kernels
-    from kp_warp.sim.solver import Solver, cloth_solver_config, rope_solver_config
-    from kp_warp.sim.state import Control, State
-
-    if device == "cuda":
-        device = "cuda:0"
-    if device.startswith("cuda") and not wp.is_cuda_available():
-        raise SystemExit("device=cuda asked, but no CUDA device is present")
-    load_kernels(device)
-    rng = np.random.default_rng(0)
-    rows = []
-    out = {"device": device, "quick": quick, "workers": default_workers(device),
-           "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
-
-    # rope CEM iteration
     rope = build_rope(device=device)
-    rope_cfg = rope_solver_config()
-    sim = BatchedSimulator(rope, rope_cfg, action_repeat=2)
+    sim = BatchedSimulator(rope, rope_solver_config(), action_repeat=2)
     acts = rng.uniform(-1, 1, (200, 20, 4))
     sim.rollout(rope.rest_q_np, acts)
-    rope_s, _ = timed(lambda: sim.rollout(rope.rest_q_np, acts), 2 if quick else 3)
+    out["rope_iteration_s"], _ = timed(lambda: sim.rollout(rope.rest_q_np, acts), 2 if quick else 3)
     sim.close()
-    out["rope_iteration_s"] = rope_s
-    rows.append(("rope CEM iteration (200 x 20 x 2 steps)", f"{rope_s:.3f} s", "target <= 0.1 s; paper 10.8 s"))
+    rows.append(("rope CEM iteration (200 x 20 x 2 steps)", f"{out['rope_iteration_s']:.3f} s",
+                 "target <= 0.1 s; paper 10.8 s"))
 
-    # cloth CEM iteration, measured subset
+
+CANDIDATES = np.array([0, 99, 9900, 9999, 5050])
+"""Picks of the random cloth rollouts: the 100 x 100 cloth's corners and centre."""
+
+
+def mid_fold_state(device):
+    """(N, 3) the 100 x 100 cloth half way through the corner carry (after 5 actions)."""
+    from kp_warp.sim.fidelity import carry_actions
+    from kp_warp.sim.model import build_cloth
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.sim.solver import cloth_solver_config
+
     cloth = build_cloth(100, 100, device=device)
-    cloth_cfg = cloth_solver_config()
+    acts, _, _ = carry_actions(cloth, cloth_solver_config())
+    sim = BatchedSimulator(cloth, cloth_solver_config(), action_repeat=8, workers=1)
+    q = sim.rollout(cloth.rest_q_np, acts[None, :5], candidates=[0]).final_q[0]
+    sim.close()
+    return cloth, q
+
+
+def cloth_iteration(device, rng, quick, out, rows):
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.sim.solver import cloth_solver_config
+
+    cloth, start = mid_fold_state(device)
     n = cloth.particle_count
-    batch, horizon = (4, 2) if quick else (32, 15)
-    if device.startswith("cuda"):
-        batch = 333 if not quick else 64
+    batch, horizon = (32, 1) if quick else (333, 3)
     acts = rng.uniform(-1, 1, (batch, horizon, 4))
-    cand = np.array([0, 99, 9900, 9999, 5050])
-    csim = BatchedSimulator(cloth, cloth_cfg, action_repeat=8)
-    csim.rollout(cloth.rest_q_np, acts[:, :1], candidates=cand)
+    sim = BatchedSimulator(cloth, cloth_solver_config(), action_repeat=8)
+    sim.rollout(start, acts[:2, :1], candidates=CANDIDATES)
     t = time.perf_counter()
-    res = csim.rollout(cloth.rest_q_np, acts, candidates=cand)
-    cloth_s = time.perf_counter() - t
-    csim.close()
-    pps = batch * n * horizon * 8 / cloth_s
-    out["cloth_particle_steps_per_s"] = pps
-    out["cloth_iteration_s"] = 333 * 15 * 8 * n / pps
-    out["cloth_iteration_extrapolated"] = batch != 333 or horizon != 15
-    out["cloth_iteration_how"] = (f"measured {batch} rollouts x {horizon} actions x 8 steps ({cloth_s:.2f} s, "
-                                  f"{int(res.finite.sum())}/{batch} finite), scaled linearly to 333 x 15 x 8")
-    rows.append(("cloth particle-steps/s (self-collision on)", f"{pps / 1e6:.2f} M", "target >= 2.3 M"))
-    if not quick and batch < 333:
-        # is the per-particle cost flat in B? one action of the full 333-rollout population
-        full = BatchedSimulator(cloth, cloth_cfg, action_repeat=8)
-        acts333 = rng.uniform(-1, 1, (333, 1, 4))
-        t = time.perf_counter()
-        full.rollout(cloth.rest_q_np, acts333, candidates=cand)
-        full_s = time.perf_counter() - t
-        full.close()
-        out["cloth_particle_steps_per_s_full_population"] = 333 * n * 8 / full_s
-        out["cloth_iteration_how"] += (f"; check: 333 rollouts x 1 action (incl. first-use allocation) ran at "
-                                       f"{333 * n * 8 / full_s / 1e6:.2f} M particle-steps/s")
-        rows.append(("  same, 333 rollouts x 1 action (check)", f"{333 * n * 8 / full_s / 1e6:.2f} M", ""))
-    rows.append(("cloth CEM iteration (333 x 15 x 8 steps)", f"{out['cloth_iteration_s']:.1f} s",
-                 "extrapolated; target <= 171 s"))
+    res = sim.rollout(start, acts, candidates=CANDIDATES)
+    seconds = time.perf_counter() - t
+    sim.close()
+    out["cloth_particle_steps_per_s"] = batch * n * horizon * 8 / seconds
+    out["cloth_iteration_s"] = seconds * 15 / horizon * 333 / batch
+    out["cloth_iteration_how"] = (f"measured {batch} rollouts x {horizon} actions x 8 steps from a mid-fold state "
+                                  f"({seconds:.1f} s, {int(res.finite.sum())}/{batch} finite), scaled by horizon "
+                                  f"only (x {15 / horizon:g})" + ("" if batch == 333 else f" and rollouts (x {333 / batch:g})"))
+    rows.append(("cloth particle-steps/s (self-collision on)", f"{out['cloth_particle_steps_per_s'] / 1e6:.2f} M", ""))
+    rows.append(("cloth CEM iteration (333 x 15 x 8 steps, 100 x 100)", f"{out['cloth_iteration_s']:.0f} s",
+                 "target <= 171 s (paper's GPU workstation)"))
+    return cloth, start
 
-    # two cores: the same cloth population on 1 and 2 workers
-    if not device.startswith("cuda"):
-        tb, th = (4, 1) if quick else (8, 3)
-        acts2 = rng.uniform(-1, 1, (tb, th, 4))
-        times = {}
-        for w in (1, 2):
-            s = BatchedSimulator(cloth, cloth_cfg, action_repeat=8, workers=w)
-            s.rollout(cloth.rest_q_np, acts2[:, :1], candidates=cand)
-            times[w], _ = timed(lambda: s.rollout(cloth.rest_q_np, acts2, candidates=cand), 1 if quick else 2)
-            s.close()
-        out["two_core_speedup"] = times[1] / times[2]
-        rows.append((f"two cores ({tb} cloth rollouts, 1 vs 2 workers)", f"{out['two_core_speedup']:.2f}x",
-                     "target >= 1.7"))
 
-    # NumPy, the same step, B = 32, one core each
-    B = 32
+def two_core_speedup(cloth, start, rng, quick, out, rows):
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.sim.solver import cloth_solver_config
+
+    acts = rng.uniform(-1, 1, (4 if quick else 16, 1, 4))
+    times = {}
+    for w in (1, 2):
+        s = BatchedSimulator(cloth, cloth_solver_config(), action_repeat=8, workers=w)
+        s.rollout(start, acts[:2], candidates=CANDIDATES)
+        times[w], _ = timed(lambda: s.rollout(start, acts, candidates=CANDIDATES), 1 if quick else 2)
+        s.close()
+    out["two_core_speedup"] = times[1] / times[2]
+    rows.append((f"two cores ({len(acts)} cloth rollouts, 1 vs 2 workers)", f"{out['two_core_speedup']:.2f}x",
+                 "target >= 1.7"))
+
+
+def numpy_speedup(cloth, device, rng, quick, out, rows):
+    import warp as wp
+
+    from kp_warp.sim.numpy_ref import NumpyClothSolver
+    from kp_warp.sim.rollout import DT
+    from kp_warp.sim.solver import Solver, cloth_solver_config
+    from kp_warp.sim.state import Control, State
+
+    B, n = 32, cloth.particle_count
     q0 = np.broadcast_to(cloth.rest_q_np, (B, n, 3)).astype(np.float32).copy()
     q0[..., 1] += rng.uniform(0, 0.002, (B, n)).astype(np.float32)
-    pick = rng.choice(cand, B).astype(np.int32)
+    pick = rng.choice(CANDIDATES, B).astype(np.int32)
     delta = rng.uniform(-0.01, 0.01, (B, 3)).astype(np.float32)
-    np_steps, wp_steps = (1, 2) if quick else (2, 4)
+    wp_steps = 1 if quick else 2
     for collide in (True, False):
         cfg = cloth_solver_config(self_collision=collide)
         ref = NumpyClothSolver(cloth, cfg)
-        q, qd = q0, np.zeros_like(q0)
-        ref.step(q, qd, pick, delta, DT)
-
-        def run_np():
-            qq, vv = q0, np.zeros_like(q0)
-            for _ in range(np_steps):
-                qq, vv = ref.step(qq, vv, pick, delta, DT)
-        t_np, _ = timed(run_np, 1)
-        t_np /= np_steps
+        t_np, _ = timed(lambda: ref.step(q0, np.zeros_like(q0), pick, delta, DT), 1)
         solver = Solver(cloth, cfg)
         s0, s1 = State.from_numpy(q0, device), State.zeros(B, n, device)
         control = Control.zeros(B, device)
@@ -260,36 +208,38 @@ def main(argv=None):
         t_wp /= wp_steps
         tag = "" if collide else "_no_self_collision"
         out["numpy_speedup" + tag] = t_np / t_wp
-        if "two_core_speedup" in out:
-            out["numpy_speedup_all_cores" + tag] = t_np / t_wp * out["two_core_speedup"]
         rows.append((f"NumPy step, B=32, {'with' if collide else 'without'} self-collision",
-                     f"{t_np:.3f} s vs Warp {t_wp:.3f} s", f"{t_np / t_wp:.1f}x on one core; target >= 10"))
+                     f"{t_np:.2f} s vs Warp {t_wp:.2f} s", f"{t_np / t_wp:.1f}x on one core; target >= 10"))
 
-    # Newton, self-collision off both sides, same simulated time
-    sim_time = 0.02 if quick else 0.04
-    newton_s, why, _ = newton_rate(device, 32, sim_time)
-    cfg = cloth_solver_config(self_collision=False)
-    solver = Solver(cloth, cfg)
-    s0, s1 = State.from_numpy(q0, device), State.zeros(B, n, device)
-    control = Control.zeros(B, device)
-    solver.step(s0, s1, control, DT)
-    steps = int(round(sim_time / DT))
-    t = time.perf_counter()
-    for _ in range(steps):
-        solver.step(s0, s1, control, DT)
-        s0, s1 = s1, s0
-    wp.synchronize()
-    ours = (time.perf_counter() - t) / (steps * DT)
-    out["newton_solver"] = why
-    out["newton_speedup"] = None if newton_s is None else newton_s / ours
-    rows.append(("Newton 1.8, B=32, no self-collision, s per sim s",
-                 "n/a" if newton_s is None else f"{newton_s:.1f} vs ours {ours:.1f}",
-                 why if newton_s is None else f"{newton_s / ours:.1f}x, one core each; {why}; target >= 5"))
 
-    cold, warm = start_times(device)
-    out["cold_start_s"], out["warm_start_s"] = cold, warm
-    rows.append(("cold start (empty cache) -> first rope rollout", f"{cold:.1f} s", "target <= 10 s"))
-    rows.append(("warm start -> first rope rollout", f"{warm:.1f} s", "target <= 2 s"))
+def main(argv=None):
+    device, quick = parse_args(sys.argv[1:] if argv is None else argv)
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+    from kp_warp.sim.rollout import default_workers, load_kernels
+
+    if device == "cuda":
+        device = "cuda:0"
+    if device.startswith("cuda") and not wp.is_cuda_available():
+        raise SystemExit("device=cuda asked, but no CUDA device is present")
+    load_kernels(device)
+    rng = np.random.default_rng(0)
+    rows = []
+    out = {"device": device, "quick": quick, "workers": default_workers(device),
+           "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
+    cloth_fidelity(device, out, rows)
+    rope_iteration(device, rng, quick, out, rows)
+    cloth, start = cloth_iteration(device, rng, quick, out, rows)
+    if not device.startswith("cuda"):
+        two_core_speedup(cloth, start, rng, quick, out, rows)
+    numpy_speedup(cloth, device, rng, quick, out, rows)
+    out["newton_speedup"] = None
+    out["newton_solver"] = "not measured at equal fidelity (docs/sim.md)"
+    out["cold_start_s"], out["warm_start_s"] = start_times(device)
+    rows.append(("cold start (empty cache) -> first rope rollout", f"{out['cold_start_s']:.1f} s", "target <= 10 s"))
+    rows.append(("warm start -> first rope rollout", f"{out['warm_start_s']:.1f} s", "target <= 2 s"))
 
     width = max(len(r[0]) for r in rows)
     print(f"\nkp-warp simulator benchmark, device={device}, quick={quick}, load average {out['load_average']}")

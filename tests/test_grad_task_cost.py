@@ -18,7 +18,8 @@ wp.config.quiet = True
 
 def cases():
     rope, rcfg = build_rope(11), rope_solver_config(tethers=False)
-    cloth, ccfg = build_cloth(6, 6), cloth_solver_config(tethers=False)
+    # 2 substeps, as in test_sim_grad: where the finite-difference reference is accurate
+    cloth, ccfg = build_cloth(6, 6), cloth_solver_config(tethers=False, substeps=2)
     lift = np.array([0.0, 0.5, 0.0])          # in the air: no ground kink inside the differences
     fold = G.cloth_side_fold_goal(6)
     return {

@@ -32,8 +32,9 @@ def numpy_spring_iteration(model, q, pick, relaxation, h):
         if pick[b] >= 0:
             w[pick[b]] = 0.0
         # each acting spring counts by its share 2 w / (2 w + alpha / h^2) of a rigid one
-        share_i = np.where(a > 0, 2 * w[i] / (2 * w[i] + a), 1.0)
-        share_j = np.where(a > 0, 2 * w[j] / (2 * w[j] + a), 1.0)
+        with np.errstate(invalid="ignore"):  # 0 / 0 for a rigid spring at a held particle, unused
+            share_i = np.where(a > 0, 2 * w[i] / (2 * w[i] + a), 1.0)
+            share_j = np.where(a > 0, 2 * w[j] / (2 * w[j] + a), 1.0)
         count = (np.bincount(i[acting], share_i[acting], minlength=model.particle_count)
                  + np.bincount(j[acting], share_j[acting], minlength=model.particle_count))
         x = q[b].astype(np.float64)

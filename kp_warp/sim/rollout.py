@@ -71,7 +71,7 @@ class BatchedSimulator:
         model: the object.
         config: solver settings.
         action_repeat: sim steps per action (rope 2, cloth 8).
-        workers: CPU threads (default: all cores); 1 on CUDA.
+        workers: CPU threads (default: all cores); always 1 on CUDA.
         dt: sim step, seconds.
         max_delta: metres per sim step at a normalised delta of 1.
     """
@@ -83,7 +83,9 @@ class BatchedSimulator:
         self.model = model
         self.config = config or SolverConfig()
         self.action_repeat = int(action_repeat)
-        self.workers = int(workers or default_workers(model.device))
+        # one stream on CUDA whatever ``workers`` says: the population is one launch there
+        cpu = str(model.device).startswith("cpu")
+        self.workers = int(workers or default_workers(model.device)) if cpu else 1
         self.dt, self.max_delta = float(dt), float(max_delta)
         # One solver per worker: each owns its scratch buffers and hash grid.
         self._solvers = [Solver(model, self.config) for _ in range(self.workers)]
