@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = [
-    "task", "planner", "seed", "status", "preset", "kind", "device", "particles", "population", "elites",
-    "iterations", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
+    "task", "planner", "seed", "status", "preset", "kind", "device", "particles", "object_size_m", "population",
+    "elites", "iterations", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
     "n_candidates", "n_elements", "final_cost", "plan_cost", "subgoal_final_costs", "rollouts",
     "wall_seconds", "mean_iteration_seconds", "simplify_seconds", "cost_history", "error_history",
     "element_counts", "error", "config_hash", "run_dir",
@@ -111,7 +111,8 @@ def run_row(run_dir: Path, sweep_dir: Path) -> dict:
     row.update(
         task=r["task"], planner=r["planner"], seed=int(r["seed"]), status="ok", preset=r.get("preset", ""),
         kind=r.get("kind", ""), device=r.get("device", ""), particles=r.get("particles", ""),
-        population=r.get("population", ""), iterations=r.get("iterations", ""), n_subgoals=len(subs),
+        object_size_m=_num(r.get("object_size_m")), population=r.get("population", ""),
+        iterations=r.get("iterations", ""), n_subgoals=len(subs),
         n_key_particles=len(r.get("key_particles", [])), key_particles=_ints(r.get("key_particles", [])),
         key_particles_per_subgoal="|".join(_ints(k) for k in r.get("key_particles_per_subgoal", [])),
         n_candidates=last.get("n_candidates", ""), n_elements=last.get("n_elements", ""),

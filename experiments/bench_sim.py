@@ -1,4 +1,4 @@
-"""Simulator benchmark: ``python -m experiments.bench_sim [device=cpu|cuda] [quick=true]``.
+"""Simulator benchmark: ``python -m experiments.bench_sim [device=cpu|cuda] [quick=true] [full=true]``.
 
 Prints a table, then one line of JSON (the last line). Every figure is taken with the
 default settings (``cloth_solver_config()``, ``rope_solver_config()``), the ones that pass
@@ -14,6 +14,10 @@ is doing: compare only ratios taken within one run. One function per figure:
   on: all 333 rollouts of random actions over 3 actions x 8 sim steps (quick: 32 x 1),
   from a mid-fold state (the corner carry's state after 5 actions), scaled by the horizon
   only (x 15 / 3). No scaling in the rollout count.
+- :func:`full_cloth_iteration` (``full=true`` only, about 20 min on 2 cores): one whole
+  paper cloth CEM iteration, 333 rollouts x 15 actions x 8 steps of the 100 x 100 cloth
+  from the flat start, actions drawn as CEM's first iteration draws them (N(0, 0.5)
+  clipped to [-1, 1]), self-collision on. Nothing is scaled.
 - :func:`two_core_speedup`: the same 16 cloth rollouts on 1 vs 2 workers.
 - :func:`numpy_speedup`: Warp's sim step over NumPy's (``kp_warp.sim.numpy_ref``: same
   algorithm and counts), cloth B = 32, one core each, with and without self-collision.
@@ -38,13 +42,15 @@ import numpy as np
 
 
 def parse_args(argv):
-    opts = {"device": "cpu", "quick": "false"}
+    opts = {"device": "cpu", "quick": "false", "full": "false"}
     for a in argv:
         k, _, v = a.partition("=")
         if k not in opts or not v:
-            raise SystemExit(f"usage: python -m experiments.bench_sim [device=cpu|cuda] [quick=true]; got {a!r}")
+            raise SystemExit("usage: python -m experiments.bench_sim [device=cpu|cuda] [quick=true] [full=true]; "
+                             f"got {a!r}")
         opts[k] = v
-    return opts["device"], opts["quick"].lower() in ("1", "true", "yes")
+    yes = ("1", "true", "yes")
+    return opts["device"], opts["quick"].lower() in yes, opts["full"].lower() in yes
 
 
 def timed(fn, reps):
@@ -157,6 +163,23 @@ def cloth_iteration(device, rng, quick, out, rows):
     return cloth, start
 
 
+def full_cloth_iteration(device, rng, out, rows):
+    from kp_warp.sim.model import build_cloth
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.sim.solver import cloth_solver_config
+
+    cloth = build_cloth(100, 100, device=device)
+    acts = np.clip(rng.normal(0.0, np.sqrt(0.5), (333, 15, 4)), -1.0, 1.0)
+    sim = BatchedSimulator(cloth, cloth_solver_config(), action_repeat=8)
+    sim.rollout(cloth.rest_q_np, acts[:2, :1], candidates=CANDIDATES)
+    t = time.perf_counter()
+    res = sim.rollout(cloth.rest_q_np, acts, candidates=CANDIDATES)
+    out["cloth_full_iteration_s"] = time.perf_counter() - t
+    sim.close()
+    rows.append(("full cloth CEM iteration, measured (333 x 15 x 8, flat start)",
+                 f"{out['cloth_full_iteration_s']:.0f} s", f"{int(res.finite.sum())}/333 finite; target <= 171 s"))
+
+
 def two_core_speedup(cloth, start, rng, quick, out, rows):
     from kp_warp.sim.rollout import BatchedSimulator
     from kp_warp.sim.solver import cloth_solver_config
@@ -213,7 +236,7 @@ def numpy_speedup(cloth, device, rng, quick, out, rows):
 
 
 def main(argv=None):
-    device, quick = parse_args(sys.argv[1:] if argv is None else argv)
+    device, quick, full = parse_args(sys.argv[1:] if argv is None else argv)
     import warp as wp
 
     wp.config.quiet = True
@@ -232,6 +255,8 @@ def main(argv=None):
     cloth_fidelity(device, out, rows)
     rope_iteration(device, rng, quick, out, rows)
     cloth, start = cloth_iteration(device, rng, quick, out, rows)
+    if full:
+        full_cloth_iteration(device, rng, out, rows)
     if not device.startswith("cuda"):
         two_core_speedup(cloth, start, rng, quick, out, rows)
     numpy_speedup(cloth, device, rng, quick, out, rows)

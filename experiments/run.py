@@ -138,6 +138,7 @@ def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, w
         "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": device,
         "preset": cfg.get("preset_name", "paper"), "kind": task.kind,
         "particles": int(task.model.particle_count),
+        "object_size_m": task.object_size_m,
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
         "key_particles": subs[-1]["key_particles"],
@@ -195,6 +196,26 @@ def check_seed(seed) -> int:
     return seed
 
 
+LONG_RUN_S = 600.0
+"""Runs estimated above this many seconds get a warning that names a faster preset."""
+
+
+def log_estimate(task, spec, cfg: DictConfig, rollouts: int, seconds: float, per_rollout: float) -> None:
+    """Say how long the run will take before it starts; above :data:`LONG_RUN_S`, name a
+    faster preset."""
+    msg = (f"estimate: {rollouts} rollouts x {per_rollout:.2f} s per rollout "
+           f"(over {cfg.workers or 'all'} workers) = about {seconds / 60:.1f} min")
+    if seconds <= LONG_RUN_S:
+        log.info(msg)
+        return
+    preset = cfg.get("preset_name", "paper")
+    faster = {"paper": "preset=small", "sweep": "preset=small", "small": "preset=tiny"}.get(preset)
+    hint = f"; {faster} runs the same task at laptop scale" if faster else ""
+    if task.kind == "cloth" and faster:
+        hint += " (a smaller cloth at the paper's spacing: see docs/sim.md for how it behaves)"
+    log.warning(msg + hint)
+
+
 def main(cfg: DictConfig) -> dict:
     t0 = time.perf_counter()
     out = Path(HydraConfig.get().runtime.output_dir)
@@ -208,10 +229,11 @@ def main(cfg: DictConfig) -> dict:
     device = resolve_device(str(cfg.device))
     spec = planner_spec(cfg)          # bad planner settings fail before any simulation
     task = build_task(cfg, device, custom)
-    from kp_warp.pipeline import run_pipeline
+    from kp_warp.pipeline import estimate_seconds, planned_rollouts, run_pipeline
 
     log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
              task.model.particle_count, spec.name, seed, device)
+    log_estimate(task, spec, cfg, planned_rollouts(task, spec), *estimate_seconds(task, spec, cfg.workers))
     result = run_pipeline(task, spec, seed=seed, workers=cfg.workers,
                           progress_factory=tqdm_progress(bool(cfg.progress)), log=log.info)
     results = write_outputs(out, cfg, task, spec, result, device, time.perf_counter() - t0, bool(cfg.gif))

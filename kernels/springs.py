@@ -492,3 +492,4 @@ def launch_solve_springs_scatter(model, solver, q_in, control, q_out, h: float) 
                       model.adj_compliance, solver.relaxation, 1.0 / (h * h)],
               outputs=[q_out], device=model.device)
 
+

@@ -92,6 +92,37 @@ def choose_candidates(spec: PlannerSpec, key_particles: np.ndarray, n: int, seed
     return np.asarray(key_particles)
 
 
+def planned_rollouts(task: Task, spec: PlannerSpec) -> int:
+    """Rollouts a run spends: population x iterations per subgoal for CEM (cem_grad's
+    refinement comes on top), one per subgoal for the scripted policy; plus one execution
+    rollout per subgoal."""
+    per_subgoal = 1 if spec.name == "scripted" else spec.cem.population * spec.cem.iterations
+    return (per_subgoal + 1) * len(task.subgoals)
+
+
+def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) -> tuple[float, float]:
+    """About how long a run takes: :func:`planned_rollouts` x seconds per rollout, timed on
+    one action of one rollout per worker from the start state and scaled by the horizon.
+
+    A crumpled cloth's contacts cost more than the flat start's, so the figure is a lower
+    estimate (docs/sim.md: about 1.3x for a cloth mid-fold).
+
+    Returns:
+        (seconds for the whole run, seconds per rollout).
+    """
+    sim = task.simulator(workers)
+    try:
+        acts = np.zeros((sim.workers, 1, 4))
+        acts[..., 0] = 1.0  # nothing held: the cost of the physics, not of a pick
+        sim.rollout(task.start_q, acts[:1], candidates=[0])  # first use allocates buffers
+        t = time.perf_counter()
+        sim.rollout(task.start_q, acts, candidates=[0])
+        per_rollout = (time.perf_counter() - t) * task.horizon
+        return planned_rollouts(task, spec) * per_rollout / sim.workers, per_rollout
+    finally:
+        sim.close()
+
+
 def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,
                  progress_factory: Callable | None = None, log: Callable[[str], None] = lambda s: None) -> RunResult:
     """Simplify, plan and execute every subgoal of ``task`` in turn (paper Sec. III-D).

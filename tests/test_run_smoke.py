@@ -46,6 +46,8 @@ def test_every_pair_writes_its_results(sweep, task, planner):
     assert r["rollouts"] == (1 * len(r["subgoals"]) if planner == "scripted" else 8 * 2 * len(r["subgoals"]))
     assert len(r["cost_history"]) == (1 if planner == "scripted" else 2)
     assert all(len(k) >= 1 for k in r["key_particles_per_subgoal"])
+    # the rope's 0.5 m, or the tiny preset's 12 x 12 cloth at 6.25 mm: 11 spacings
+    assert r["object_size_m"] == pytest.approx(0.5 if task.startswith("rope") else 11 * 0.00625)
     if planner == "cem_original":
         assert r["subgoals"][0]["n_candidates"] == r["particles"]
     else:
@@ -86,7 +88,9 @@ def test_gif_custom_goal_and_same_seed_same_plan(tmp_path):
 def test_finished_run_is_skipped(tmp_path):
     out = tmp_path / "run"
     args = ["task=rope_straighten", "planner=scripted", "preset=tiny", "gif=false", f"hydra.run.dir={out}"]
-    run(args, tmp_path)
+    first = run(args, tmp_path)
+    # the run said how long it would take before planning
+    assert "estimate: 2 rollouts x" in first.stdout + first.stderr
     before = (out / "results.json").stat().st_mtime_ns
     p = run(args, tmp_path)
     assert "skipping" in (p.stdout + p.stderr)

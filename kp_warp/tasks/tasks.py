@@ -85,6 +85,15 @@ class Task:
     def rest_q(self) -> np.ndarray:
         return self.model.rest_q_np
 
+    @property
+    def object_size_m(self) -> float:
+        """The object's size, metres: a rope's rest length, a cloth's side (the larger
+        extent of its flat rest shape in x-z)."""
+        q = self.model.rest_q_np
+        if self.kind == "rope":
+            return float(np.linalg.norm(np.diff(q, axis=0), axis=1).sum())
+        return float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0)))
+
     def simulator(self, workers: int | None = None) -> BatchedSimulator:
         return BatchedSimulator(self.model, self.solver, self.action_repeat, workers=workers)
 
