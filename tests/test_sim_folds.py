@@ -20,8 +20,9 @@ wp.config.quiet = True
 
 
 @pytest.mark.parametrize("name", ["side", "diagonal", "reflective", "underneath"])
-# at 24 x 24 the settled underneath z-fold reads 0.048 m against this bound of 0.045 m
-@pytest.mark.parametrize("dim", [30, 40])
+# at 24 x 24 the settled underneath z-fold reads 0.048 m against this bound of 0.045 m; at the
+# paper's 100 x 100 (slow) reflective / underneath / side read 0.016 / 0.030 / 0.008 m
+@pytest.mark.parametrize("dim", [30, 40, pytest.param(100, marks=pytest.mark.slow)])
 def test_settled_fold_stays_folded(name, dim):
     fg = G.CLOTH_GOALS[name](dim)
     model = build_cloth(dim, dim)
