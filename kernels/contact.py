@@ -297,14 +297,14 @@ def launch_self_collision(model, solver, collider: SelfCollision, q_in, q_prev, 
     """
     if q_in.shape[0] == 0:
         return
-    query_radius = solver.collision_distance * (1.0 + solver.collision_margin)
+    query_radius = solver.config.collision_distance * (1.0 + solver.config.collision_margin)
     collider.build(q_in, query_radius)
     if collider.all_pairs:
         wp.launch(
             solve_self_collision_all_pairs,
             dim=q_in.shape,
-            inputs=[q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index, solver.collision_distance,
-                    solver.collision_exclusion, solver.collision_relaxation, solver.particle_friction],
+            inputs=[q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index, solver.config.collision_distance,
+                    solver.config.collision_exclusion, solver.config.collision_relaxation, solver.config.particle_friction],
             outputs=[q_out],
             device=model.device,
         )
@@ -313,8 +313,8 @@ def launch_self_collision(model, solver, collider: SelfCollision, q_in, q_prev, 
         solve_self_collision,
         dim=q_in.shape,
         inputs=[collider.grid.id, collider.points, q_in, q_prev, model.rest_q, model.inv_mass, control.pick_index,
-                solver.collision_distance, query_radius,
-                solver.collision_exclusion, solver.collision_relaxation, solver.particle_friction],
+                solver.config.collision_distance, query_radius,
+                solver.config.collision_exclusion, solver.config.collision_relaxation, solver.config.particle_friction],
         outputs=[q_out],
         device=model.device,
     )

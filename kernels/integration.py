@@ -89,7 +89,7 @@ def launch_integrate(model, solver, state_in, control, q_pred, h: float, substep
         integrate_particles,
         dim=shape,
         inputs=[state_in.particle_q, state_in.particle_qd, model.inv_mass, control.pick_index,
-                control.pick_delta, substep_fraction, wp.vec3(*model.gravity), solver.damping, h],
+                control.pick_delta, substep_fraction, wp.vec3(*model.gravity), solver.config.damping, h],
         outputs=[q_pred],
         device=model.device,
     )
@@ -103,7 +103,7 @@ def launch_update_velocities(model, solver, state_in, q_proj, state_out, h: floa
     wp.launch(
         update_velocities,
         dim=shape,
-        inputs=[state_in.particle_q, q_proj, model.particle_radius, solver.friction, h],
+        inputs=[state_in.particle_q, q_proj, model.particle_radius, solver.config.friction, h],
         outputs=[state_out.particle_q, state_out.particle_qd],
         device=model.device,
     )

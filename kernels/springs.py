@@ -303,12 +303,12 @@ def launch_solve_springs_fused(model, solver, q_in, control, scratch, q_out, h: 
     ``iterations`` from ``q_in`` into ``q_out``, using ``scratch``; all (B, N)."""
     if q_in.shape[0] == 0:
         return
-    (rows, cols), rest, stiffness, compliance = model.grid_springs
+    g = model.grid_springs
     wp.launch(
         solve_grid_springs_fused,
         dim=q_in.shape[0],
-        inputs=[q_in, model.inv_mass, control.pick_index, cols, rows, wp.vec3(*rest), wp.vec3(*stiffness),
-                wp.vec3(*compliance), solver.relaxation, 1.0 / (h * h), int(iterations)],
+        inputs=[q_in, model.inv_mass, control.pick_index, g.cols, g.rows, wp.vec3(*g.rest_length),
+                wp.vec3(*g.stiffness), wp.vec3(*g.compliance), solver.config.relaxation, 1.0 / (h * h), int(iterations)],
         outputs=[scratch, q_out],
         device=model.device,
     )
@@ -319,13 +319,13 @@ def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
     if q_in.shape[0] == 0 or model.spring_count == 0:
         wp.copy(q_out, q_in)
         return
-    if model.grid_springs is not None and not getattr(solver, "csr_springs", False):
-        (rows, cols), rest, stiffness, compliance = model.grid_springs
+    if model.grid_springs is not None:
+        g = model.grid_springs
         wp.launch(
             solve_grid_springs,
             dim=q_in.shape,
-            inputs=[q_in, model.inv_mass, control.pick_index, cols, rows, wp.vec3(*rest),
-                    wp.vec3(*stiffness), wp.vec3(*compliance), solver.relaxation, 1.0 / (h * h)],
+            inputs=[q_in, model.inv_mass, control.pick_index, g.cols, g.rows, wp.vec3(*g.rest_length),
+                    wp.vec3(*g.stiffness), wp.vec3(*g.compliance), solver.config.relaxation, 1.0 / (h * h)],
             outputs=[q_out],
             device=model.device,
         )
@@ -335,7 +335,7 @@ def launch_solve_springs(model, solver, q_in, control, q_out, h: float) -> None:
         dim=q_in.shape,
         inputs=[q_in, model.inv_mass, control.pick_index, model.adj_offset, model.adj_other,
                 model.adj_rest_length, model.adj_stiffness, model.adj_compliance,
-                solver.relaxation, 1.0 / (h * h)],
+                solver.config.relaxation, 1.0 / (h * h)],
         outputs=[q_out],
         device=model.device,
     )
@@ -489,7 +489,5 @@ def launch_solve_springs_scatter(model, solver, q_in, control, q_out, h: float) 
               outputs=[dx], device=model.device)
     wp.launch(apply_spring_corrections, dim=q_in.shape,
               inputs=[q_in, dx, model.inv_mass, control.pick_index, model.adj_offset, model.adj_stiffness,
-                      model.adj_compliance, solver.relaxation, 1.0 / (h * h)],
+                      model.adj_compliance, solver.config.relaxation, 1.0 / (h * h)],
               outputs=[q_out], device=model.device)
-
-

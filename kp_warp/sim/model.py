@@ -15,6 +15,27 @@ import warp as wp
 from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING, cloth_rest_positions, rope_rest_positions
 
 
+@dataclass(frozen=True)
+class GridSprings:
+    """The springs of a rows x cols grid (a :func:`build_cloth` cloth, or a
+    :func:`build_rope` chain as a 1 x n grid), one value per spring family, so the grid
+    kernels find every spring from grid offsets instead of reading a topology.
+
+    Attributes:
+        rows, cols: grid shape; particle index = row * cols + col.
+        rest_length: (stretch, shear, bend) rest lengths, metres: neighbours, diagonals,
+            two apart.
+        stiffness: (stretch, shear, bend) position-based stiffness in [0, 1].
+        compliance: (stretch, shear, bend) XPBD compliance, m/N (0 is rigid).
+    """
+
+    rows: int
+    cols: int
+    rest_length: tuple[float, float, float]
+    stiffness: tuple[float, float, float]
+    compliance: tuple[float, float, float]
+
+
 @dataclass
 class Model:
     """Topology and parameters of one rope or cloth, on one device.
@@ -39,10 +60,9 @@ class Model:
         tether_anchors: (A,) int, the pinned particles (inverse mass 0), anchors of the
             long-range attachments.
         spring_i, spring_j: (S,) int, the two particles of each spring (gradient path).
-        grid_springs: for a :func:`build_cloth` grid or a :func:`build_rope` chain (a
-            1 x n grid), ((rows, cols), (L_stretch, L_shear, L_bend), (k_stretch, k_shear,
-            k_bend), (alpha_stretch, alpha_shear, alpha_bend)): the springs are then solved
-            by the topology-free grid kernel; None for other topologies.
+        grid_springs: the :class:`GridSprings` of a :func:`build_cloth` grid or a
+            :func:`build_rope` chain, solved by the topology-free grid kernels; None for
+            other topologies.
         particle_radius: float, metres; the ground holds particles at y >= radius.
         gravity: (3,) m/s^2.
         grid_shape: (rows, cols) for a cloth, None for a rope.
@@ -69,7 +89,7 @@ class Model:
     adj_compliance: wp.array = field(default=None, repr=False)
     inv_mass_np: np.ndarray = field(default=None, repr=False)
     tether_anchors: wp.array = field(default=None, repr=False)
-    grid_springs: tuple | None = None
+    grid_springs: GridSprings | None = None
     tether_anchors_np: np.ndarray = field(default=None, repr=False)
     spring_i: wp.array = field(default=None, repr=False)
     spring_j: wp.array = field(default=None, repr=False)
@@ -205,8 +225,8 @@ def build_rope(
         _pin(np.full(n, 1.0 / mass), pinned), radius, device,
     )
     # a chain is a 1 x n grid: stretch to c +- 1, bend to c +- 2, no shear neighbours
-    model.grid_springs = ((1, n), (spacing, spacing, 2.0 * spacing), (stretch, stretch, bend),
-                          (0.0, 0.0, bend_compliance))
+    model.grid_springs = GridSprings(1, n, (spacing, spacing, 2.0 * spacing), (stretch, stretch, bend),
+                                     (0.0, 0.0, bend_compliance))
     return model
 
 
@@ -244,6 +264,6 @@ def build_cloth(
         _pin(np.broadcast_to(np.asarray(inv_mass, dtype=np.float64), (rows * cols,)).copy(), pinned),
         radius, device, grid_shape=(rows, cols),
     )
-    model.grid_springs = ((rows, cols), (spacing, spacing * np.sqrt(2.0), 2.0 * spacing),
-                          (stretch, shear, bend), (0.0, 0.0, bend_compliance))
+    model.grid_springs = GridSprings(rows, cols, (spacing, spacing * np.sqrt(2.0), 2.0 * spacing),
+                                     (stretch, shear, bend), (0.0, 0.0, bend_compliance))
     return model

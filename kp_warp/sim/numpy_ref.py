@@ -45,10 +45,11 @@ class NumpyClothSolver:
         if np.any(model.inv_mass_np == 0):
             raise ValueError("NumpyClothSolver does not support pinned particles")
         self.model, self.config = model, config
-        (self.rows, self.cols), rest, k, alpha = model.grid_springs
-        self.rest = np.asarray(rest, np.float32)
-        self.k = np.asarray(k, np.float32)
-        self.alpha = np.asarray(alpha, np.float32)
+        g = model.grid_springs
+        self.rows, self.cols = g.rows, g.cols
+        self.rest = np.asarray(g.rest_length, np.float32)
+        self.k = np.asarray(g.stiffness, np.float32)
+        self.alpha = np.asarray(g.compliance, np.float32)
         rows, cols = self.rows, self.cols
         self.inv_mass = model.inv_mass_np.reshape(rows, cols).astype(np.float32)
         self.rest_q = model.rest_q_np.astype(np.float32)

@@ -112,11 +112,6 @@ class Solver:
     def __init__(self, model: Model, config: SolverConfig | None = None):
         self.model = model
         self.config = config or SolverConfig()
-        c = self.config
-        self.damping, self.friction, self.relaxation = c.damping, c.friction, c.relaxation
-        self.collision_distance, self.collision_exclusion = c.collision_distance, c.collision_exclusion
-        self.collision_margin, self.collision_relaxation = c.collision_margin, c.collision_relaxation
-        self.particle_friction = c.particle_friction
         self._scratch: dict = {}
 
     def _buffers(self, batch: int):
