@@ -24,27 +24,6 @@ def held_position(x: wp.vec3, pick_delta: wp.vec3, substep_fraction: float):
 
 
 @wp.kernel
-def apply_pick(
-    particle_q: wp.array2d(dtype=wp.vec3),
-    pick_index: wp.array(dtype=int),
-    pick_delta: wp.array(dtype=wp.vec3),
-    substep_fraction: float,
-    # outputs
-    particle_q_pred: wp.array2d(dtype=wp.vec3),
-):
-    """Move each held particle rigidly by its share of the per-step delta (dim = B).
-
-    The solver does this inside :func:`kernels.integration.integrate_particles` (one write
-    per particle, so the tape's adjoints stay right); this kernel serves callers that
-    move held particles of an existing buffer.
-    """
-    b = wp.tid()
-    i = pick_index[b]
-    if i >= 0:
-        particle_q_pred[b, i] = held_position(particle_q[b, i], pick_delta[b], substep_fraction)
-
-
-@wp.kernel
 def select_pick_delta(
     deltas: wp.array2d(dtype=wp.vec3),
     t: int,
@@ -57,17 +36,3 @@ def select_pick_delta(
     """
     b = wp.tid()
     pick_delta[b] = deltas[b, t]
-
-
-def launch_apply_pick(model, state_in, control, q_pred, substep_fraction: float) -> None:
-    """Launcher for :func:`apply_pick`; ``q_pred`` is the predicted-position buffer (B, N)."""
-    batch = state_in.particle_q.shape[0]
-    if batch == 0:
-        return
-    wp.launch(
-        apply_pick,
-        dim=batch,
-        inputs=[state_in.particle_q, control.pick_index, control.pick_delta, substep_fraction],
-        outputs=[q_pred],
-        device=model.device,
-    )
