@@ -60,20 +60,29 @@ def distance_terms_loss(
     # outputs
     loss: wp.array(dtype=float),
 ):
-    """loss[b] += sum_k weight_k * | ||q[b, i_k] - p_k|| - length_k |, with p_k = q[b, j_k]
-    where j_k >= 0 and target_k otherwise (``kp_warp.tasks.metrics.DistanceTerms``);
-    dim = (B, K); ``loss`` must start at zero."""
+    """loss[b] += sum_k weight_k * e_k, the terms of ``kp_warp.tasks.metrics.DistanceTerms``;
+    dim = (B, K); ``loss`` must start at zero.
+
+    With p_k = q[b, j_k] where j_k >= 0 and target_k otherwise: a distance term,
+    e_k = | ||q[b, i_k] - p_k|| - length_k |, unless j_k >= 0 and target_k = n_k != 0,
+    which makes it an order term, e_k = max(0, length_k - n_k . (q[b, i_k] - q[b, j_k])).
+    """
     b, k = wp.tid()
     j = term_j[k]
     p = term_target[k]
     if j >= 0:
         p = particle_q[b, j]
     d = particle_q[b, term_i[k]] - p
-    l2 = wp.dot(d, d)
-    l = float(0.0)
-    if l2 > 0.0:
-        l = wp.sqrt(l2)
-    wp.atomic_add(loss, b, term_weight[k] * wp.abs(l - term_length[k]))
+    e = float(0.0)
+    if j >= 0 and wp.dot(term_target[k], term_target[k]) > 0.0:
+        e = wp.max(term_length[k] - wp.dot(term_target[k], d), 0.0)
+    else:
+        l2 = wp.dot(d, d)
+        l = float(0.0)
+        if l2 > 0.0:
+            l = wp.sqrt(l2)
+        e = wp.abs(l - term_length[k])
+    wp.atomic_add(loss, b, term_weight[k] * e)
 
 
 def launch_distance_terms_loss(model, particle_q, terms, loss) -> None:

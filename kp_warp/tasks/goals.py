@@ -37,8 +37,8 @@ class FoldGoal:
             (N, 3) float64, metres, N = dim * dim.
         groups: particle groups by name (e.g. 'a', 'b', 'c', 'd').
             name -> (k,) int64 particle indices.
-        pairs: fold-distance pairs: the particle ``moved[i]`` should lie on the goal
-            position of ``target[i]`` (up to the layer offset).
+        pairs: fold-distance pairs (upper, lower): the particle ``upper[i]`` should lie
+            on ``lower[i]``, one layer above it (``kp_warp.tasks.metrics.FoldDistance``).
             list of ((k,) int64, (k,) int64).
         fixed: particles that must not move from the start.
             (m,) int64.
@@ -209,7 +209,7 @@ def cloth_side_fold_goal(dim: int = 100) -> FoldGoal:
     return FoldGoal("side", dim, goal, {"a": left, "b": right}, [(left, mirror)], right)
 
 
-def _z_fold(dim: int, name: str, layer_a: int, layer_b: int) -> FoldGoal:
+def _z_fold(dim: int, name: str, a_on_top: bool) -> FoldGoal:
     rest = cloth_rest_positions(dim, dim)
     h = dim // 2
     q = h // 2
@@ -225,10 +225,19 @@ def _z_fold(dim: int, name: str, layer_a: int, layer_b: int) -> FoldGoal:
     a_on_b = (a // dim) * dim + (2 * q - 1 - a % dim)
     a_target = (a // dim) * dim + (2 * h - 2 * q + a % dim)
     goal = rest.copy()
-    _copy(goal, rest, b, b_target, layer_b)
-    _copy(goal, rest, a, a_target, layer_a)
+    _copy(goal, rest, b, b_target, 1 if a_on_top else 2)
+    _copy(goal, rest, a, a_target, 2 if a_on_top else 1)
     groups = {"a": a, "b": b, "c": cq, "d": d}
-    return FoldGoal(name, dim, goal, groups, [(a, a_on_b), (b, b_target)], d)
+    if a_on_top:
+        pairs = [(a, a_on_b), (b, b_target)]
+    else:
+        # Tucked: b lies on a where a is beneath it (b columns q..2q-1), else on c (the
+        # column next to the crease when h is odd); a lies on c.
+        bc = b % dim
+        over_a = bc <= 2 * q - 1
+        b_lower = np.where(over_a, (b // dim) * dim + (2 * q - 1 - bc), b_target)
+        pairs = [(b, b_lower), (a, a_target)]
+    return FoldGoal(name, dim, goal, groups, pairs, d)
 
 
 def cloth_reflective_fold_goal(dim: int = 100) -> FoldGoal:
@@ -239,16 +248,19 @@ def cloth_reflective_fold_goal(dim: int = 100) -> FoldGoal:
     bottom the layers are c, b, a. ``d`` = the right half ``h..N-1``, fixed.
     ``pairs`` = [(a, the b particle it lies on), (b, the c particle it lies on)].
     """
-    return _z_fold(dim, "reflective", layer_a=2, layer_b=1)
+    return _z_fold(dim, "reflective", a_on_top=True)
 
 
 def cloth_underneath_fold_goal(dim: int = 100) -> FoldGoal:
     """Underneath fold (task 6): the reflective footprint with ``a`` tucked under ``b``.
 
-    Layers from the bottom: c (0), a (1), b (2). Groups and pairs as in
-    :func:`cloth_reflective_fold_goal`.
+    Layers from the bottom: c (0), a (1), b (2). Groups as in
+    :func:`cloth_reflective_fold_goal`; ``pairs`` = [(b, the a particle it lies on, or the
+    c particle where no a is beneath), (a, the c particle it lies on)]. The authors reused
+    the reflective pairs, which charge the tucked goal two layer gaps for b over c and so
+    score the reflective fold better than the tuck (REFERENCE.md task 6).
     """
-    return _z_fold(dim, "underneath", layer_a=1, layer_b=2)
+    return _z_fold(dim, "underneath", a_on_top=False)
 
 
 CLOTH_GOALS = {

@@ -24,17 +24,27 @@ def _as_batch(q: np.ndarray) -> np.ndarray:
 
 @dataclass
 class DistanceTerms:
-    """A metric as a weighted sum of distance terms, the one form that both NumPy (here) and
-    the differentiable Warp kernel (``kernels.costs.distance_terms_loss``) evaluate:
+    """A metric as a weighted sum of terms, the one form that both NumPy (here) and the
+    differentiable Warp kernel (``kernels.costs.distance_terms_loss``) evaluate:
 
-        cost[b] = sum_k weight_k * | ||q[b, i_k] - p_k|| - length_k |,
-        p_k = q[b, j_k] if j_k >= 0 else target_k.
+        cost[b] = sum_k weight_k * e_k[b],   p_k = q[b, j_k] if j_k >= 0 else target_k,
+
+    with two kinds of term:
+    - a distance term (``j_k < 0``, or ``j_k >= 0`` with ``target_k = 0``):
+      e_k = | ||q[b, i_k] - p_k|| - length_k |;
+    - an order term (``j_k >= 0`` with ``target_k = n_k != 0``, a unit direction): a hinge
+      on the signed separation of the pair along n_k,
+      e_k = max(0, length_k - n_k . (q[b, i_k] - q[b, j_k])),
+      zero while i_k lies at least length_k beyond j_k along n_k (layer order: n = +y).
+    A pair term has no use for a target position, so its ``target`` carries the direction.
 
     Attributes:
         i: (K,) int particle indices.
         j: (K,) int partner particle indices, -1 for a fixed target.
-        target: (K, 3) metres, used where j_k = -1.
-        length: (K,) metres, subtracted from each distance (0 for plain distances).
+        target: (K, 3) metres where j_k = -1; a unit direction (order term) or zero
+            (distance term) where j_k >= 0.
+        length: (K,) metres, subtracted from each distance (0 for plain distances), or
+            the least separation of an order term.
         weight: (K,) dimensionless.
     """
 
@@ -44,16 +54,28 @@ class DistanceTerms:
     length: np.ndarray
     weight: np.ndarray
 
+    def is_order(self) -> np.ndarray:
+        """(K,) bool: which terms are order terms."""
+        return (self.j >= 0) & np.any(self.target != 0, axis=1)
+
     def evaluate(self, q: np.ndarray) -> np.ndarray:
         q = _as_batch(q)
-        other = np.where((self.j >= 0)[None, :, None], q[:, np.maximum(self.j, 0)], self.target[None])
-        d = np.linalg.norm(q[:, self.i] - other, axis=2)
-        return (self.weight[None] * np.abs(d - self.length[None])).sum(axis=1)
+        pair = (self.j >= 0)[None, :, None]
+        rel = q[:, self.i] - np.where(pair, q[:, np.maximum(self.j, 0)], self.target[None])
+        e = np.abs(np.linalg.norm(rel, axis=2) - self.length[None])
+        k = np.flatnonzero(self.is_order())
+        if len(k):
+            e[:, k] = np.maximum(self.length[k] - np.einsum("bkx,kx->bk", rel[:, k], self.target[k]), 0.0)
+        return (self.weight[None] * e).sum(axis=1)
 
     @staticmethod
     def concat(parts: list) -> "DistanceTerms":
         return DistanceTerms(*(np.concatenate([getattr(p, f) for p in parts]) for f in
                                ("i", "j", "target", "length", "weight")))
+
+
+UP = np.array([0.0, 1.0, 0.0])
+"""The direction of an order term that keeps one layer above another (y is up)."""
 
 
 def _terms(i, j=None, target=None, length=None, weight=1.0) -> DistanceTerms:
@@ -147,27 +169,47 @@ class BipartiteDistance:
 
 @dataclass
 class FoldDistance(TermsMetric):
-    """Cloth fold distance (REFERENCE.md tasks 3-6):
+    """Cloth fold distance (REFERENCE.md tasks 3-6), metres:
 
-        sum_k mean_i ||q[moved_k,i] - q[target_k,i]|| + w * mean_j ||q[fixed_j] - start[fixed_j]||
+        sum_k mean_i ||q[upper_k,i] - q[lower_k,i]||                          (the paper's form)
+        + order_weight * sum_k mean_i max(0, y[lower_k,i] - y[upper_k,i])     (only between moving layers)
+        + fixed_weight * mean_j ||q[fixed_j] - start[fixed_j]||
 
-    Moved particles should lie on their partners (current positions, so a perfect fold
+    Each folded particle should lie on its partner (current positions, so a perfect fold
     reads the layer gap), and the fixed part must not move from where the subgoal began.
 
+    The unsigned pair distances cannot see which of two layers is on top, so where both
+    layers of a pair move (the z-folds' a and b) an order term charges the depth by which
+    the upper one lies below the lower one. A layer folded onto the fixed part needs none:
+    it cannot get beneath it without lifting it, which the fixed term charges. So the side
+    and diagonal folds, whose pairs all end on the fixed half, keep the paper's form exactly.
+
     Attributes:
-        pairs: list of ((k,) int, (k,) int) particle index pairs.
+        pairs: list of ((k,) int, (k,) int) particle index pairs (upper, lower): upper[i]
+            should lie on lower[i].
         fixed: (m,) int particle indices.
         fixed_start: (m, 3) metres, their positions at the start.
         fixed_weight: w, 1.2 in the authors' code.
+        order_weight: weight of the order terms (0: the paper's unsigned form throughout).
     """
 
     pairs: list
     fixed: np.ndarray
     fixed_start: np.ndarray
     fixed_weight: float = 1.2
+    order_weight: float = 1.0
 
     def terms(self, particle_count: int) -> DistanceTerms:
-        parts = [_terms(m, t, weight=1.0 / len(m)) for m, t in self.pairs if len(m)]
+        parts = []
+        for upper, lower in self.pairs:
+            upper, lower = np.asarray(upper, np.int64), np.asarray(lower, np.int64)
+            if not len(upper):
+                continue
+            parts.append(_terms(upper, lower, weight=1.0 / len(upper)))
+            moving = ~np.isin(lower, self.fixed) & (upper != lower)
+            if self.order_weight and np.any(moving):
+                parts.append(_terms(upper[moving], lower[moving], target=np.tile(UP, (int(moving.sum()), 1)),
+                                    weight=self.order_weight / len(upper)))
         if len(self.fixed):
             parts.append(_terms(self.fixed, target=self.fixed_start, weight=self.fixed_weight / len(self.fixed)))
         return DistanceTerms.concat(parts)
