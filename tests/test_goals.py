@@ -64,22 +64,24 @@ def test_diagonal_fold():
 
 
 @pytest.mark.parametrize("fn,layers", [(cloth_reflective_fold_goal, ("c", "b", "a")), (cloth_underneath_fold_goal, ("c", "a", "b"))])
-def test_z_folds_layer_order(fn, layers):
-    n = 20
+@pytest.mark.parametrize("n", [20, 22])  # h = n // 2 even and odd
+def test_z_folds_layer_order(fn, layers, n):
     g = fn(n)
     rest = cloth_rest_positions(n, n)
     h, q = n // 2, n // 4
     y = {k: g.goal_q[g.groups[k], 1] for k in "abc"}
     for level, name in enumerate(layers):
         assert np.allclose(y[name], CLOTH_HEIGHT + 0.05 * level)
-    # All three layers lie over the inner-right quarter columns h..h+q-1.
-    x_lo, x_hi = rest[h, 0], rest[h + q - 1, 0]
+    # All three layers lie over b's footprint, columns h..2h-1-q: the inner-right quarter
+    # h..h+q-1 when h is even, one column more when it is odd.
+    x_lo, x_hi = rest[h, 0], rest[2 * h - 1 - q, 0]
     for k in "abc":
         x = g.goal_q[g.groups[k], 0]
         assert x.min() >= x_lo - 1e-12 and x.max() <= x_hi + 1e-12
-    # Pairs: every moved particle lies over its target in x-z.
-    for moved, target in g.pairs:
-        assert np.allclose(g.goal_q[moved][:, [0, 2]], g.goal_q[target][:, [0, 2]])
+    # Pairs (upper, lower): every upper particle lies over its lower one.
+    for upper, lower in g.pairs:
+        assert np.allclose(g.goal_q[upper][:, [0, 2]], g.goal_q[lower][:, [0, 2]])
+        assert np.all(g.goal_q[upper, 1] - g.goal_q[lower, 1] > 0.05 - 1e-12)
     assert np.allclose(g.goal_q[g.fixed], rest[g.fixed])
 
 
