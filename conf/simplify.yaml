@@ -2,12 +2,12 @@
 # python -m experiments.simplify goal=all                         (Fig. 4: the six task goals)
 goal_file: null          # npz: rest_q (N,3), goal_q (N,3), optional faces (F,3) int (none = rope)
 goal: null               # instead of goal_file: rope_straight | rope_fold | diagonal | side | reflective | underneath | all
-threshold: null          # null = default: rope 0.005 m (Eq. 3); cloth 0.03 x cloth size (Hausdorff)
+threshold: null          # null = default: rope 0.005 m (Eq. 3); cloth min(0.03 x size, half the layer gap) (Hausdorff)
 max_elements: 32         # largest N_S tried (rope corners / cloth triangles)
 stop_on_flat: true       # also stop when the error curve flattens (as the authors did)
 geodesic_min_dist: 0.05  # m, least rest-mesh distance between key particles
 seed: 0
-n_samples: null          # null = 40 (rope, N_E of Eq. 3) / 10000 (cloth surface samples)
+n_samples: null          # rope only: null = 40 (N_E of Eq. 3); the cloth error is exact, no samples
 one_sided: false         # cloth: one-sided Eq. 4 instead of symmetric Hausdorff
 simplifier: qem          # qem (ours) | pymeshlab (optional, if installed)
 y_scale: 4.0             # vertical exaggeration in the cloth figures (paper Fig. 4 does the same)

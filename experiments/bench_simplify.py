@@ -1,10 +1,13 @@
 """Timings of Alg. 1 on the six task goals; ends with one line of JSON.
 
-    python -m experiments.bench_simplify [--repeats 3] [--pymeshlab]
+    python -m experiments.bench_simplify [--repeats 3] [--settled]
 
-``rope_s`` / ``cloth_s``: the mean over the rope / cloth tasks of one full Alg. 1 run
-(best of ``--repeats``). With pymeshlab importable, it also times the authors' tool in the
-same run (``pymeshlab_speedup`` = its time over ours) and prints both error curves.
+``rope_s`` / ``cloth_s``: the mean over the rope / cloth tasks of one full Alg. 1 run on
+the index-copy goals (best of ``--repeats``). With pymeshlab importable, it also times the authors' tool
+in the same run (``pymeshlab_speedup`` = its time over ours) and prints both error curves.
+``--settled`` adds the settled paper-size goals (``kp_warp.tasks.make_task``, cached after
+the first build): Alg. 1's choice, its threshold and the goal's layer gap, and the whole
+error curve up to 32 triangles (``settled``).
 """
 
 from __future__ import annotations
@@ -15,14 +18,49 @@ import time
 
 import numpy as np
 
+PAPER_N_S = {"diagonal": 4, "side": 6, "reflective": 12, "underneath": 16}
+
+
+def _curve(res) -> dict:
+    return {c: round(100 * e / res.size, 2) for c, e in zip(res.element_counts, res.error_history)}
+
+
+def settled_report(repeats: int) -> dict:
+    """Alg. 1 on the settled paper-size cloth goals, with the full error curves."""
+    import warp as wp
+
+    from kp_warp.simplify import reduce_action_space
+    from kp_warp.tasks import make_task
+
+    wp.config.quiet = True
+    goals = {sg.name: (t.rest_q, sg.goal_q, t.faces) for t in
+             (make_task("cloth_diagonal_fold"), make_task("cloth_underneath_fold")) for sg in t.subgoals}
+    out = {}
+    for name in PAPER_N_S:
+        rest_q, goal_q, faces = goals[name]
+        best, res = np.inf, None
+        for _ in range(repeats):
+            res = reduce_action_space(rest_q, goal_q, faces)
+            best = min(best, res.seconds)
+        full = reduce_action_space(rest_q, goal_q, faces, threshold=0.0, stop_on_flat=False)
+        out[name] = {"n_elements": res.n_elements, "paper_n_elements": PAPER_N_S[name],
+                     "key_particles": res.key_particles.tolist(), "seconds": best,
+                     "threshold_pct": round(100 * res.threshold / res.size, 3),
+                     "layer_gap_m": None if not np.isfinite(res.layer_gap) else round(res.layer_gap, 5),
+                     "curve_pct": _curve(full)}
+        print(f"settled {name:11s} {best * 1e3:7.1f} ms  N_S={res.n_elements:2d} (paper {PAPER_N_S[name]})  "
+              f"keys={len(res.key_particles)}  threshold {out[name]['threshold_pct']}% (layer gap "
+              f"{out[name]['layer_gap_m']} m)\n{'':20s}curve % of side: {out[name]['curve_pct']}", flush=True)
+    return out
+
 
 def main() -> None:
     from experiments.simplify import TASK_GOALS, task_goal
     from kp_warp.simplify import reduce_action_space
-    from kp_warp.simplify.hausdorff import HausdorffError
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--settled", action="store_true", help="also the settled paper-size goals")
     args = ap.parse_args()
     try:
         import pymeshlab  # noqa: F401
@@ -32,7 +70,7 @@ def main() -> None:
         have_meshlab = False
 
     out: dict = {"rope_s": None, "cloth_s": None, "key_particles": {}, "n_elements": {}, "seconds": {},
-                 "error_curve_pct": {}, "noise_floor_pct": {}}
+                 "error_curve_pct": {}}
     rope_t, cloth_t, ml_t = [], [], []
     for name in TASK_GOALS:
         rest_q, goal_q, faces = task_goal(name)
@@ -48,23 +86,21 @@ def main() -> None:
         if faces is not None:
             # The whole curve 2..16, for the report (not timed).
             full = reduce_action_space(rest_q, goal_q, faces, threshold=0.0, stop_on_flat=False, max_elements=16)
-            curve = {c: round(100 * e / full.size, 2) for c, e in zip(full.element_counts, full.error_history)}
-            out["error_curve_pct"][name] = curve
-            out["noise_floor_pct"][name] = round(100 * HausdorffError(goal_q, faces).noise_floor() / full.size, 2)
-            line += f"\n{'':14s} curve % of side: {curve}  floor {out['noise_floor_pct'][name]}%"
+            out["error_curve_pct"][name] = _curve(full)
+            line += f"\n{'':14s} curve % of side: {out['error_curve_pct'][name]}"
             if have_meshlab:
                 t = time.perf_counter()
                 ml = reduce_action_space(rest_q, goal_q, faces, threshold=0.0, stop_on_flat=False, max_elements=16,
                                          simplifier="pymeshlab")
                 ml_t.append(time.perf_counter() - t)
-                mcurve = {c: round(100 * e / ml.size, 2) for c, e in zip(ml.element_counts, ml.error_history)}
-                out.setdefault("pymeshlab_curve_pct", {})[name] = mcurve
+                out.setdefault("pymeshlab_curve_pct", {})[name] = _curve(ml)
                 t = time.perf_counter()
                 reduce_action_space(rest_q, goal_q, faces, threshold=0.0, stop_on_flat=False, max_elements=16)
                 ours_full = time.perf_counter() - t
                 out.setdefault("pymeshlab_s", {})[name] = ml_t[-1]
                 out.setdefault("ours_full_curve_s", {})[name] = ours_full
-                line += f"\n{'':14s} pymeshlab %: {mcurve}  ({ml_t[-1]:.3f} s vs ours {ours_full:.3f} s)"
+                line += (f"\n{'':14s} pymeshlab %: {out['pymeshlab_curve_pct'][name]}  "
+                         f"({ml_t[-1]:.3f} s vs ours {ours_full:.3f} s)")
         else:
             line += f"  errors(m)={[round(e, 5) for e in res.error_history]}"
         print(line, flush=True)
@@ -72,6 +108,8 @@ def main() -> None:
     out["cloth_s"] = float(np.mean(cloth_t))
     if have_meshlab and ml_t:
         out["pymeshlab_speedup"] = float(np.sum(ml_t) / np.sum(list(out["ours_full_curve_s"].values())))
+    if args.settled:
+        out["settled"] = settled_report(args.repeats)
     print(json.dumps(out))
 
 

@@ -5,9 +5,9 @@ import pytest
 
 from kp_warp.geometry import cloth_rest_positions, grid_edges, grid_faces
 from kp_warp.simplify import GoalSpec, load_goal_file, reduce_action_space
-from kp_warp.simplify.cloth import QuadricDecimator, edge_table
+from kp_warp.simplify.cloth import QuadricDecimator, edge_table, layer_gap
 from kp_warp.simplify.extract import extract_key_particles
-from kp_warp.simplify.hausdorff import HausdorffError
+from kp_warp.simplify.hausdorff import HausdorffError, Triangles, triangle_lattice
 from kp_warp.tasks.goals import cloth_diagonal_fold_goal, cloth_reflective_fold_goal, cloth_side_fold_goal
 
 
@@ -71,20 +71,99 @@ def test_simplified_vertices_are_particles_and_mesh_is_manifold():
     assert corners <= set(dec.at(2).vertex_ids.tolist()) | set(dec.at(4).vertex_ids.tolist())
 
 
-def test_hausdorff_against_brute_force_and_noise_floor():
-    n = 12
-    g = cloth_side_fold_goal(n)
+def test_hausdorff_known_answers():
+    n = 8
     f = grid_faces(n, n)
-    h = HausdorffError(g.goal_q, f, n_samples=2000, seed=0)
-    floor = h.noise_floor()
-    assert 0 < floor < 0.1 * n * 0.00625
-    # A flat square against the folded goal: one-sided Eq. 4 <= symmetric.
     flat = cloth_rest_positions(n, n)
-    sym = h(flat, f)
-    one = h(flat, f, one_sided=True)
-    assert one <= sym + 1e-12
-    # The folded layer is 0.05 m above the flat square, so sym is about 0.05 m.
-    assert 0.045 < sym < 0.06
+    two = np.concatenate([flat, flat + [0.0, 0.01, 0.0]])           # two squares 1 cm apart
+    h = HausdorffError(two, np.concatenate([f, f + n * n]))
+    assert h(flat, f) == pytest.approx(0.01, abs=1e-12)             # the upper layer is missing
+    assert h(flat, f, one_sided=True) == pytest.approx(0.0, abs=1e-12)  # but the model lies on the goal
+    assert h(two, np.concatenate([f, f + n * n])) == pytest.approx(0.0, abs=1e-12)   # no noise floor
+    # A model of the two corners of one side and one far corner: a half square, 1 cm too low.
+    half = np.array([flat[0], flat[n - 1], flat[n * n - 1]]) + [0.0, 0.01, 0.0]
+    side = (n - 1) * 0.00625
+    assert h(half, np.array([[0, 1, 2]])) == pytest.approx(np.hypot(0.01, side / np.sqrt(2)), rel=1e-9)
+
+
+def _brute_force(points, tri):
+    """Least distance from each point to the triangles (T, 3, 3), by trimesh."""
+    import trimesh
+
+    best = np.full(len(points), np.inf)
+    for t in tri:
+        cp = trimesh.triangles.closest_point(np.repeat(t[None], len(points), 0), points)
+        best = np.minimum(best, np.linalg.norm(cp - points, axis=1))
+    return best
+
+
+def test_triangle_distances_against_trimesh():
+    import trimesh
+
+    rng = np.random.default_rng(0)
+    tri = rng.normal(size=(500, 3, 3))
+    tri[:5, 2] = tri[:5, 0]                                          # degenerate ones too
+    p = rng.normal(size=(500, 3)) * 2
+    t = Triangles(tri[:, 0], tri[:, 1], tri[:, 2])
+    ref = np.linalg.norm(trimesh.triangles.closest_point(tri, p) - p, axis=1)
+    np.testing.assert_allclose(t.distance(p, np.arange(500)), ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(t.distance_all(p[:7]).min(axis=1), _brute_force(p[:7], tri), rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("goal_fn", [cloth_side_fold_goal, cloth_reflective_fold_goal])
+def test_hausdorff_against_brute_force(goal_fn):
+    """Both directions against trimesh's closest points: the goal's particles against every
+    simplified triangle, and the simplified lattice against every goal triangle (the
+    index-copy goals' 5 cm crease walls exercise the large-triangle index). Dense random
+    points on the model may exceed the lattice maximum by at most the lattice's covering
+    radius."""
+    import trimesh
+
+    n = 12
+    g = goal_fn(n)
+    f = grid_faces(n, n)
+    h = HausdorffError(g.goal_q, f)
+    goal_tri = g.goal_q[f]
+    dec = QuadricDecimator(g.goal_q, f, max_faces=16)
+    for count in (2, 4, 8, 16):
+        snap = dec.at(count)
+        sq = snap.positions(g.goal_q)
+        gs = _brute_force(g.goal_q, sq[snap.faces]).max()
+        assert h.goal_to_simplified(sq, snap.faces) == pytest.approx(gs, abs=1e-7)
+        pts = triangle_lattice(*(sq[snap.faces[:, k]] for k in range(3)), h.spacing)[0]
+        sg = _brute_force(pts, goal_tri).max()
+        assert h(sq, snap.faces, one_sided=True) == pytest.approx(sg, abs=1e-12)
+        assert h(sq, snap.faces) == pytest.approx(max(gs, sg), abs=1e-7)
+        dense = trimesh.sample.sample_surface(trimesh.Trimesh(sq, snap.faces, process=False), 3000, seed=0)[0]
+        assert _brute_force(dense, goal_tri).max() <= sg + h.spacing / np.sqrt(2) + 1e-12
+
+
+def test_lattice_covers_its_triangle():
+    rng = np.random.default_rng(1)
+    for tri in [rng.normal(size=(3, 3)), np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-3, 0]])]:
+        pts, owner = triangle_lattice(tri[None, 0], tri[None, 1], tri[None, 2], 0.1)
+        assert np.all(owner == 0)
+        w = rng.dirichlet(np.ones(3), size=2000)
+        inside = w @ tri
+        gap = np.min(np.linalg.norm(inside[:, None] - pts[None], axis=2), axis=1)
+        assert gap.max() <= 0.1 / np.sqrt(2) + 1e-12
+        assert min(np.linalg.norm(pts - v, axis=1).min() for v in tri) < 1e-12   # vertices included
+
+
+def test_layer_gap_and_the_threshold_that_sees_it():
+    n = 30
+    rest = cloth_rest_positions(n, n)
+    f = grid_faces(n, n)
+    assert layer_gap(rest, rest, 0.05) == np.inf
+    g = cloth_side_fold_goal(n).goal_q.copy()
+    g[:, 1] = np.where(g[:, 1] > rest[0, 1] + 1e-9, rest[0, 1] + 0.006, g[:, 1])   # layers 6 mm apart
+    assert layer_gap(g, rest, 0.05) == pytest.approx(0.006, abs=1e-9)
+    res = reduce_action_space(rest, g, f)
+    # 3 % of the side (5.4 mm here) would accept a single layer; half the gap does not.
+    assert res.threshold == pytest.approx(0.003)
+    assert res.layer_gap == pytest.approx(0.006, abs=1e-9)
+    assert res.error_history[res.element_counts.index(res.n_elements)] <= res.threshold
+    assert res.n_elements >= 4
 
 
 def test_geodesic_filter():
@@ -141,16 +220,16 @@ def test_against_pymeshlab_when_present():
     h = HausdorffError(g.goal_q, f)
     ours = QuadricDecimator(g.goal_q, f)
     theirs = {s.face_count: s for s in pymeshlab_snapshots(g.goal_q, f, [2, 4, 6, 8, 12, 16])}
-    floor = h.noise_floor()
+    fits = 0.01 * (n - 1) * 0.00625
     converged = 0
     for count, snap in theirs.items():
         mine = ours.at(count)
         e_ours = h(mine.positions(g.goal_q), mine.faces)
         e_ref = h(snap.positions(g.goal_q), snap.faces)
-        # Where pymeshlab's model fits (near the floor), ours must fit as well. Above it
-        # (e.g. 4 faces: 5 % vs our 8 %) pymeshlab's free vertex placement can do better
-        # than vertices pinned to particles; neither model is then below the threshold.
-        if e_ref <= 2 * floor:
+        # Where pymeshlab's model fits (within 1 % of the side), ours must fit as well.
+        # Above it (e.g. 4 faces) pymeshlab's free vertex placement can do better than
+        # vertices pinned to particles; neither model is then below the threshold.
+        if e_ref <= fits:
             converged += 1
-            assert e_ours <= max(1.1 * e_ref, 1.5 * floor), (count, e_ours, e_ref)
+            assert e_ours <= max(1.1 * e_ref, fits), (count, e_ours, e_ref)
     assert converged >= 3

@@ -133,6 +133,44 @@ def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = 
     return quad
 
 
+LAYER_NEIGHBOURS = 32
+"""Nearest goal particles searched for one on another layer (``layer_gap``): enough to reach
+past a particle's own layer out to about 3 grid cells."""
+
+
+def layer_gap(goal_q: np.ndarray, rest_q: np.ndarray, max_gap: float, samples: int = 500) -> float:
+    """Typical distance between the stacked layers of a folded cloth goal, metres.
+
+    For an evenly strided sample of the particles: the nearest particle no more than
+    ``max_gap`` away in the goal but at least 3x as far in the rest cloth, so on another
+    layer rather than a neighbour on its own (a sheet keeps its lengths; across a fold the
+    rest distance is about twice the distance to the crease). The gap is the median of
+    those distances over the sampled particles that have one, if at least a tenth do.
+
+    Args:
+        goal_q: (N, 3) goal positions, metres.
+        rest_q: (N, 3) rest positions, metres.
+        max_gap: the largest gap looked for, metres.
+        samples: particles sampled.
+
+    Returns:
+        The gap in metres, or inf for a single layer.
+    """
+    from scipy.spatial import cKDTree
+
+    sample = np.arange(0, len(goal_q), max(1, len(goal_q) // samples))
+    k = min(LAYER_NEIGHBOURS, len(goal_q))
+    d, j = cKDTree(goal_q).query(goal_q[sample], k=k, distance_upper_bound=max_gap)
+    found = np.isfinite(d)
+    jj = np.where(found, j, 0)
+    rest_d = np.linalg.norm(rest_q[jj] - rest_q[sample][:, None], axis=2)
+    other = found & (rest_d > 3.0 * d)
+    gap = np.where(other, d, np.inf).min(axis=1)
+    if np.mean(np.isfinite(gap)) < 0.1:
+        return float("inf")
+    return float(np.median(gap[np.isfinite(gap)]))
+
+
 def _collapse_costs(q4: np.ndarray, quad: np.ndarray, edges: np.ndarray):
     """Cost of collapsing each edge onto either endpoint; returns (cost, u, v)."""
     a, b = edges[:, 0], edges[:, 1]

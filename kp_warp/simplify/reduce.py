@@ -13,12 +13,19 @@ ROPE_THRESHOLD = 0.005
 """Default rope threshold on the Eq. 3 error, metres (1 % of the 0.5 m rope)."""
 CLOTH_THRESHOLD = 0.03
 """Default cloth threshold on the Hausdorff error, as a fraction of the cloth's size
-(``sqrt`` of the rest area, i.e. the side of a square cloth): 3 %, above the sampling noise
-floor of 2.0-2.4 % with the default 10 000 samples per mesh."""
+(``sqrt`` of the rest area, i.e. the side of a square cloth): 3 %, the paper's scale, unless
+the goal's layers lie closer (``LAYER_GAP_FRACTION``)."""
+LAYER_GAP_FRACTION = 0.5
+"""The default cloth threshold is at most this fraction of the goal's measured layer gap
+(``kp_warp.simplify.cloth.layer_gap``). A surface between two layers lies at least half
+their gap from one of them, so no model that merges two layers, or runs between them,
+passes: every layer must have a surface of its own. At 3 % of a 0.625 m side (19 mm) a
+threshold could not tell apart the settled folds' layers, about 6 mm apart."""
 ROPE_FLAT_TOL = 2e-4
 """A rope error step smaller than this (metres) counts as flat."""
-CLOTH_FLAT_TOL = 0.005
-"""A cloth error step smaller than this fraction of the size counts as flat."""
+CLOTH_FLAT_TOL = 1.0 / 6.0
+"""A cloth error step smaller than this fraction of the threshold counts as flat (0.5 % of
+the size at the 3 % threshold)."""
 FLAT_PATIENCE = 3
 """Consecutive flat steps that end the scan when ``stop_on_flat``."""
 FLAT_CEILING = 1.5
@@ -45,7 +52,7 @@ class ReductionResult:
         threshold: the threshold used, metres.
         seconds: wall time of the whole call, seconds.
         size: length scale of the object (rope length, sqrt of the cloth rest area), metres.
-        noise_floor: cloth only: the Hausdorff error of the goal against itself, metres.
+        layer_gap: cloth only: the goal's measured layer gap, metres (inf: one layer).
     """
 
     kind: str
@@ -59,7 +66,7 @@ class ReductionResult:
     seconds: float
     simplified_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     size: float = 0.0
-    noise_floor: float | None = None
+    layer_gap: float | None = None
 
     def to_json(self) -> dict:
         """A JSON-ready dict (lists and floats)."""
@@ -72,7 +79,7 @@ class ReductionResult:
             "threshold": float(self.threshold),
             "seconds": float(self.seconds),
             "size": float(self.size),
-            "noise_floor": None if self.noise_floor is None else float(self.noise_floor),
+            "layer_gap": None if self.layer_gap is None or not np.isfinite(self.layer_gap) else float(self.layer_gap),
             "simplified_ids": [int(i) for i in self.simplified_ids],
             "simplified_faces": None if self.simplified_faces is None else self.simplified_faces.tolist(),
         }
@@ -125,15 +132,16 @@ def reduce_action_space(
         faces: (F, 3) int rest-mesh triangles for a cloth; None for a rope in index order.
         threshold: rope: metres on the Eq. 3 error (default ``ROPE_THRESHOLD``); cloth: a
             fraction of the cloth's size on the Hausdorff error (default
-            ``CLOTH_THRESHOLD``). The result holds it in metres.
+            ``CLOTH_THRESHOLD``, but at most ``LAYER_GAP_FRACTION`` of the goal's layer
+            gap). The result holds it in metres.
         max_elements: the largest N_S tried (corners for a rope, triangles for a cloth).
         stop_on_flat: also stop when the error stops improving (by ``ROPE_FLAT_TOL`` m or
-            ``CLOTH_FLAT_TOL`` x size for ``FLAT_PATIENCE`` steps, below
+            ``CLOTH_FLAT_TOL`` x threshold for ``FLAT_PATIENCE`` steps, below
             ``FLAT_CEILING`` x threshold); the model where the plateau began is chosen.
         geodesic_min_dist: least rest-mesh geodesic distance between key particles, metres.
-        seed: seed of the surface sampling and of the decimation's tie-breaks.
-        n_samples: rope: N_E of Eq. 3 (default 40); cloth: surface samples per mesh
-            (default 10 000).
+        seed: seed of the decimation's tie-breaks between equal-cost collapses.
+        n_samples: rope only: N_E of Eq. 3 (default 40). The cloth error is exact and
+            samples nothing.
         one_sided: cloth: use the one-sided Eq. 4 instead of the symmetric distance.
         simplifier: 'qem' (ours) or 'pymeshlab' (the authors' tool, if installed; each
             call runs in its own process).
@@ -149,12 +157,14 @@ def reduce_action_space(
     spec = validate_goal(rest_q, goal_q, faces)
     if max_elements < 2:
         raise ValueError(f"max_elements must be >= 2, got {max_elements}")
+    if spec.faces is not None and n_samples is not None:
+        raise ValueError("n_samples is the rope's N_E; the cloth error is exact and samples nothing")
     if spec.faces is None:
         res = _reduce_rope(spec.rest_q, spec.goal_q, threshold, max_elements, stop_on_flat, geodesic_min_dist, n_samples,
                            rope_polish)
     else:
         res = _reduce_cloth(spec.rest_q, spec.goal_q, spec.faces, threshold, max_elements, stop_on_flat,
-                            geodesic_min_dist, seed, n_samples, one_sided, simplifier)
+                            geodesic_min_dist, seed, one_sided, simplifier)
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -188,12 +198,16 @@ def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist
 
 
 def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, min_dist, seed,
-                  n_samples, one_sided, simplifier) -> ReductionResult:
-    from kp_warp.simplify.cloth import QuadricDecimator, face_normals
-    from kp_warp.simplify.hausdorff import DEFAULT_SAMPLES, HausdorffError
+                  one_sided, simplifier) -> ReductionResult:
+    from kp_warp.simplify.cloth import QuadricDecimator, face_normals, layer_gap
+    from kp_warp.simplify.hausdorff import HausdorffError
 
     size = float(np.sqrt(np.sum(face_normals(rest_q, faces)[1])))
-    thr = (CLOTH_THRESHOLD if threshold is None else float(threshold)) * size
+    gap = layer_gap(goal_q, rest_q, CLOTH_THRESHOLD * size / LAYER_GAP_FRACTION)
+    if threshold is None:
+        thr = min(CLOTH_THRESHOLD * size, LAYER_GAP_FRACTION * gap)
+    else:
+        thr = float(threshold) * size
     if simplifier == "qem":
         dec = QuadricDecimator(goal_q, faces, max_faces=max_elements, seed=seed)
         snaps = [dec.snapshots[c] for c in sorted(dec.snapshots) if 2 <= c <= max_elements]
@@ -205,17 +219,17 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, 
         raise ValueError(f"unknown simplifier {simplifier!r}; expected 'qem' or 'pymeshlab'")
     if not snaps:
         raise ValueError("the decimation produced no mesh with 2..max_elements faces")
-    err_fn = HausdorffError(goal_q, faces, n_samples or DEFAULT_SAMPLES, seed)
+    err_fn = HausdorffError(goal_q, faces)
     counts, errors = [], []
     chosen = 0
     for snap in snaps:  # Alg. 1 lines 1-6, over the distinct face counts the decimation hit
         counts.append(snap.face_count)
         errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided))
-        chosen, stop = _choose(errors, thr, stop_on_flat, CLOTH_FLAT_TOL * size)
+        chosen, stop = _choose(errors, thr, stop_on_flat, CLOTH_FLAT_TOL * thr)
         if stop:
             break
     snap = snaps[chosen]
     verts = snap.positions(goal_q)
     keys = extract_key_particles(verts, goal_q, rest_q, _cloth_edges(faces), min_dist)
     return ReductionResult("cloth", keys, int(counts[chosen]), counts, errors, verts, snap.faces,
-                           thr, 0.0, snap.vertex_ids, size, None)
+                           thr, 0.0, snap.vertex_ids, size, gap)
