@@ -1,6 +1,6 @@
 """Quadric edge-collapse decimation of a cloth goal (paper Sec. III-C).
 
-Garland-Heckbert quadrics (area-weighted face planes), plus boundary-constraint planes
+Garland-Heckbert quadrics (face planes, uniformly weighted), plus boundary-constraint planes
 (through each boundary edge, perpendicular to its face, heavily weighted) so the outline
 and its corners survive. Every collapse ``u -> v`` moves ``u`` onto the existing vertex
 ``v`` (one of the edge's endpoints), so the simplified vertices are always real particles
@@ -12,19 +12,26 @@ A collapse is rejected if it would
   opposite vertices), which keeps the mesh manifold,
 - flip or degenerate any surviving triangle around ``u``.
 
-Two stages, because a Python loop over 10^4 collapses is too slow:
-1. **Batched rounds** (vectorised NumPy): every round ranks all edges by cost and
-   collapses, at once, each edge that is the cheapest within two rings of faces around
-   it. Such edges touch disjoint sets of faces, so their collapses commute and each is
-   checked exactly as if it ran alone. This runs until ``stage1_faces`` faces are left.
-   On the piece-wise planar goals nearly all of this work has zero quadric cost.
-2. **Sequential greedy** collapses (cheapest valid edge first, all costs recomputed
-   vectorised each step) from there down to 2 faces, as the authors chained pymeshlab
-   from 200 faces down. Every mesh with at most ``max_faces`` faces is recorded.
+Two stages, because a Python loop over 10^4 collapses is too slow and NumPy's per-call
+cost is too high for the last few hundred:
+1. **Batched rounds** (vectorised NumPy): every round collapses, at once, an independent
+   set of the cheaper half of the vertices (random-key local minima, three Luby passes),
+   each onto its cheapest neighbour. Their face fans are disjoint, so the collapses
+   commute and each is checked exactly as if it ran alone; the merged mesh is checked
+   again. This runs until ``stage1_faces`` faces are left. On the piece-wise planar
+   goals nearly all of this work has zero quadric cost.
+2. **Sequential greedy** collapses (cheapest valid edge first; plain Python on adjacency
+   sets, costs in a heap, recomputed around each collapse) from there down to 2 faces,
+   as the authors chained pymeshlab from 200 faces down. Every mesh with at most
+   ``max_faces`` faces is recorded.
+
+Quadrics are stored as their 10 upper-triangle coefficients, and each vertex's monomials
+are computed once, since vertices never move.
 """
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,17 +81,29 @@ def face_normals(q: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _plane_quadrics(n: np.ndarray, d: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """(K, 10) weighted plane quadrics, the upper triangle of w h h^T with h = (n, d)."""
     h = np.concatenate([n, d[:, None]], axis=1)
-    return w[:, None, None] * h[:, :, None] * h[:, None, :]
+    return w[:, None] * h[:, _QI] * h[:, _QJ]
+
+
+_QI, _QJ = np.triu_indices(4)
+"""A symmetric 4 x 4 quadric Q is stored as its 10 upper-triangle entries Q[_QI, _QJ];
+the error of a point x is m(x) . Q with the monomials m of ``_monomials``."""
+
+
+def _monomials(q: np.ndarray) -> np.ndarray:
+    """(N, 10) products x_i x_j (x = (q, 1)) over the upper triangle, off-diagonal doubled."""
+    x = np.concatenate([q, np.ones((len(q), 1))], axis=1)
+    return x[:, _QI] * x[:, _QJ] * np.where(_QI == _QJ, 1.0, 2.0)
 
 
 def edge_table(faces: np.ndarray, n_vertices: int):
     """Unique edges of a triangle mesh.
 
     Returns:
-        edges (E, 2) int64 sorted per row; keys (E,) int64; face_count (E,) int64 (1 =
-        boundary); inverse (3F,) index of each face side into ``edges`` (sides ordered
-        (0,1), (1,2), (2,0)).
+        edges (E, 2) int64 sorted per row; keys (E,) int64, sorted; face_count (E,) int64
+        (1 = boundary); inverse (3F,) index of each face side into ``edges`` (sides
+        ordered (0,1), (1,2), (2,0)).
     """
     sides = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     sides = np.sort(sides, axis=1)
@@ -94,15 +113,11 @@ def edge_table(faces: np.ndarray, n_vertices: int):
     return edges, keys, counts, inverse
 
 
-def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = BOUNDARY_WEIGHT,
-                     face_weighting: str = "uniform") -> np.ndarray:
+def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = BOUNDARY_WEIGHT) -> np.ndarray:
     """Per-vertex quadrics: face planes plus boundary-constraint planes.
 
-    Args:
-        face_weighting: 'uniform' (every face plane weighs the mean face area) or 'area'.
-
     Returns:
-        (N, 4, 4) float64.
+        (N, 10) float64, see ``_QI``.
     """
     n_v = len(q)
     nrm, area = face_normals(q, faces)
@@ -110,27 +125,22 @@ def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = 
     # area x distance^2 units), not the area-weighted variant: on a folded grid the thin
     # crease walls are made of few large, serrated triangles, and area weighting lets them
     # outvote the flat layers, which then get slanted onto the crease.
-    weight = np.where(area > 0, np.mean(area), 0.0) if face_weighting == "uniform" else area
+    weight = np.where(area > 0, np.mean(area), 0.0)
     kf = _plane_quadrics(nrm, -np.einsum("ij,ij->i", nrm, q[faces[:, 0]]), weight)
-    quad = np.zeros((n_v, 4, 4))
-    for k in range(3):
-        np.add.at(quad, faces[:, k], kf)
     edges, _, counts, inverse = edge_table(faces, n_v)
     side_face = np.tile(np.arange(len(faces)), 3)
     bmask = counts[inverse] == 1
-    if np.any(bmask):
-        f = side_face[bmask]
-        e = edges[inverse[bmask]]
-        a, b = q[e[:, 0]], q[e[:, 1]]
-        m = np.cross(b - a, nrm[f])
-        mlen = np.linalg.norm(m, axis=1)
-        m = m / np.where(mlen > 0, mlen, 1.0)[:, None]
-        # Weight by the squared edge length so the constraint scales like the face terms.
-        w = boundary_weight * np.sum((b - a) ** 2, axis=1)
-        kb = _plane_quadrics(m, -np.einsum("ij,ij->i", m, a), w)
-        np.add.at(quad, e[:, 0], kb)
-        np.add.at(quad, e[:, 1], kb)
-    return quad
+    f = side_face[bmask]
+    e = edges[inverse[bmask]]
+    a, b = q[e[:, 0]], q[e[:, 1]]
+    m = np.cross(b - a, nrm[f])
+    mlen = np.linalg.norm(m, axis=1)
+    m = m / np.where(mlen > 0, mlen, 1.0)[:, None]
+    # Weight by the squared edge length so the constraint scales like the face terms.
+    kb = _plane_quadrics(m, -np.einsum("ij,ij->i", m, a), boundary_weight * np.sum((b - a) ** 2, axis=1))
+    owner = np.concatenate([faces[:, 0], faces[:, 1], faces[:, 2], e[:, 0], e[:, 1]])
+    terms = np.concatenate([kf, kf, kf, kb, kb])
+    return np.stack([np.bincount(owner, weights=terms[:, c], minlength=n_v) for c in range(10)], axis=1)
 
 
 LAYER_NEIGHBOURS = 32
@@ -171,101 +181,62 @@ def layer_gap(goal_q: np.ndarray, rest_q: np.ndarray, max_gap: float, samples: i
     return float(np.median(gap[np.isfinite(gap)]))
 
 
-def _collapse_costs(q4: np.ndarray, quad: np.ndarray, edges: np.ndarray):
-    """Cost of collapsing each edge onto either endpoint; returns (cost, u, v)."""
-    a, b = edges[:, 0], edges[:, 1]
-    qs = quad[a] + quad[b]
-    ca = np.einsum("ei,eij,ej->e", q4[a], qs, q4[a])
-    cb = np.einsum("ei,eij,ej->e", q4[b], qs, q4[b])
-    onto_a = ca <= cb
-    cost = np.where(onto_a, ca, cb)
-    v = np.where(onto_a, a, b)
-    u = np.where(onto_a, b, a)
-    return np.maximum(cost, 0.0), u, v
-
-
-def _vertex_face_csr(faces: np.ndarray, n_v: int):
-    flat = faces.ravel()
-    order = np.argsort(flat, kind="stable")
-    start = np.concatenate([[0], np.cumsum(np.bincount(flat, minlength=n_v))])
-    return order // 3, start
-
-
-class _EdgeIndex:
-    """Neighbour lists and sorted edge keys of one mesh state, for link-condition counts."""
-
-    def __init__(self, edges: np.ndarray, n_v: int):
-        src = np.concatenate([edges[:, 0], edges[:, 1]])
-        dst = np.concatenate([edges[:, 1], edges[:, 0]])
-        order = np.argsort(src, kind="stable")
-        self.nbr = dst[order]
-        self.start = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n_v))])
-        self.keys = np.sort(edges[:, 0] * n_v + edges[:, 1])
-        self.n_v = n_v
-
-    def common(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """(K,) number of common neighbours of each pair (u[k], v[k])."""
-        counts = self.start[u + 1] - self.start[u]
-        owner = np.repeat(np.arange(len(u)), counts)
-        offs = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        w = self.nbr[self.start[u][owner] + offs]
-        vv = v[owner]
-        key = np.minimum(vv, w) * self.n_v + np.maximum(vv, w)
-        pos = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
-        hit = (self.keys[pos] == key) & (w != vv)
-        return np.bincount(owner[hit], minlength=len(u))
-
-
-class _DenseAdjacency:
-    """Row access like a CSR matrix's ``adj[u].multiply(adj[v]).sum(axis=1)``, for small meshes."""
-
-    def __init__(self, edges: np.ndarray, n_v: int):
-        self.m = np.zeros((n_v, n_v), dtype=bool)
-        self.m[edges[:, 0], edges[:, 1]] = True
-        self.m[edges[:, 1], edges[:, 0]] = True
-
-    def common(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return np.count_nonzero(self.m[u] & self.m[v], axis=1)
-
-
-def _adjacency(edges: np.ndarray, n_v: int):
-    return _EdgeIndex(edges, n_v)
-
-
-def _adjacency_matrix(edges: np.ndarray, n_v: int):
-    if n_v <= 1500:
-        return _DenseAdjacency(edges, n_v)
-    import scipy.sparse as sp
-
-    ones = np.ones(len(edges), dtype=np.int32)
-    adj = sp.coo_matrix((ones, (edges[:, 0], edges[:, 1])), shape=(n_v, n_v))
-    return (adj + adj.T).tocsr()
-
-
-def _valid(q, faces, u, v, is_boundary_edge, boundary_vertex, adj, vf, vf_start, min_cos=0.0):
-    """Validity of collapses u -> v (vectors); see the module docstring."""
-    ok = ~(boundary_vertex[u] & boundary_vertex[v] & ~is_boundary_edge)
-    # Link condition: common neighbours = 1 opposite vertex on the boundary, else 2.
-    if isinstance(adj, (_DenseAdjacency, _EdgeIndex)):
-        common = adj.common(u, v)
-    else:
-        common = np.asarray(adj[u].multiply(adj[v]).sum(axis=1)).ravel()
-    ok &= common == np.where(is_boundary_edge, 1, 2)
-    # Flip test over the faces around u that survive (those not containing v).
-    counts = vf_start[u + 1] - vf_start[u]
+def _grouped(src: np.ndarray, dst: np.ndarray, u: np.ndarray, n_v: int) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, item): for each query ``u[k]`` (repeats allowed), every ``dst[i]`` with
+    ``src[i] == u[k]``, in the order of ``src``. Only the entries of the queried vertices
+    are sorted, so the cost follows the queries, not the mesh."""
+    mark = np.zeros(n_v, dtype=bool)
+    mark[u] = True
+    keep = mark[src]
+    src, dst = src[keep], dst[keep]
+    order = np.argsort(src, kind="stable")
+    src, dst = src[order], dst[order]
+    start = np.searchsorted(src, u)
+    counts = np.searchsorted(src, u, side="right") - start
     owner = np.repeat(np.arange(len(u)), counts)
     offs = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    fid = vf[vf_start[u][owner] + offs]
+    return owner, dst[start[owner] + offs]
+
+
+def _valid(q, faces, edges, keys, u, v, is_boundary_edge, boundary_vertex):
+    """Validity of collapses u -> v (vectors); see the module docstring."""
+    n_v = len(q)
+    ok = ~(boundary_vertex[u] & boundary_vertex[v] & ~is_boundary_edge)
+    # Link condition: common neighbours = 1 opposite vertex on the boundary, else 2.
+    owner, w = _grouped(np.concatenate([edges[:, 0], edges[:, 1]]), np.concatenate([edges[:, 1], edges[:, 0]]), u, n_v)
+    vv = v[owner]
+    key = np.minimum(vv, w) * n_v + np.maximum(vv, w)
+    pos = np.minimum(np.searchsorted(keys, key), len(keys) - 1)
+    hit = (keys[pos] == key) & (w != vv)
+    ok &= np.bincount(owner[hit], minlength=len(u)) == np.where(is_boundary_edge, 1, 2)
+    # Flip test over the faces around u that survive (those not containing v).
+    owner, fid = _grouped(faces.ravel(), np.repeat(np.arange(len(faces)), 3), u, n_v)
     f_old = faces[fid]
     uu, vv = u[owner], v[owner]
     survives = ~np.any(f_old == vv[:, None], axis=1)
     f_new = np.where(f_old == uu[:, None], vv[:, None], f_old)
     n_old, a_old = face_normals(q, f_old)
     n_new, a_new = face_normals(q, f_new)
-    good = (np.einsum("ij,ij->i", n_old, n_new) > min_cos) & (a_new > 1e-12 * np.maximum(a_old, 1e-30))
-    bad = survives & ~good
-    ok &= np.bincount(owner[bad], minlength=len(u)) == 0
+    good = (np.einsum("ij,ij->i", n_old, n_new) > 0.0) & (a_new > 1e-12 * np.maximum(a_old, 1e-30))
+    ok &= np.bincount(owner[survives & ~good], minlength=len(u)) == 0
     return ok
+
+
+def _normal(a, b, c) -> tuple[tuple, float]:
+    """Unit normal and area of one triangle given as three coordinate lists."""
+    e = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+    f = (c[0] - a[0], c[1] - a[1], c[2] - a[2])
+    n = (e[1] * f[2] - e[2] * f[1], e[2] * f[0] - e[0] * f[2], e[0] * f[1] - e[1] * f[0])
+    norm = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]) ** 0.5
+    return (tuple(x / norm for x in n) if norm > 0 else (0.0, 0.0, 0.0)), 0.5 * norm
+
+
+def _remap(faces: np.ndarray, u: np.ndarray, v: np.ndarray, n_v: int) -> np.ndarray:
+    """Faces after the collapses u -> v, without the ones that degenerate."""
+    remap = np.arange(n_v)
+    remap[u] = v
+    f = remap[faces]
+    return f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
 
 
 class QuadricDecimator:
@@ -288,8 +259,7 @@ class QuadricDecimator:
         self.stage1_faces = int(max(stage1_faces, 4 * max_faces))
         self.boundary_weight = boundary_weight
         self.rng = np.random.default_rng(seed)
-        q = self.q
-        extent = float(np.max(np.ptp(q, axis=0))) if len(q) else 1.0
+        extent = float(np.max(np.ptp(self.q, axis=0))) if len(self.q) else 1.0
         # Costs below this (m^4: area x squared distance) count as ties.
         self.cost_tol = 1e-12 * max(extent, 1e-9) ** 4
         self.snapshots: dict[int, Snapshot] = {}
@@ -297,12 +267,11 @@ class QuadricDecimator:
 
     # -- driver ---------------------------------------------------------------------------
     def _run(self) -> None:
-        q = self.q
-        n_v = len(q)
-        self.q4 = np.concatenate([q, np.ones((n_v, 1))], axis=1)
-        self.quad = initial_quadrics(q, self.faces0, self.boundary_weight)
-        # Boundary status is topological and collapses keep it per vertex: a boundary vertex
-        # only disappears into a boundary neighbour along a boundary edge.
+        n_v = len(self.q)
+        # Vertices never move (every collapse lands on an existing vertex), so each one's
+        # quadric monomials are fixed.
+        self.mono = _monomials(self.q)
+        self.quad = initial_quadrics(self.q, self.faces0, self.boundary_weight)
         # Working arrays are compacted to the surviving vertices as the mesh shrinks;
         # ``self.ids`` maps a working index to its particle.
         self.ids = np.arange(n_v, dtype=np.int64)
@@ -314,10 +283,7 @@ class QuadricDecimator:
 
     def _compact(self, faces: np.ndarray) -> np.ndarray:
         used, inv = np.unique(faces, return_inverse=True)
-        self.ids = self.ids[used]
-        self.q = self.q[used]
-        self.q4 = self.q4[used]
-        self.quad = self.quad[used]
+        self.ids, self.q, self.mono, self.quad = self.ids[used], self.q[used], self.mono[used], self.quad[used]
         return inv.reshape(-1, 3).astype(np.int64)
 
     def _record(self, faces: np.ndarray) -> None:
@@ -326,22 +292,11 @@ class QuadricDecimator:
             used, inv = np.unique(faces, return_inverse=True)
             self.snapshots[f] = Snapshot(self.ids[used], inv.reshape(-1, 3).astype(np.int64))
 
-    def _prepare(self, faces: np.ndarray):
-        n_v = len(self.q)
-        edges, keys, counts, inverse = edge_table(faces, n_v)
-        is_b = counts == 1
-        boundary_vertex = np.zeros(n_v, dtype=bool)
-        boundary_vertex[edges[is_b].ravel()] = True
-        cost, u, v = _collapse_costs(self.q4, self.quad, edges)
-        return edges, is_b, boundary_vertex, cost, u, v
-
-    def _apply(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        remap = np.arange(len(self.q))
-        remap[u] = v
-        np.add.at(self.quad, v, self.quad[u])
-        f = remap[faces]
-        keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
-        return f[keep]
+    def _costs(self, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Quadric error of collapsing each edge onto its first / second endpoint."""
+        a, b = edges[:, 0], edges[:, 1]
+        qs = self.quad[a] + self.quad[b]
+        return np.einsum("ek,ek->e", self.mono[a], qs), np.einsum("ek,ek->e", self.mono[b], qs)
 
     # -- stage 1 --------------------------------------------------------------------------
     def _batched(self, faces: np.ndarray) -> np.ndarray:
@@ -352,34 +307,27 @@ class QuadricDecimator:
             if 2 * len(faces) < n_v:
                 old_ids = self.ids
                 faces = self._compact(faces)
-                keep = np.searchsorted(old_ids, self.ids)
-                blocked = blocked[keep]
+                blocked = blocked[np.searchsorted(old_ids, self.ids)]
                 n_v = len(self.q)
                 edges, keys, counts, _ = edge_table(faces, n_v)
             is_b = counts == 1
             bvert = np.zeros(n_v, dtype=bool)
             bvert[edges[is_b].ravel()] = True
             a, b = edges[:, 0], edges[:, 1]
-            qs = self.quad[a] + self.quad[b]
-            ca = np.einsum("ei,eij,ej->e", self.q4[a], qs, self.q4[a])
-            cb = np.einsum("ei,eij,ej->e", self.q4[b], qs, self.q4[b])
+            ca, cb = self._costs(edges)
             # Directed collapses u -> v: (b -> a) costs ca, (a -> b) costs cb.
             du = np.concatenate([b, a])
             dv = np.concatenate([a, b])
             dc = np.maximum(np.concatenate([ca, cb]), 0.0)
             dbe = np.concatenate([is_b, is_b])
-            pinch = bvert[du] & bvert[dv] & ~dbe
-            dc[pinch] = np.inf
-            # Each vertex's cheapest outgoing collapse.
-            order = np.lexsort((dc, du))
-            first = np.ones(len(order), dtype=bool)
-            first[1:] = du[order][1:] != du[order][:-1]
-            best = order[first]
-            u_all = du[best]
+            dc[bvert[du] & bvert[dv] & ~dbe] = np.inf            # would pinch the boundary
+            # Each vertex's cheapest outgoing collapse (the first such edge on ties).
             cost_u = np.full(n_v, np.inf)
-            cost_u[u_all] = dc[best]
-            target = np.full(n_v, -1, dtype=np.int64)
-            target[u_all] = dv[best]
+            np.minimum.at(cost_u, du, dc)
+            first = np.full(n_v, len(du))
+            best = np.flatnonzero(dc == cost_u[du])
+            np.minimum.at(first, du[best], best)
+            target = np.where(first < len(du), dv[np.minimum(first, len(du) - 1)], -1)
             cost_u[blocked] = np.inf
             finite = np.isfinite(cost_u)
             if not np.any(finite):
@@ -406,19 +354,14 @@ class QuadricDecimator:
                 alive &= ~gone
                 if not np.any(alive):
                     break
-            # Targets must survive the round.
-            chosen &= ~chosen[np.maximum(target, 0)]
             sel = np.flatnonzero(chosen)
             sel = sel[np.argsort(cost_u[sel], kind="stable")]
             sel = sel[: max(1, (len(faces) - self.stage1_faces + 1) // 2)]
             if len(sel) == 0:
                 break
             u, v = sel, target[sel]
-            ekey = np.minimum(u, v) * n_v + np.maximum(u, v)
-            eidx = np.searchsorted(keys, ekey)
-            vf, vf_start = _vertex_face_csr(faces, n_v)
-            adj = _adjacency(edges, n_v)
-            ok = _valid(self.q, faces, u, v, is_b[eidx], bvert, adj, vf, vf_start)
+            eidx = np.searchsorted(keys, np.minimum(u, v) * n_v + np.maximum(u, v))
+            ok = _valid(self.q, faces, edges, keys, u, v, is_b[eidx], bvert)
             # Rejected vertices wait one round; while a round makes no progress they stay
             # blocked, so the loop cannot cycle and ends when no candidate is left.
             new_block = np.zeros(n_v, dtype=bool)
@@ -430,7 +373,7 @@ class QuadricDecimator:
             for _ in range(8):
                 if len(u) == 0:
                     break
-                new_faces = self._remap(faces, u, v)
+                new_faces = _remap(faces, u, v, n_v)
                 n_edges, n_keys, n_counts, _ = edge_table(new_faces, n_v)
                 bad_v = np.zeros(n_v, dtype=bool)
                 bad_v[n_edges[n_counts > 2].ravel()] = True
@@ -455,32 +398,111 @@ class QuadricDecimator:
             edges, keys, counts = n_edges, n_keys, n_counts
         return faces
 
-    def _remap(self, faces: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        remap = np.arange(len(self.q))
-        remap[u] = v
-        f = remap[faces]
-        keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])
-        return f[keep]
-
     # -- stage 2 --------------------------------------------------------------------------
     def _sequential(self, faces: np.ndarray) -> None:
-        n_v = len(self.q)
-        self._record(faces)
-        while len(faces) > 2:
-            edges, is_b, bvert, cost, u, v = self._prepare(faces)
-            order = np.argsort(cost, kind="stable")
-            vf, vf_start = _vertex_face_csr(faces, n_v)
-            adj = _adjacency(edges, n_v)
-            head = order[:8]
-            cand = head[_valid(self.q, faces, u[head], v[head], is_b[head], bvert, adj, vf, vf_start)]
-            if len(cand) == 0:
-                rest = order[8:]
-                cand = rest[_valid(self.q, faces, u[rest], v[rest], is_b[rest], bvert, adj, vf, vf_start)]
-            if len(cand) == 0:
+        """Greedy single collapses, the cheapest valid edge first. The mesh is small here
+        (about ``stage1_faces``), where NumPy's per-call cost dominates, so this is plain
+        Python on adjacency sets, with the costs kept in a heap and recomputed only around
+        the vertex that each collapse changes."""
+        q, mono = self.q.tolist(), self.mono
+        quad = self.quad.copy()
+        faces = [list(f) for f in faces.tolist()]
+        alive = [True] * len(faces)
+        vf = [set() for _ in q]              # vertex -> ids of its live faces
+        for fid, f in enumerate(faces):
+            for x in f:
+                vf[x].add(fid)
+        nbr = [set() for _ in q]
+        for f in faces:
+            for x, y in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0])):
+                nbr[x].add(y)
+                nbr[y].add(x)
+
+        def edge_faces(x, y):
+            return vf[x] & vf[y]
+
+        def on_boundary(x):
+            return any(len(edge_faces(x, y)) == 1 for y in nbr[x])
+
+        bvert = [on_boundary(x) for x in range(len(q))]
+        heap, stamp = [], {}
+
+        def push(x, y):
+            x, y = min(x, y), max(x, y)
+            qs = quad[x] + quad[y]
+            ca, cb = float(mono[x] @ qs), float(mono[y] @ qs)
+            u, v, c = (y, x, ca) if ca <= cb else (x, y, cb)
+            stamp[x, y] = stamp.get((x, y), 0) + 1
+            heapq.heappush(heap, (max(c, 0.0), x, y, stamp[x, y], u, v))
+
+        def valid(u, v):
+            be = len(edge_faces(u, v)) == 1
+            if bvert[u] and bvert[v] and not be:
+                return False
+            if len(nbr[u] & nbr[v]) != (1 if be else 2):
+                return False
+            for fid in vf[u]:
+                f = faces[fid]
+                if v in f:
+                    continue
+                g = [v if x == u else x for x in f]
+                n_old, a_old = _normal(q[f[0]], q[f[1]], q[f[2]])
+                n_new, a_new = _normal(q[g[0]], q[g[1]], q[g[2]])
+                if not (sum(i * j for i, j in zip(n_old, n_new)) > 0.0 and a_new > 1e-12 * max(a_old, 1e-30)):
+                    return False
+            return True
+
+        for x in range(len(q)):
+            for y in nbr[x]:
+                if x < y:
+                    push(x, y)
+        count = len(faces)
+        self._record_faces(faces, alive)
+        while count > 2:
+            skipped, done = [], False
+            while heap:
+                entry = heapq.heappop(heap)
+                c, x, y, st, u, v = entry
+                if stamp.get((x, y)) != st:
+                    continue
+                if valid(u, v):
+                    done = True
+                    break
+                skipped.append(entry)
+            for entry in skipped:
+                heapq.heappush(heap, entry)
+            if not done:
                 break
-            e = cand[:1]
-            faces = self._apply(faces, u[e], v[e])
-            self._record(faces)
+            # Collapse u -> v.
+            del stamp[x, y]
+            quad[v] = quad[v] + quad[u]
+            for fid in list(vf[u]):
+                f = faces[fid]
+                if v in f:
+                    alive[fid] = False
+                    count -= 1
+                    for z in f:
+                        vf[z].discard(fid)
+                else:
+                    f[f.index(u)] = v
+                    vf[v].add(fid)
+            vf[u].clear()
+            for w in nbr[u]:
+                nbr[w].discard(u)
+                stamp.pop((min(u, w), max(u, w)), None)
+                if w != v:
+                    nbr[w].add(v)
+                    nbr[v].add(w)
+            nbr[u].clear()
+            for w in nbr[v] | {v}:
+                bvert[w] = on_boundary(w)
+            for w in nbr[v]:
+                push(v, w)
+            self._record_faces(faces, alive)
+
+    def _record_faces(self, faces: list, alive: list) -> None:
+        if sum(alive) <= self.max_faces:
+            self._record(np.array([f for f, a in zip(faces, alive) if a], dtype=np.int64).reshape(-1, 3))
 
     # -- access ---------------------------------------------------------------------------
     def at(self, n_faces: int) -> Snapshot:
