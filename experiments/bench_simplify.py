@@ -3,7 +3,8 @@
     python -m experiments.bench_simplify [--repeats 3] [--settled]
 
 ``rope_s`` / ``cloth_s``: the mean over the rope / cloth tasks of one full Alg. 1 run on
-the index-copy goals (best of ``--repeats``). With pymeshlab importable, it also times the authors' tool
+the index-copy goals (best of ``--repeats``); ``rope_fold_per_call_s``: the mean of 5
+calls on the rope folding goal. With pymeshlab importable, it also times the authors' tool
 in the same run (``pymeshlab_speedup`` = its time over ours) and prints both error curves.
 ``--settled`` adds the settled paper-size goals (``kp_warp.tasks.make_task``, cached after
 the first build): Alg. 1's choice, its threshold and the goal's layer gap, and the whole
@@ -104,6 +105,11 @@ def main() -> None:
         else:
             line += f"  errors(m)={[round(e, 5) for e in res.error_history]}"
         print(line, flush=True)
+    rest_q, goal_q, _ = task_goal("rope_fold")
+    t = time.perf_counter()
+    for _ in range(5):
+        reduce_action_space(rest_q, goal_q)
+    out["rope_fold_per_call_s"] = (time.perf_counter() - t) / 5
     out["rope_s"] = float(np.mean(rope_t))
     out["cloth_s"] = float(np.mean(cloth_t))
     if have_meshlab and ml_t:

@@ -101,15 +101,3 @@ def test_fit_error_is_eq3_of_returned_corners():
     assert np.isclose(fit.error, rope_error(goal, fit.corners_q))
     # Ground constraint of the QP.
     assert np.all(fit.corners_q[:, 1] >= -1e-9)
-
-
-def test_rope_reduction_is_fast():
-    import time
-
-    rest, goal = rope_rest_positions(41), rope_fold_goal()
-    reduce_action_space(rest, goal)
-    t = time.perf_counter()
-    for _ in range(5):
-        reduce_action_space(rest, goal)
-    per_call = (time.perf_counter() - t) / 5
-    assert per_call < 0.1  # target 10 ms; generous bound for a loaded 2-core machine

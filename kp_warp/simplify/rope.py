@@ -7,8 +7,11 @@ the mean distance between N_E samples evenly spaced by arc length on each model.
 How a fit is found for one N_S:
 1. **Dynamic programming over breakpoints** picks the corner indices. With corners pinned
    to their particles' goal positions, the Eq.-3 residual of a segment only
-   depends on its two end indices, so the sum over segments is separable and the DP is
-   its exact global optimum (over all C(N-2, N_S-2) index choices).
+   depends on its two end indices, so the sum over segments is separable and the DP
+   finds the best index choice of all C(N-2, N_S-2) *for that pinned surrogate* (and,
+   tried too, for free least-squares lines). Neither surrogate is the literal Eq. 3 with
+   free corners, so the result is not its global optimum: at N_S = 5 on one crumpled
+   rope, random-start SLSQP finds a lower basin (a strict xfail in the tests).
 2. **One convex QP (OSQP)** then frees the corner positions for those indices: the
    samples of the simplified model are linear in the corners once the indices are fixed
    (each sample interpolates the two corners of its segment at its arc-length fraction),
@@ -123,8 +126,8 @@ class RopeFitter:
         w = (t[None, :] - u[i, None]) / span[:, None]  # (pairs, N_E)
         inside = (t[None, :] >= u[i, None]) & ((t[None, :] < u[j, None]) | ((j[:, None] == n - 1) & (t[None, :] <= 1.0)))
         interp = p[i, None, :] * (1.0 - w[..., None]) + p[j, None, :] * w[..., None]
-        # Distances, not squared: Eq. 3 is a mean of distances, and the DP is then exact
-        # for it (with pinned corners).
+        # Distances, not squared: Eq. 3 is a mean of distances, and the DP is then optimal
+        # for it with pinned corners.
         r2 = np.linalg.norm(interp - s[None], axis=2)
         cost = np.full((n, n), np.inf)
         cost[i, j] = np.sum(np.where(inside, r2, 0.0), axis=1)
