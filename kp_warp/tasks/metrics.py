@@ -172,7 +172,7 @@ class FoldDistance(TermsMetric):
     """Cloth fold distance (REFERENCE.md tasks 3-6), metres:
 
         sum_k mean_i ||q[upper_k,i] - q[lower_k,i]||                          (the paper's form)
-        + order_weight * sum_k mean_i max(0, y[lower_k,i] - y[upper_k,i])     (only between moving layers)
+        + order_weight * sum_k mean_i max(0, margin - (y[upper_k,i] - y[lower_k,i]))  (only between moving layers)
         + fixed_weight * mean_j ||q[fixed_j] - start[fixed_j]||
 
     Each folded particle should lie on its partner (current positions, so a perfect fold
@@ -191,13 +191,24 @@ class FoldDistance(TermsMetric):
         fixed_start: (m, 3) metres, their positions at the start.
         fixed_weight: w, 1.2 in the authors' code.
         order_weight: weight of the order terms (0: the paper's unsigned form throughout).
+        order_margin: metres the upper layer must lie above the lower before its order term
+            reads 0: half the settled goals' layer gap (1.25 contact distances, 10 mm).
+
+    Why 3 and 5 mm (measured on goals settled by the default cloth solver, 40 x 40 to
+    100 x 100): the settled tuck's layers sit 1-2 cm off the index-copy partners, because
+    its creases take up cloth, so its own pair distances read 1-2 cm more than the
+    reflective goal's. With weight 1 and no margin, the reflective goal then scored
+    better on the underneath metric at 40 x 40 and 60 x 60 (0.031 against 0.044 and
+    0.039). With 3 and 5 mm, a layer in the wrong order (one gap below) costs 3 x 15 mm
+    per particle, and each goal scores best on its own metric by 1.4-2.2x.
     """
 
     pairs: list
     fixed: np.ndarray
     fixed_start: np.ndarray
     fixed_weight: float = 1.2
-    order_weight: float = 1.0
+    order_weight: float = 3.0
+    order_margin: float = 0.005
 
     def terms(self, particle_count: int) -> DistanceTerms:
         parts = []
@@ -209,7 +220,7 @@ class FoldDistance(TermsMetric):
             moving = ~np.isin(lower, self.fixed) & (upper != lower)
             if self.order_weight and np.any(moving):
                 parts.append(_terms(upper[moving], lower[moving], target=np.tile(UP, (int(moving.sum()), 1)),
-                                    weight=self.order_weight / len(upper)))
+                                    length=self.order_margin, weight=self.order_weight / len(upper)))
         if len(self.fixed):
             parts.append(_terms(self.fixed, target=self.fixed_start, weight=self.fixed_weight / len(self.fixed)))
         return DistanceTerms.concat(parts)
