@@ -383,7 +383,8 @@ def grad_section(docs: Path) -> list[str]:
     return lines + [""] + verdicts + [""]
 
 
-def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_") -> Path:
+def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_",
+                 note: str | None = None) -> Path:
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
@@ -414,6 +415,9 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
              f"Every number and verdict below is computed from the sweep table [{csv_copy.name}]({rel(csv_copy)}); "
              "nothing here is written by hand. Paper numbers are from Sec. IV-C.", "",
              f"Seeds: {len(seeds)} ({seeds[0]}–{seeds[-1]}). Tasks: {', '.join(tasks_of(rows))}.", ""]
+    if note:
+        # the one hand-written paragraph, marked as such: what the table cannot know about itself
+        lines += [f"> **Note, written by hand at generation:** {note}", ""]
     lines += ["Reproduce with `python -m experiments.sweep sweep=NAME` (resumable), "
               "`python -m experiments.simplify_sweep sweeps/NAME/simplify_paper.csv` and "
               "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
@@ -448,8 +452,10 @@ def main(argv=None) -> None:
     ap.add_argument("--csv", default=None, help="sweep CSV (default SWEEP_DIR/results.csv)")
     ap.add_argument("--out", default=None, help="page to write (default RESULTS.md at the repository root)")
     ap.add_argument("--docs", default=None, help="where figures/ and results/ copies go (default docs/)")
+    ap.add_argument("--note", default=None, help="a hand-written paragraph shown, marked as such, under the header "
+                                                 "(e.g. that the runs predate a simulator change)")
     a = ap.parse_args(argv)
-    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs)}")
+    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note)}")
 
 
 if __name__ == "__main__":

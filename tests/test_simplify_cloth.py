@@ -233,3 +233,15 @@ def test_against_pymeshlab_when_present():
             converged += 1
             assert e_ours <= max(1.1 * e_ref, fits), (count, e_ours, e_ref)
     assert converged >= 3
+
+
+def test_a_scan_that_never_meets_its_threshold_settles_on_the_knee():
+    """The settled reflective fold's curve (mm, from 2 faces): it flattens at 6 faces, 2x
+    above its threshold of about 4 mm; Alg. 1 takes the knee, not the lowest error far out."""
+    from kp_warp.simplify.reduce import _choose, knee
+
+    errors = [15.3, 15.3, 15.3, 15.3, 8.9, 8.7, 8.7, 8.6, 8.6]
+    assert knee(errors) == 4
+    assert _choose(errors, 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (4, False)
+    # a met threshold still wins, as in Alg. 1 line 6
+    assert _choose([15.3, 8.9, 3.9], 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (2, True)

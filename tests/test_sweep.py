@@ -218,6 +218,11 @@ def test_make_results_states_scale_verdicts_and_disagreements(tmp_path):
     assert "rope_fold: the paper says" not in dis
     assert "Winner: **CEM(Simple)**" in text and "Winner: **CEM(Original)**" in text
     assert "failed RuntimeError: went non-finite" in text
+    assert "written by hand" not in text.split("nothing here is written by hand")[1]
+    # a note, when given, is shown under the header and marked as hand-written
+    noted = make_results.make_results(sd, out=tmp_path / "NOTED.md", docs=tmp_path / "docs",
+                                      note="these runs predate the fidelity fix").read_text()
+    assert "> **Note, written by hand at generation:** these runs predate the fidelity fix" in noted
 
 
 def test_verdict_words():

@@ -28,6 +28,8 @@ CLOTH_FLAT_TOL = 1.0 / 6.0
 the size at the 3 % threshold)."""
 FLAT_PATIENCE = 3
 """Consecutive flat steps that end the scan when ``stop_on_flat``."""
+KNEE_TOL = 0.2
+"""Relative tolerance of :func:`knee` on the lowest error of a scan."""
 FLAT_CEILING = 1.5
 """A plateau only stops the scan below this multiple of the threshold, so an early plateau
 far above it (e.g. 7.6 % at 6-8 faces on the reflective fold) is not taken for the answer."""
@@ -95,7 +97,17 @@ def _choose(errors: list[float], threshold: float, stop_on_flat: bool, flat_tol:
         steps = np.abs(np.diff(window))
         if np.all(steps < flat_tol) and errors[k] <= FLAT_CEILING * threshold:
             return k - FLAT_PATIENCE, True
-    return int(np.argmin(errors)), False
+    return knee(errors), False
+
+
+def knee(errors) -> int:
+    """Where a scan that never met its threshold settles: the smallest model whose error
+    is within ``KNEE_TOL`` of the lowest seen. The settled z-folds' creases bow about 1 cm
+    between particles, so their error flattens near 9 mm (reflective, from 6 triangles on)
+    and never reaches half their layer gap; the lowest error itself then falls at some
+    N_S far out on the plateau (27-32 triangles) by a fraction of a millimetre."""
+    e = np.asarray(errors, dtype=np.float64)
+    return int(np.flatnonzero(e <= (1.0 + KNEE_TOL) * e.min())[0])
 
 
 def _cloth_edges(faces: np.ndarray) -> np.ndarray:
