@@ -280,7 +280,7 @@ def timing_section(rows, sweep_log: dict, paper_rows=None) -> list[str]:
     jobs = _counts([i.get("n_jobs") for i in inv]) if inv else "unknown"
     cpus = _counts([i.get("cpu_count") for i in inv]) if inv else str(os.cpu_count())
     out = ["## Timings", "",
-           f"Machine: {_cpu_name()}, {cpus} cores (shared with other work while the sweep ran), {jobs} runs "
+           f"Machine: {_counts([i.get('cpu_name') for i in inv if i.get('cpu_name')]) or _cpu_name()}, {cpus} cores (shared with other work while the sweep ran), {jobs} runs "
            "in parallel, each on one rollout thread (`workers=1`) when more than one ran at a time. "
            "The paper: Xeon E5-2650 with a GTX 1070, 8 rollout processes.", "",
            "| quantity | paper | ours (measured) | ours at the paper's scale (extrapolated) |",

@@ -183,10 +183,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         rc = 130
     wall = time.perf_counter() - t0
+    from experiments.make_results import _cpu_name
+
     _log_invocation(sweep_dir, {"command": cmd, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z",
                                                                           time.localtime(started)),
                                 "wall_seconds": wall, "returncode": rc, "n_jobs": int(opts["n_jobs"]),
                                 "launcher": opts["launcher"], "cpu_count": os.cpu_count(),
+                                "cpu_name": _cpu_name(),
                                 "code": code, "code_dir": str(Path(__file__).resolve().parents[1])})
     from experiments.aggregate import aggregate, ok_rows, read_csv
 
