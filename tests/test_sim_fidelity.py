@@ -34,22 +34,15 @@ def check_carry(dim, mean_bound=0.02):
 
 
 def test_corner_carry_90():
-    """The diagonal task's own cloth (90 x 90, 3.2 s per rollout here). Measured at the
-    defaults: mean strain 2.0%, p99 21%, snap-back 7 mm, fold cost 0.016 m."""
+    """The diagonal task's own cloth (90 x 90, about 3.3 s per rollout here). Measured at
+    the defaults: mean strain 1.87%, p99 19.8%, snap-back 8.8 mm, fold cost 0.018 m."""
     check_carry(90)
 
 
 @pytest.mark.slow
-def test_corner_carry_100_without_mean_strain():
-    """The other tasks' cloth (100 x 100): everything but the mean-strain bound, which it
-    misses by a hair (see the xfail below)."""
-    check_carry(100, mean_bound=np.inf)
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="100 x 100 at the defaults: mean edge strain 2.01% > 2% (p99 22.7%, "
-                   "snap-back 8.7 mm, fold 0.019 m pass); 16 x 5 passes it but moves the 90 x 90 corner 1.9 cm")
-def test_corner_carry_100_mean_strain():
+def test_corner_carry_100():
+    """The other tasks' cloth (100 x 100): mean 1.87%, p99 21.1%, snap-back 2.3 mm, fold
+    cost 0.017 m. (At relaxation 1.5 its mean strain read 2.01%.)"""
     check_carry(100)
 
 

@@ -76,12 +76,13 @@ def rope_solver_config(**overrides) -> SolverConfig:
 
 def cloth_solver_config(**overrides) -> SolverConfig:
     """Recommended cloth settings (docs/sim.md): small steps, 16 substeps x 4 Jacobi
-    iterations per 0.01 s step, self-collision every 4th substep with Coulomb particle
-    friction 1.0 (FleX's), ground friction 0.75 (FleX's), velocity damping 4/s, tethers off.
+    iterations per 0.01 s step (relaxation 1.65), self-collision every 4th substep with
+    Coulomb particle friction 1.0 (FleX's), ground friction 0.75 (FleX's), velocity damping
+    4/s, tethers off.
 
     Chosen by the fidelity scenarios (``kp_warp.sim.fidelity``, ``tests/test_sim_fidelity.py``):
     a corner carried at full picker speed across the 90 x 90 cloth stretches its edges by
-    2.0% on average (99th percentile 21%) and the released corner moves 7 mm, where 2 x 4
+    1.9% on average (99th percentile 20%) and the released corner moves 9 mm, where 2 x 4
     stretched them 19-fold and the corner snapped back 0.39 m. Small steps are what carries
     the picker's pull across the cloth: each substep's velocity update moves the tension on
     where more iterations of one step only redistribute it. The damping of 4/s stands for
@@ -93,7 +94,7 @@ def cloth_solver_config(**overrides) -> SolverConfig:
     every particle within its rest distance of the held one, which with self-collision on
     pulled particles through the layer below and blew the carried cloth apart (mean strain
     169%)."""
-    values = dict(substeps=16, iterations=4, relaxation=1.5, damping=4.0, friction=0.75,
+    values = dict(substeps=16, iterations=4, relaxation=1.65, damping=4.0, friction=0.75,
                   self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
                   collision_margin=0.05, collision_relaxation=0.5, collision_every=4, tethers=False,
                   particle_friction=1.0)
