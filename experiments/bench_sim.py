@@ -24,9 +24,9 @@ is doing: compare only ratios taken within one run. One function per figure:
 - :func:`start_times`: ``cold_start_s`` / ``warm_start_s``, a subprocess with an empty /
   warm kernel cache, from ``import warp`` to the first finished rope rollout.
 
-``newton_speedup`` is null: the comparison has to be against a Newton solver configured to
-pass the same corner carry (docs/sim.md), which is not measured yet; the earlier
-hanging-cloth proxy was dropped.
+``newton_speedup`` is null here: ``python -m experiments.bench_newton`` (the ``bench``
+extra) measures it against Newton configured for the same corner carry (docs/sim.md); the
+earlier hanging-cloth proxy was dropped.
 """
 
 from __future__ import annotations
@@ -261,7 +261,7 @@ def main(argv=None):
         two_core_speedup(cloth, start, rng, quick, out, rows)
     numpy_speedup(cloth, device, rng, quick, out, rows)
     out["newton_speedup"] = None
-    out["newton_solver"] = "not measured at equal fidelity (docs/sim.md)"
+    out["newton_solver"] = "measured by python -m experiments.bench_newton"
     out["cold_start_s"], out["warm_start_s"] = start_times(device)
     rows.append(("cold start (empty cache) -> first rope rollout", f"{out['cold_start_s']:.1f} s", "target <= 10 s"))
     rows.append(("warm start -> first rope rollout", f"{out['warm_start_s']:.1f} s", "target <= 2 s"))
