@@ -200,11 +200,13 @@ LONG_RUN_S = 600.0
 """Runs estimated above this many seconds get a warning that names a faster preset."""
 
 
-def log_estimate(task, spec, cfg: DictConfig, rollouts: int, seconds: float, per_rollout: float) -> None:
+def log_estimate(task, spec, cfg: DictConfig, rollouts: int, seconds: float, per_iteration: float) -> None:
     """Say how long the run will take before it starts; above :data:`LONG_RUN_S`, name a
     faster preset."""
-    msg = (f"estimate: {rollouts} rollouts x {per_rollout:.2f} s per rollout "
-           f"(over {cfg.workers or 'all'} workers) = about {seconds / 60:.1f} min")
+    what = ("the scripted rollout" if spec.name == "scripted"
+            else f"per CEM iteration of {spec.cem.population} rollouts")
+    msg = (f"estimate: {rollouts} rollouts, about {per_iteration:.2f} s {what} "
+           f"(on {cfg.workers or 'all'} workers): about {seconds / 60:.1f} min in all")
     if seconds <= LONG_RUN_S:
         log.info(msg)
         return

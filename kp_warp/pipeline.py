@@ -101,26 +101,46 @@ def planned_rollouts(task: Task, spec: PlannerSpec) -> int:
 
 
 def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) -> tuple[float, float]:
-    """About how long a run takes: :func:`planned_rollouts` x seconds per rollout, timed on
-    one action of one rollout per worker from the start state and scaled by the horizon.
+    """About how long a run takes, from two timed batches of one action each.
 
-    A crumpled cloth's contacts cost more than the flat start's, so the figure is a lower
-    estimate (docs/sim.md: about 1.3x for a cloth mid-fold).
+    A batched rollout costs a fixed overhead per launch plus a share per instance, so one
+    rollout timed alone says little about a population of 200 (the rope's overhead is
+    nearly all of it). Two batch sizes, ``workers`` and up to ``8 x workers`` instances,
+    give that line. It is extrapolated to the population and scaled by the horizon, then
+    multiplied by the CEM iterations of every subgoal, plus one execution rollout per
+    subgoal. A crumpled cloth's contacts cost more than the flat start's, so for a cloth
+    the figure is a lower estimate (about 1.3x; docs/sim.md).
 
     Returns:
-        (seconds for the whole run, seconds per rollout).
+        (seconds for the whole run, seconds per planning iteration, or per scripted
+        rollout).
     """
     sim = task.simulator(workers)
+    pop = 1 if spec.name == "scripted" else spec.cem.population
+    iterations = 1 if spec.name == "scripted" else spec.cem.iterations
+    small = sim.workers
+    large = max(2 * small, min(pop, 8 * small))
     try:
-        acts = np.zeros((sim.workers, 1, 4))
-        acts[..., 0] = 1.0  # nothing held: the cost of the physics, not of a pick
-        sim.rollout(task.start_q, acts[:1], candidates=[0])  # first use allocates buffers
-        t = time.perf_counter()
-        sim.rollout(task.start_q, acts, candidates=[0])
-        per_rollout = (time.perf_counter() - t) * task.horizon
-        return planned_rollouts(task, spec) * per_rollout / sim.workers, per_rollout
+        def timed(batch: int) -> float:
+            acts = np.zeros((batch, 1, 4))
+            acts[..., 0] = 1.0  # nothing held: the cost of the physics, not of a pick
+            t = time.perf_counter()
+            sim.rollout(task.start_q, acts, candidates=[0])
+            return time.perf_counter() - t
+
+        timed(small)  # first use allocates buffers
+        t_small, t_large = timed(small), timed(large)
     finally:
         sim.close()
+    slope = max((t_large - t_small) / (large - small), 0.0)
+    fixed = max(t_small - slope * small, 0.0)
+
+    def batch_seconds(batch: int) -> float:
+        return (fixed + slope * batch) * task.horizon
+
+    per_iteration = batch_seconds(pop)
+    total = len(task.subgoals) * (iterations * per_iteration + batch_seconds(1))
+    return total, per_iteration
 
 
 def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,

@@ -23,11 +23,23 @@ def test_planned_rollouts_counts_every_subgoal(task):
     assert planned_rollouts(task, PlannerSpec("scripted")) == 2 * len(task.subgoals)
 
 
-def test_estimate_is_rollouts_times_measured_seconds(task):
-    spec = PlannerSpec("cem_simple", cem=CEMConfig(population=10, elites=2, iterations=3))
-    total, per_rollout = estimate_seconds(task, spec, workers=1)
-    assert np.isfinite(per_rollout) and per_rollout > 0
-    assert total == pytest.approx(planned_rollouts(task, spec) * per_rollout)
+def test_estimate_covers_every_iteration_and_is_near_the_real_run(task):
+    import time
+
+    from kp_warp.pipeline import run_pipeline
+
+    spec = PlannerSpec("cem_simple", cem=CEMConfig(population=40, elites=4, iterations=3))
+    total, per_iteration = estimate_seconds(task, spec, workers=1)
+    assert np.isfinite(per_iteration) and per_iteration > 0
+    # at least the iterations of every subgoal, at most one more iteration's worth per subgoal
+    n = len(task.subgoals)
+    assert n * 3 * per_iteration <= total <= n * 4 * per_iteration
+    # a batched population costs far less than its rollouts one by one (the rope: launch
+    # overhead), so the estimate must not scale a single rollout; within 4x of the run
+    t = time.perf_counter()
+    run_pipeline(task, spec, seed=0, workers=1)
+    real = time.perf_counter() - t
+    assert real / 4 <= total <= 4 * real, (total, real)
 
 
 def test_long_runs_name_a_faster_preset(task, caplog):

@@ -90,7 +90,7 @@ def test_finished_run_is_skipped(tmp_path):
     args = ["task=rope_straighten", "planner=scripted", "preset=tiny", "gif=false", f"hydra.run.dir={out}"]
     first = run(args, tmp_path)
     # the run said how long it would take before planning
-    assert "estimate: 2 rollouts x" in first.stdout + first.stderr
+    assert "estimate: 2 rollouts, about" in first.stdout + first.stderr
     before = (out / "results.json").stat().st_mtime_ns
     p = run(args, tmp_path)
     assert "skipping" in (p.stdout + p.stderr)
