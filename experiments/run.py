@@ -133,6 +133,8 @@ def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, w
             "simplify_seconds": sg.simplify_seconds, "cost_history": sg.plan.cost_history,
             "iteration_seconds": sg.plan.iteration_seconds, "plan_cost": sg.plan.cost,
             "final_cost": sg.final_cost, "rollouts": sg.plan.rollouts, "executed_actions": int(len(sg.states) - 1),
+            "replans": int(sg.plan.extra.get("replans", 1)),
+            "rollouts_per_action": sg.plan.rollouts / max(1, len(sg.states) - 1),
         })
     results = {
         "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": device,
@@ -141,6 +143,7 @@ def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, w
         "object_size_m": task.object_size_m,
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
+        "mode": spec.mode, "replan_every": spec.replan_every,
         "key_particles": subs[-1]["key_particles"],
         "key_particles_per_subgoal": [s["key_particles"] for s in subs],
         "cost_history": subs[-1]["cost_history"],

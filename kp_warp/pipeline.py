@@ -33,6 +33,10 @@ class PlannerSpec:
         cem: CEM settings (ignored by the scripted planner).
         simplify: keyword arguments of ``kp_warp.simplify.reduce_action_space``.
         refine: optional gradient-refinement settings for ``cem_grad``.
+        mode: "open_loop" (plan once per subgoal, as the paper) or "mpc" (plan, execute
+            the first ``replan_every`` actions, replan from the state reached over the
+            remaining horizon, warm-started from the previous mean shifted by them).
+        replan_every: K, actions executed between replans in "mpc" mode.
     """
 
     name: str
@@ -40,12 +44,25 @@ class PlannerSpec:
     cem: CEMConfig = field(default_factory=CEMConfig)
     simplify: dict = field(default_factory=dict)
     refine: dict | None = None
+    mode: str = "open_loop"
+    replan_every: int | None = None
 
     def __post_init__(self):
         if self.name not in PLANNER_KINDS:
             raise ValueError(f"unknown planner {self.name!r}; expected one of {list(PLANNER_KINDS)}")
         if self.candidates not in ("key", "all", "random"):
             raise ValueError(f"candidates must be 'key', 'all' or 'random', got {self.candidates!r}")
+        if self.mode not in ("open_loop", "mpc"):
+            raise ValueError(f"mode must be 'open_loop' or 'mpc', got {self.mode!r}")
+        if self.mode == "mpc":
+            if self.name == "scripted":
+                raise ValueError("mode=mpc needs a CEM planner; the scripted policy does not plan")
+            if self.replan_every is None or int(self.replan_every) < 1:
+                raise ValueError(f"mode=mpc needs replan_every >= 1 (actions between replans), "
+                                 f"got {self.replan_every!r}")
+            if self.cem.cost_mode != "final":
+                raise ValueError("mode=mpc executes the first replan_every actions of each plan; "
+                                 "use cem.cost_mode=final")
 
 
 @dataclass
@@ -92,12 +109,20 @@ def choose_candidates(spec: PlannerSpec, key_particles: np.ndarray, n: int, seed
     return np.asarray(key_particles)
 
 
+def plan_horizons(task: Task, spec: PlannerSpec) -> list[int]:
+    """The horizon of each plan made for one subgoal: [T] open loop; T, T - K, T - 2K, ...
+    in MPC mode."""
+    if spec.mode != "mpc":
+        return [task.horizon]
+    return list(range(task.horizon, 0, -int(spec.replan_every)))
+
+
 def planned_rollouts(task: Task, spec: PlannerSpec) -> int:
-    """Rollouts a run spends: population x iterations per subgoal for CEM (cem_grad's
-    refinement comes on top), one per subgoal for the scripted policy; plus one execution
-    rollout per subgoal."""
-    per_subgoal = 1 if spec.name == "scripted" else spec.cem.population * spec.cem.iterations
-    return (per_subgoal + 1) * len(task.subgoals)
+    """Rollouts a run spends: population x iterations per plan for CEM (one plan per
+    subgoal open loop, one per replan in MPC mode; cem_grad's refinement comes on top),
+    one per subgoal for the scripted policy; plus one execution rollout per subgoal."""
+    per_plan = 1 if spec.name == "scripted" else spec.cem.population * spec.cem.iterations
+    return (per_plan * len(plan_horizons(task, spec)) + 1) * len(task.subgoals)
 
 
 def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) -> tuple[float, float]:
@@ -107,8 +132,8 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) 
     rollout timed alone says little about a population of 200 (the rope's overhead is
     nearly all of it). Two batch sizes, ``workers`` and up to ``8 x workers`` instances,
     give that line. It is extrapolated to the population and scaled by the horizon, then
-    multiplied by the CEM iterations of every subgoal, plus one execution rollout per
-    subgoal. A crumpled cloth's contacts cost more than the flat start's, so for a cloth
+    multiplied by the CEM iterations of every plan (MPC replans over shorter horizons),
+    plus one execution rollout per subgoal. A crumpled cloth's contacts cost more than the flat start's, so for a cloth
     the figure is a lower estimate (about 1.3x; docs/sim.md).
 
     Returns:
@@ -135,12 +160,68 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) 
     slope = max((t_large - t_small) / (large - small), 0.0)
     fixed = max(t_small - slope * small, 0.0)
 
-    def batch_seconds(batch: int) -> float:
-        return (fixed + slope * batch) * task.horizon
+    def batch_seconds(batch: int, horizon: int) -> float:
+        return (fixed + slope * batch) * horizon
 
-    per_iteration = batch_seconds(pop)
-    total = len(task.subgoals) * (iterations * per_iteration + batch_seconds(1))
+    per_iteration = batch_seconds(pop, task.horizon)
+    planning = sum(iterations * batch_seconds(pop, h) for h in plan_horizons(task, spec))
+    total = len(task.subgoals) * (planning + batch_seconds(1, task.horizon))
     return total, per_iteration
+
+
+@dataclass
+class Executed:
+    """An executed trajectory in the shape of a one-instance ``RolloutResult``: (1, ...)."""
+
+    final_q: np.ndarray
+    finite: np.ndarray
+    states: np.ndarray
+    pick: np.ndarray
+    delta: np.ndarray
+
+
+def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: int, spec: PlannerSpec,
+                     seed: int, progress=None, refine=None) -> tuple[PlanResult, Executed]:
+    """Closed-loop CEM for one subgoal: plan over the remaining horizon, execute the first
+    K = ``spec.replan_every`` actions, observe the state reached, replan from it, each
+    replan warm-started from the previous sampling mean shifted by K. The key particles
+    (``cand``) stay those of the subgoal.
+
+    With K >= horizon this is one plan executed whole: the open-loop run, bit for bit.
+
+    Returns:
+        A :class:`PlanResult` of the executed actions (its cost is the executed final
+        state's metric, its ``rollouts`` the planning rollouts of every replan;
+        ``extra["replans"]``), and the executed trajectory.
+    """
+    k_exec = int(spec.replan_every)
+    state, mean, done, r = np.asarray(start, dtype=np.float64), None, 0, 0
+    actions, states, picks, deltas = [], [np.asarray(start, np.float32)[None]], [], []
+    history, seconds, rollouts = [], [], 0
+    finite = True
+    while done < horizon:
+        plan = cem_plan(sim, state, cand, metric, horizon - done, spec.cem, seed=seed + 7 * r,
+                        progress=progress if r == 0 else None, refine=refine, init_mean=mean)
+        k = min(k_exec, horizon - done)
+        ex = sim.rollout(state, plan.actions[None, :k], cand, record=True)
+        finite &= bool(ex.finite[0])
+        actions.append(plan.actions[:k])
+        states.append(ex.states[0, 1:])
+        picks.append(ex.pick[0])
+        deltas.append(ex.delta[0])
+        history += plan.cost_history
+        seconds += plan.iteration_seconds
+        rollouts += plan.rollouts
+        state = ex.final_q[0].astype(np.float64)
+        mean = plan.extra["mean"][k:]
+        done += k
+        r += 1
+    acts = np.concatenate(actions)
+    final = state[None].astype(np.float32)
+    cost = float(metric(final)[0]) if finite else float("inf")
+    result = PlanResult(acts, np.asarray(cand), cost, history, seconds, rollouts, horizon, {"replans": r})
+    return result, Executed(final, np.array([finite]), np.concatenate(states)[None], np.concatenate(picks)[None],
+                            np.concatenate(deltas)[None])
 
 
 def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,
@@ -183,13 +264,18 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
 
                     refine = make_refiner(task, sim, start, cand, sg, spec.refine)
                 try:
-                    plan = cem_plan(sim, start, cand, metric, task.horizon, spec.cem, seed=seed + 1000 * k,
-                                    progress=cb, refine=refine)
+                    if spec.mode == "mpc":
+                        plan, ex = mpc_plan_execute(sim, start, cand, metric, task.horizon, spec, seed + 1000 * k,
+                                                    cb, refine)
+                    else:
+                        plan = cem_plan(sim, start, cand, metric, task.horizon, spec.cem, seed=seed + 1000 * k,
+                                        progress=cb, refine=refine)
                 finally:
                     close()
             steps = plan.steps or task.horizon
             actions = plan.actions[:steps]
-            ex = sim.rollout(start, actions[None], plan.candidates, record=True)
+            if spec.mode != "mpc":
+                ex = sim.rollout(start, actions[None], plan.candidates, record=True)
             if not ex.finite[0]:
                 raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")
             final_cost = float(metric(ex.final_q)[0])

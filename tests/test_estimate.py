@@ -35,7 +35,9 @@ def test_estimate_covers_every_iteration_and_is_near_the_real_run(task):
     n = len(task.subgoals)
     assert n * 3 * per_iteration <= total <= n * 4 * per_iteration
     # a batched population costs far less than its rollouts one by one (the rope: launch
-    # overhead), so the estimate must not scale a single rollout; within 4x of the run
+    # overhead), so the estimate must not scale a single rollout: within 4x of a warm run
+    # (the first run also pays for first-use allocations, which the estimate leaves out)
+    run_pipeline(task, spec, seed=0, workers=1)
     t = time.perf_counter()
     run_pipeline(task, spec, seed=0, workers=1)
     real = time.perf_counter() - t
@@ -52,3 +54,12 @@ def test_long_runs_name_a_faster_preset(task, caplog):
     assert long.levelno == logging.WARNING and "preset=small" in long.getMessage()
     assert short.levelno == logging.INFO and "preset=" not in short.getMessage()
     assert "about 20.0 min" in long.getMessage()
+
+
+def test_mpc_counts_every_replan(task):
+    cem = CEMConfig(population=10, elites=2, iterations=3)
+    open_loop = PlannerSpec("cem_simple", cem=cem)
+    mpc = PlannerSpec("cem_simple", cem=cem, mode="mpc", replan_every=5)
+    replans = -(-task.horizon // 5)
+    assert planned_rollouts(task, mpc) == (10 * 3 * replans + 1) * len(task.subgoals)
+    assert planned_rollouts(task, open_loop) == (10 * 3 + 1) * len(task.subgoals)

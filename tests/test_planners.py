@@ -135,3 +135,43 @@ def test_refined_sample_with_nonfinite_gradient_costs_inf(monkeypatch, poison):
     assert costs[1] == np.inf                     # the zeroed-gradient sample would have scored finite
     assert np.all(np.isfinite(costs[[0, 2]])) and np.all(np.isfinite(a))
     assert not np.array_equal(a[0], elites[0])    # the healthy samples still took their steps
+
+
+def _mpc_run(replan_every):
+    from kp_warp.pipeline import PlannerSpec, run_pipeline
+    from kp_warp.tasks import make_task
+
+    task = make_task("rope_fold", settle_steps=5, horizon=6)
+    cem = CEMConfig(population=8, elites=2, iterations=2)
+    spec = PlannerSpec("cem_simple", cem=cem, mode="open_loop" if replan_every is None else "mpc",
+                       replan_every=replan_every)
+    return run_pipeline(task, spec, seed=3, workers=1)
+
+
+def test_mpc_with_k_equal_to_the_horizon_is_open_loop_bit_for_bit():
+    a, b = _mpc_run(None), _mpc_run(6)
+    np.testing.assert_array_equal(a.actions, b.actions)
+    np.testing.assert_array_equal(a.states, b.states)
+    assert a.final_cost == b.final_cost
+    assert b.subgoals[0].plan.extra["replans"] == 1
+
+
+def test_mpc_replans_from_the_state_reached():
+    r = _mpc_run(2)
+    sg = r.subgoals[0]
+    assert sg.plan.extra["replans"] == 3          # horizon 6, two actions per replan
+    assert sg.plan.rollouts == 8 * 2 * 3          # population x iterations per replan
+    assert r.actions.shape == (6, 4) and r.states.shape[0] == 7
+    # the executed trajectory is what is scored: its last state's metric is the cost
+    assert sg.final_cost == pytest.approx(sg.plan.cost)
+
+
+def test_mpc_settings_are_checked():
+    from kp_warp.pipeline import PlannerSpec
+
+    with pytest.raises(ValueError, match="replan_every"):
+        PlannerSpec("cem_simple", mode="mpc")
+    with pytest.raises(ValueError, match="scripted"):
+        PlannerSpec("scripted", mode="mpc", replan_every=2)
+    with pytest.raises(ValueError, match="mode"):
+        PlannerSpec("cem_simple", mode="closed")

@@ -19,3 +19,5 @@ refine:
   steps: 5           # Adam steps each
   lr: 0.05           # in normalised action units
 simplify: {}
+mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every actions from the state reached
+replan_every: null  # K, actions executed between replans (mode=mpc)

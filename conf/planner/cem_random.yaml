@@ -14,3 +14,5 @@ cem:
   elitism: true
   cost_mode: final   # final (Eq. 2) | best_step (authors' code)
 simplify: {}         # reduce_action_space overrides, e.g. {threshold: 0.01}
+mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every actions from the state reached
+replan_every: null  # K, actions executed between replans (mode=mpc)

@@ -64,7 +64,8 @@ def evaluate(sim, start_q, actions, candidates, metric, cost_mode: str):
 
 
 def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: int, config: CEMConfig,
-             seed: int = 0, progress: ProgressFn | None = None, refine=None) -> PlanResult:
+             seed: int = 0, progress: ProgressFn | None = None, refine=None,
+             init_mean: np.ndarray | None = None) -> PlanResult:
     """Plan with CEM.
 
     Args:
@@ -79,13 +80,18 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
         refine: optional hook ``refine(elite_actions, elite_costs) -> (actions, costs,
             rollouts_spent)`` run after each iteration (gradient refinement); its samples
             re-enter the elite set.
+        init_mean: (horizon, 4) first sampling mean (a warm start, e.g. MPC's previous
+            mean shifted by the actions executed); None for 0, as the authors.
 
     Returns:
-        A :class:`PlanResult` with the best plan found.
+        A :class:`PlanResult` with the best plan found; ``extra["mean"]`` holds the
+        sampling mean after the last iteration, (horizon, 4).
     """
     rng = np.random.default_rng(seed)
     dim = (horizon, 4)
-    mean = np.zeros(dim)
+    if init_mean is not None and np.shape(init_mean) != dim:
+        raise ValueError(f"init_mean must have shape {dim}, got {np.shape(init_mean)}")
+    mean = np.zeros(dim) if init_mean is None else np.array(init_mean, dtype=np.float64)
     std = np.full(dim, np.sqrt(config.init_var))
     best_a, best_c, best_steps = None, np.inf, horizon
     history, seconds, rollouts, rollout_history = [], [], 0, []
@@ -122,4 +128,4 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
     if best_a is None:
         raise RuntimeError("every CEM rollout went non-finite; no plan to return")
     return PlanResult(best_a, np.asarray(candidates), best_c, history, seconds, rollouts, best_steps,
-                      {"rollout_history": rollout_history})
+                      {"rollout_history": rollout_history, "mean": mean})
