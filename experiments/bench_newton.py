@@ -107,7 +107,6 @@ import json
 import os
 import sys
 from types import SimpleNamespace
-from unittest import mock
 
 import numpy as np
 import warp as wp
@@ -268,7 +267,7 @@ def _blown_up(cloth, q):
 
 
 class NewtonSim:
-    """Stands in for ``BatchedSimulator`` inside ``fidelity.corner_carry`` (one instance).
+    """The simulator ``fidelity.corner_carry`` is given in place of ``BatchedSimulator`` (one instance).
 
     ``rollout`` stops early, filling the remaining states with NaN, once the mean strain
     passes 100% (diverged).
@@ -337,12 +336,8 @@ class NewtonSim:
 def newton_carry(solver: str, settings: dict) -> dict:
     """``fidelity.corner_carry`` on the 90 x 90 cloth, stepped by Newton: its summary."""
     cloth = build_cloth(ROWS, ROWS)
-
-    def simulator(model, config, action_repeat, workers=1):
-        return NewtonSim(solver, settings, action_repeat, cloth)
-
-    with mock.patch.object(fidelity, "BatchedSimulator", simulator):
-        return fidelity.corner_carry(cloth, cloth_solver_config(self_collision=False)).summary()
+    sim = NewtonSim(solver, settings, 8, cloth)
+    return fidelity.corner_carry(cloth, cloth_solver_config(self_collision=False), simulator=sim).summary()
 
 
 def kpwarp_carry(self_collision: bool) -> dict:

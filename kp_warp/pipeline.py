@@ -17,6 +17,7 @@ import numpy as np
 from kp_warp.planners.base import PlanResult
 from kp_warp.planners.cem import CEMConfig, cem_plan
 from kp_warp.planners.scripted import scripted_plan
+from kp_warp.sim.rollout import RolloutResult
 from kp_warp.tasks import Task
 
 PLANNER_KINDS = ("cem_simple", "cem_original", "cem_random", "scripted", "cem_grad")
@@ -169,19 +170,8 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) 
     return total, per_iteration
 
 
-@dataclass
-class Executed:
-    """An executed trajectory in the shape of a one-instance ``RolloutResult``: (1, ...)."""
-
-    final_q: np.ndarray
-    finite: np.ndarray
-    states: np.ndarray
-    pick: np.ndarray
-    delta: np.ndarray
-
-
 def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: int, spec: PlannerSpec,
-                     seed: int, progress=None, refine=None) -> tuple[PlanResult, Executed]:
+                     seed: int, progress=None, refine=None) -> tuple[PlanResult, RolloutResult]:
     """Closed-loop CEM for one subgoal: plan over the remaining horizon, execute the first
     K = ``spec.replan_every`` actions, observe the state reached, replan from it, each
     replan warm-started from the previous sampling mean shifted by K. The key particles
@@ -220,8 +210,8 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
     final = state[None].astype(np.float32)
     cost = float(metric(final)[0]) if finite else float("inf")
     result = PlanResult(acts, np.asarray(cand), cost, history, seconds, rollouts, horizon, {"replans": r})
-    return result, Executed(final, np.array([finite]), np.concatenate(states)[None], np.concatenate(picks)[None],
-                            np.concatenate(deltas)[None])
+    return result, RolloutResult(final, np.array([finite]), np.concatenate(states)[None], None,
+                                 np.concatenate(picks)[None], np.concatenate(deltas)[None])
 
 
 def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,

@@ -101,8 +101,13 @@ class CarryResult:
 
 
 def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lift: float = 0.05,
-                 workers: int = 1) -> CarryResult:
-    """Run the corner carry (the one-pick diagonal fold) on a square grid cloth."""
+                 workers: int = 1, simulator=None) -> CarryResult:
+    """Run the corner carry (the one-pick diagonal fold) on a square grid cloth.
+
+    ``simulator``: anything with ``BatchedSimulator``'s ``rollout(start_q, actions,
+    candidates, record)`` and ``close()`` (e.g. another engine, for a comparison at equal
+    fidelity); None builds a ``BatchedSimulator`` of ``model`` and ``config``.
+    """
     from kp_warp.tasks.goals import cloth_diagonal_fold_goal
     from kp_warp.tasks.metrics import FoldDistance
 
@@ -110,7 +115,7 @@ def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lif
     if rows != cols:
         raise ValueError(f"the corner carry needs a square cloth, got {rows} x {cols}")
     actions, release, opposite = carry_actions(model, config, action_repeat, lift)
-    sim = BatchedSimulator(model, config, action_repeat, workers=workers)
+    sim = simulator or BatchedSimulator(model, config, action_repeat, workers=workers)
     start = model.rest_q_np
     t0 = time.perf_counter()
     res = sim.rollout(start, actions[None], candidates=[0], record=True)
@@ -119,7 +124,6 @@ def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lif
     states = res.states[0].astype(np.float64)
     strain = edge_strain(model, states)
     goal = cloth_diagonal_fold_goal(rows)
-    (moved, target), = goal.pairs
     metric = FoldDistance(goal.pairs, goal.fixed, start[goal.fixed])
     final = states[-1]
     above = start[opposite] + [0.0, config.collision_distance, 0.0]
