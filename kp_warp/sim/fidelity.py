@@ -123,7 +123,7 @@ def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lif
     sim.close()
     states = res.states[0].astype(np.float64)
     strain = edge_strain(model, states)
-    goal = cloth_diagonal_fold_goal(rows)
+    goal = cloth_diagonal_fold_goal(rows, float(model.grid_springs.rest_length[0]))
     metric = FoldDistance(goal.pairs, goal.fixed, start[goal.fixed])
     final = states[-1]
     above = start[opposite] + [0.0, config.collision_distance, 0.0]

@@ -242,6 +242,8 @@ def build_cloth(
     radius: float = 0.005,
     device: str = "cpu",
     pinned=None,
+    stretch_compliance: float = 0.0,
+    shear_compliance: float = 0.0,
 ) -> Model:
     """A rows x cols grid cloth (REFERENCE.md): neighbour (stretch 0.8), diagonal (shear 0.9)
     and two-apart (bend 1.0) springs; inverse mass 1 per particle; flat at y = 0.005 m.
@@ -260,10 +262,11 @@ def build_cloth(
     springs = np.concatenate([np.stack([a.ravel(), b.ravel()], 1) for _, a, b in pairs])
     kinds = np.concatenate([np.full(a.size, t) for t, a, _ in pairs])
     model = build_model(
-        "cloth", q, springs, kinds, {0: stretch, 1: shear, 2: bend}, {0: 0.0, 1: 0.0, 2: bend_compliance},
+        "cloth", q, springs, kinds, {0: stretch, 1: shear, 2: bend},
+        {0: stretch_compliance, 1: shear_compliance, 2: bend_compliance},
         _pin(np.broadcast_to(np.asarray(inv_mass, dtype=np.float64), (rows * cols,)).copy(), pinned),
         radius, device, grid_shape=(rows, cols),
     )
     model.grid_springs = GridSprings(rows, cols, (spacing, spacing * np.sqrt(2.0), 2.0 * spacing),
-                                     (stretch, shear, bend), (0.0, 0.0, bend_compliance))
+                                     (stretch, shear, bend), (stretch_compliance, shear_compliance, bend_compliance))
     return model

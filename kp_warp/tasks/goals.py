@@ -17,6 +17,7 @@ import numpy as np
 
 from kp_warp.geometry import (
     CLOTH_HEIGHT,
+    CLOTH_SPACING,
     ROPE_SPACING,
     cloth_rest_positions,
     rope_rest_positions,
@@ -165,7 +166,7 @@ def _copy(goal_q: np.ndarray, rest: np.ndarray, moved: np.ndarray, target: np.nd
     goal_q[moved, 1] = CLOTH_HEIGHT + layer * LAYER_OFFSET
 
 
-def cloth_diagonal_fold_goal(dim: int = 90) -> FoldGoal:
+def cloth_diagonal_fold_goal(dim: int = 90, spacing: float = CLOTH_SPACING) -> FoldGoal:
     """Diagonal fold (task 3): the upper-left triangle onto the lower-right one.
 
     Group ``a`` = ``row + col <= N - 1``, each particle copied to the rest position of its
@@ -173,7 +174,7 @@ def cloth_diagonal_fold_goal(dim: int = 90) -> FoldGoal:
     The anti-diagonal itself mirrors onto itself and is the hinge: it keeps layer 0.
     Group ``b`` = the rest, fixed.
     """
-    rest = cloth_rest_positions(dim, dim)
+    rest = cloth_rest_positions(dim, dim, spacing)
     r, c = _rc(dim)
     idx = r * dim + c
     a = idx[r + c <= dim - 1]
@@ -196,12 +197,12 @@ def _side_parts(dim: int):
     return h, r, c, idx, left, mirror
 
 
-def cloth_side_fold_goal(dim: int = 100) -> FoldGoal:
+def cloth_side_fold_goal(dim: int = 100, spacing: float = CLOTH_SPACING) -> FoldGoal:
     """Side fold (task 4): columns ``0..h-1`` onto the mirrored columns ``N-1..h``, +0.05 y.
 
     Groups: ``a`` = the left half (moved), ``b`` = the right half (fixed).
     """
-    rest = cloth_rest_positions(dim, dim)
+    rest = cloth_rest_positions(dim, dim, spacing)
     h, r, c, idx, left, mirror = _side_parts(dim)
     goal = rest.copy()
     _copy(goal, rest, left, mirror, 1)
@@ -209,8 +210,8 @@ def cloth_side_fold_goal(dim: int = 100) -> FoldGoal:
     return FoldGoal("side", dim, goal, {"a": left, "b": right}, [(left, mirror)], right)
 
 
-def _z_fold(dim: int, name: str, a_on_top: bool) -> FoldGoal:
-    rest = cloth_rest_positions(dim, dim)
+def _z_fold(dim: int, name: str, a_on_top: bool, spacing: float = CLOTH_SPACING) -> FoldGoal:
+    rest = cloth_rest_positions(dim, dim, spacing)
     h = dim // 2
     q = h // 2
     r, c = _rc(dim)
@@ -240,7 +241,7 @@ def _z_fold(dim: int, name: str, a_on_top: bool) -> FoldGoal:
     return FoldGoal(name, dim, goal, groups, pairs, d)
 
 
-def cloth_reflective_fold_goal(dim: int = 100) -> FoldGoal:
+def cloth_reflective_fold_goal(dim: int = 100, spacing: float = CLOTH_SPACING) -> FoldGoal:
     """Reflective fold (task 5): a z-fold, three layers over the inner-right quarter.
 
     With ``h = N // 2`` and ``q = h // 2``: ``b`` = columns ``h-1..q`` onto ``c`` = columns
@@ -248,10 +249,10 @@ def cloth_reflective_fold_goal(dim: int = 100) -> FoldGoal:
     bottom the layers are c, b, a. ``d`` = the right half ``h..N-1``, fixed.
     ``pairs`` = [(a, the b particle it lies on), (b, the c particle it lies on)].
     """
-    return _z_fold(dim, "reflective", a_on_top=True)
+    return _z_fold(dim, "reflective", a_on_top=True, spacing=spacing)
 
 
-def cloth_underneath_fold_goal(dim: int = 100) -> FoldGoal:
+def cloth_underneath_fold_goal(dim: int = 100, spacing: float = CLOTH_SPACING) -> FoldGoal:
     """Underneath fold (task 6): the reflective footprint with ``a`` tucked under ``b``.
 
     Layers from the bottom: c (0), a (1), b (2). Groups as in
@@ -260,7 +261,7 @@ def cloth_underneath_fold_goal(dim: int = 100) -> FoldGoal:
     the reflective pairs, which charge the tucked goal two layer gaps for b over c and so
     score the reflective fold better than the tuck (REFERENCE.md task 6).
     """
-    return _z_fold(dim, "underneath", a_on_top=False)
+    return _z_fold(dim, "underneath", a_on_top=False, spacing=spacing)
 
 
 CLOTH_GOALS = {
@@ -274,11 +275,12 @@ CLOTH_DIMS = {"diagonal": 90, "side": 100, "reflective": 100, "underneath": 100}
 """Cloth side per task, particles (REFERENCE.md)."""
 
 
-def cloth_subgoals(task_name: str, dim: int) -> list[FoldGoal]:
+def cloth_subgoals(task_name: str, dim: int, spacing: float = CLOTH_SPACING) -> list[FoldGoal]:
     """The ordered intermediate goals a cloth task plans through (paper Sec. III-D).
 
     diagonal -> [diagonal]; side -> [side]; reflective -> [side, reflective];
-    underneath -> [side, reflective, underneath].
+    underneath -> [side, reflective, underneath]. ``spacing``: rest distance between
+    neighbouring particles, metres.
     """
     chains = {
         "diagonal": ["diagonal"],
@@ -288,4 +290,4 @@ def cloth_subgoals(task_name: str, dim: int) -> list[FoldGoal]:
     }
     if task_name not in chains:
         raise ValueError(f"unknown cloth task {task_name!r}; expected one of {sorted(chains)}")
-    return [CLOTH_GOALS[name](dim) for name in chains[task_name]]
+    return [CLOTH_GOALS[name](dim, spacing) for name in chains[task_name]]
