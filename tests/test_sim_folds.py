@@ -22,11 +22,15 @@ wp.config.quiet = True
 @pytest.mark.parametrize("name", ["side", "diagonal", "reflective", "underneath"])
 # below 40 x 40 the settled tuck does not hold (30 x 30: its pairs read 0.062 m against the
 # bound below)
-@pytest.mark.parametrize("dim", [40, 60, pytest.param(100, marks=pytest.mark.slow)])
-def test_settled_fold_stays_folded(name, dim):
-    fg = G.CLOTH_GOALS[name](dim)
-    model = build_cloth(dim, dim)
-    cfg = cloth_solver_config()
+# (dim, size): at the paper's spacing, and the presets' 40 x 40 at the task's paper size
+# (0.556 m diagonal, 0.619 m the others)
+@pytest.mark.parametrize("dim,size", [(40, "spacing"), (60, "spacing"), (40, "paper"),
+                                      pytest.param(100, "spacing", marks=pytest.mark.slow)])
+def test_settled_fold_stays_folded(name, dim, size):
+    spacing = 0.00625 if size == "spacing" else (G.CLOTH_DIMS[name] - 1) * 0.00625 / (dim - 1)
+    fg = G.CLOTH_GOALS[name](dim, spacing)
+    model = build_cloth(dim, dim, spacing)
+    cfg = cloth_solver_config(spacing)
     q = settle(model, cfg, stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), 100)
     # the pair distances alone (no order terms): that every layer lies on its partner;
     # the order is checked below

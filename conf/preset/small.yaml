@@ -1,8 +1,9 @@
 # @package _global_
-# Laptop scale: a 30 x 30 cloth and smaller populations; rope tasks keep their size.
+# Laptop scale: the paper's cloth size on a 40 x 40 grid (as preset=sweep) with a larger
+# population than the sweep's; rope tasks keep their size.
 preset_name: small
 task:
-  dim: 30          # cloth side (ignored by rope tasks)
+  dim: 40          # cloth side in particles (ignored by rope tasks); the side in metres is kept
 planner:
   budget:
     rope: {population: 100, elites: 10}

@@ -2,7 +2,7 @@
 # Smoke tests: seconds per run. Not for results.
 preset_name: tiny
 task:
-  dim: 12
+  dim: 12          # a 0.56-0.62 m cloth of 12 x 12 particles: smoke tests only, not a calibrated resolution
   horizon: 6
   settle_steps: 30
 planner:

@@ -230,6 +230,31 @@ def build_rope(
     return model
 
 
+def cloth_resolution_parameters(spacing: float) -> dict:
+    """The cloth's per-particle parameters at grid ``spacing`` (metres), chosen so that the
+    cloth is the same material at any resolution (docs/sim.md, "Coarser cloths").
+
+    The reference is the paper's 6.25 mm grid with 1 kg per particle and bend compliance
+    1e-4 m/N (REFERENCE.md). At spacing s:
+
+    - mass per area is kept: a particle weighs (s / 6.25 mm)^2 kg (inverse mass the inverse);
+    - bending energy per area is kept: a two-apart spring's length change under a curvature
+      k is about k^2 s^3 / 3, so its energy C^2 / (2 alpha) per area s^2 stays put when the
+      compliance alpha grows as s^4.
+
+    With a kinematic picker only mass ratios and compliance x mass enter the position-based
+    solve, so the absolute mass (25.6 kg/m^2, the reference's 1 kg per particle) does not
+    show; what the two rules keep is the ratio of bending to weight.
+
+    Returns:
+        {"inv_mass": 1/kg per particle, "bend_compliance": m/N}.
+    """
+    if not spacing > 0.0:
+        raise ValueError(f"cloth spacing must be positive, got {spacing}")
+    r = float(spacing) / CLOTH_SPACING
+    return {"inv_mass": 1.0 / (r * r), "bend_compliance": 1.0e-4 * r**4}
+
+
 def build_cloth(
     rows: int,
     cols: int,
@@ -237,8 +262,8 @@ def build_cloth(
     stretch: float = 0.8,
     shear: float = 0.9,
     bend: float = 1.0,
-    bend_compliance: float = 1.0e-4,
-    inv_mass: float = 1.0,
+    bend_compliance: float | None = None,
+    inv_mass: float | None = None,
     radius: float = 0.005,
     device: str = "cpu",
     pinned=None,
@@ -246,12 +271,17 @@ def build_cloth(
     shear_compliance: float = 0.0,
 ) -> Model:
     """A rows x cols grid cloth (REFERENCE.md): neighbour (stretch 0.8), diagonal (shear 0.9)
-    and two-apart (bend 1.0) springs; inverse mass 1 per particle; flat at y = 0.005 m.
+    and two-apart (bend 1.0) springs; flat at y = 0.005 m.
 
     ``bend_compliance`` (m/N) softens the two-apart springs so the cloth can crease; with 0
     they are as rigid as the stretch springs. ``inv_mass`` is a scalar or an (N,) array;
-    ``pinned``: particle indices given inverse mass 0 (fixed in space).
+    None for both takes :func:`cloth_resolution_parameters` of ``spacing`` (at the paper's
+    6.25 mm: inverse mass 1 per particle, bend compliance 1e-4 m/N). ``pinned``: particle
+    indices given inverse mass 0 (fixed in space).
     """
+    scaled = cloth_resolution_parameters(spacing)
+    inv_mass = scaled["inv_mass"] if inv_mass is None else inv_mass
+    bend_compliance = scaled["bend_compliance"] if bend_compliance is None else bend_compliance
     q = cloth_rest_positions(rows, cols, spacing, height=radius)
     idx = np.arange(rows * cols).reshape(rows, cols)
     pairs = [

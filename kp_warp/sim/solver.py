@@ -74,8 +74,28 @@ def rope_solver_config(**overrides) -> SolverConfig:
     return SolverConfig(**values)
 
 
-def cloth_solver_config(**overrides) -> SolverConfig:
-    """Recommended cloth settings (docs/sim.md): small steps, 16 substeps x 4 Jacobi
+COARSE_CLOTH_SOLVE = {
+    # spacing from (m) -> Jacobi solve per 0.01 s step (docs/sim.md, "Coarser cloths")
+    0.010: dict(substeps=12, iterations=1, relaxation=1.8, collision_every=3),
+    0.019: dict(substeps=8, iterations=1, relaxation=1.65, collision_every=4),
+}
+"""The spring solve of a cloth coarser than the paper's grid, by spacing band.
+
+A Jacobi solve does not converge across a fine grid within a step, and the cloth the
+fidelity scenarios pass at 6.25 mm is that solve: 16 x 4 iterations on 90 particles a side
+give it its few per cent of stretch under the picker. The same solve on a 40 x 40 grid of
+the same size converges, the cloth is then near inextensible, a carried flap is pulled
+taut in the air instead of draping onto the cloth, and it overshoots where it is put down
+(released corner 38 mm, one-pick fold 0.057 m). Fewer iterations per step give the coarse
+grid the fine one's stretch back; the counts were measured with the fidelity scenarios at
+36, 40 and 44 particles a side (12.6-15.9 mm) and 25 (23 mm): tests/test_sim_fidelity.py."""
+
+
+def cloth_solver_config(spacing: float | None = None, **overrides) -> SolverConfig:
+    """Recommended cloth settings (docs/sim.md) for a grid of ``spacing`` metres (None: the
+    paper's 6.25 mm); coarser grids take :data:`COARSE_CLOTH_SOLVE`'s solve for their band.
+
+    At the paper's spacing: small steps, 16 substeps x 4 Jacobi
     iterations per 0.01 s step (relaxation 1.65), self-collision every 4th substep with
     Coulomb particle friction 1.0 (FleX's), ground friction 0.75 (FleX's), velocity damping
     4/s, tethers off.
@@ -98,6 +118,10 @@ def cloth_solver_config(**overrides) -> SolverConfig:
                   self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
                   collision_margin=0.05, collision_relaxation=0.5, collision_every=4, tethers=False,
                   particle_friction=1.0)
+    if spacing is not None:
+        for lower in sorted(COARSE_CLOTH_SOLVE):
+            if spacing >= lower:
+                values.update(COARSE_CLOTH_SOLVE[lower])
     values.update(overrides)
     return SolverConfig(**values)
 

@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from kp_warp.geometry import ROPE_SPACING
+from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING
 from kp_warp.io import atomic_save_npz
 from kp_warp.sim.model import Model, build_cloth, build_model, build_rope
 from kp_warp.sim.rollout import BatchedSimulator
@@ -228,11 +228,14 @@ def stack_layers(goal_q: np.ndarray, layer_offset: float, collision_distance: fl
     return q
 
 
-def _solver(kind: str, overrides: dict | None) -> SolverConfig:
+def _solver(kind: str, overrides: dict | None, spacing: float | None = None) -> SolverConfig:
     from kp_warp.sim import solver as S
 
-    base = getattr(S, f"{kind}_solver_config", None)
-    cfg = base() if callable(base) else SolverConfig()
+    if kind == "cloth":
+        cfg = S.cloth_solver_config(spacing)
+    else:
+        base = getattr(S, f"{kind}_solver_config", None)
+        cfg = base() if callable(base) else SolverConfig()
     return SolverConfig(**{**asdict(cfg), **(overrides or {})})
 
 
@@ -248,6 +251,7 @@ def make_task(
     device: str = "cpu",
     use_cache: bool = True,
     kind: str | None = None,
+    side: float | None = None,
 ) -> Task:
     """Build one of the six tasks.
 
@@ -264,13 +268,29 @@ def make_task(
         device: Warp device.
         use_cache: cache settled goals on disk.
         kind: optional check: "rope" or "cloth", must match the task.
+        side: cloth side, metres, the extent of the flat grid (None: the paper's,
+            (paper dim - 1) x 6.25 mm: 0.556 m diagonal, 0.619 m the others). Any ``dim``
+            keeps it: the spacing is side / (dim - 1), with the masses, bending and solve
+            of that resolution (``kp_warp.sim.model.cloth_resolution_parameters``,
+            ``kp_warp.sim.solver.cloth_solver_config``).
     """
     if name not in TASK_NAMES:
         raise ValueError(f"unknown task {name!r}; expected one of {list(TASK_NAMES)} or 'custom'")
     if kind is not None and kind != name.split("_")[0]:
         raise ValueError(f"task {name!r} is a {name.split('_')[0]} task, but kind={kind!r}")
     kind = name.split("_")[0]
-    cfg = _solver(kind, solver)
+    fold = name[len("cloth_"):-len("_fold")] if kind == "cloth" else None
+    spacing = None
+    if kind == "cloth":
+        paper_dim = G.CLOTH_DIMS[fold]
+        dim = int(dim or paper_dim)
+        if dim < 4:
+            raise ValueError(f"cloth dim must be >= 4 particles a side, got {dim}")
+        if side is not None and not side > 0:
+            raise ValueError(f"cloth side must be positive metres, got {side}")
+        spacing = CLOTH_SPACING if side is None and dim == paper_dim else (
+            (side if side is not None else (paper_dim - 1) * CLOTH_SPACING) / (dim - 1))
+    cfg = _solver(kind, solver, spacing)
     settle_fn = settled if use_cache else (lambda key, m, s, q, n: settle(m, s, q, n))
     if kind == "rope":
         if rope_metric not in ("index", "bipartite"):
@@ -293,17 +313,15 @@ def make_task(
             sub = [Subgoal("fold", goal, lambda s0, g=goal: metric(g))]
         return Task(name, "rope", model, cfg, action_repeat or 2, horizon or 20, start, sub, None,
                     {"rope_metric": rope_metric})
-    fold = name[len("cloth_"):-len("_fold")]
-    dim = int(dim or G.CLOTH_DIMS[fold])
-    model = build_cloth(dim, dim, device=device)
+    model = build_cloth(dim, dim, spacing, device=device)
     start = model.rest_q_np.copy()
     subgoals = []
-    for fg in G.cloth_subgoals(fold, dim):
-        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim}, model, cfg,
+    for fg in G.cloth_subgoals(fold, dim, spacing):
+        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim, "spacing": spacing}, model, cfg,
                          stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), settle_steps)
         subgoals.append(Subgoal(fg.name, goal, lambda s0, fg=fg: FoldDistance(fg.pairs, fg.fixed, s0[fg.fixed])))
     return Task(name, "cloth", model, cfg, action_repeat or 8, horizon or 15, start, subgoals,
-                model.faces(), {"dim": dim})
+                model.faces(), {"dim": dim, "spacing_m": spacing})
 
 
 def mesh_springs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
