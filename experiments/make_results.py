@@ -217,6 +217,40 @@ def summary_section(rows) -> list[str]:
     return out + [""]
 
 
+SUCCESS_FRACTION = 0.05
+"""A run succeeds when its final cost is at most this fraction of the object's size (the
+cloth's side, the rope's length: ``object_size_m`` in results.json)."""
+
+
+def success(rows, task, planner) -> tuple[int, int, float]:
+    """(runs whose final cost <= :data:`SUCCESS_FRACTION` x their object size, runs, mean
+    final cost as a percentage of the object size); runs without a recorded size count as
+    unknown and are left out."""
+    rs = [r for r in rows if r["task"] == task and r["planner"] == planner and r.get("object_size_m")]
+    c = np.array([float(r["final_cost"]) for r in rs])
+    size = np.array([float(r["object_size_m"]) for r in rs])
+    if not len(rs):
+        return 0, 0, float("nan")
+    return int(np.sum(c <= SUCCESS_FRACTION * size)), len(rs), float(np.mean(c / size) * 100)
+
+
+def success_section(rows) -> list[str]:
+    """Success rate and mean cost as a share of the object's size, per task and planner."""
+    ps = planners_of(rows)
+    out = ["## Success: final cost at most 5% of the object's size", "",
+           "Seeds whose executed final cost is at most 5% of the object's size (the cloth's side, the rope's "
+           "length), and in brackets the mean final cost as a percentage of that size.", "",
+           "| task | size (m) | " + " | ".join(planner_label(p) for p in ps) + " |", "|---|---|" + "---|" * len(ps)]
+    for t in tasks_of(rows):
+        sizes = {float(r["object_size_m"]) for r in rows if r["task"] == t and r.get("object_size_m")}
+        cells = []
+        for p in ps:
+            k, n, pct = success(rows, t, p)
+            cells.append(f"{k}/{n} ({_g(pct)}%)" if n else "–")
+        out.append(f"| {t} | {', '.join(_f(x, 3) for x in sorted(sizes)) or 'n/a'} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def planner_section(rows) -> tuple[list[str], list[str]]:
     out = ["## Planners: final cost (paper Sec. IV-C.2, Fig. 7)", "",
            "Executed final cost in metres (the task metric after running the plan), mean over seeds with a "
@@ -421,7 +455,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     lines += ["Reproduce with `python -m experiments.sweep sweep=NAME` (resumable), "
               "`python -m experiments.simplify_sweep sweeps/NAME/simplify_paper.csv` and "
               "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
-    lines += scale_section(rows) + summary_section(rows)
+    lines += scale_section(rows) + summary_section(rows) + success_section(rows)
     key_lines, key_dis = key_section(rows, paper_rows)
     plan_lines, plan_dis = planner_section(rows)
     dis = key_dis + plan_dis

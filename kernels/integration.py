@@ -23,13 +23,15 @@ def integrate_particles(
     gravity: wp.vec3,
     damping: float,
     h: float,
+    picker_lower: wp.vec3,
+    picker_upper: wp.vec3,
     # outputs
     particle_q_pred: wp.array2d(dtype=wp.vec3),
 ):
     """Symplectic-Euler prediction x* = x + h (v + h g) (1 - damping h); dim = (B, N).
 
-    The held particle moves by its share of the picker's delta instead
-    (:func:`kernels.picking.held_position`); pinned particles stay. Doing both here, in
+    The held particle moves by its share of the picker's delta instead, inside the
+    picker's box [picker_lower, picker_upper] (:func:`kernels.picking.held_position`); pinned particles stay. Doing both here, in
     one write per particle, keeps the kernel differentiable: a second kernel overwriting
     the held particle would make ``wp.Tape`` count its adjoint twice.
     """
@@ -37,7 +39,7 @@ def integrate_particles(
     x = particle_q[b, i]
     pick = pick_index[b]
     if i == pick:
-        particle_q_pred[b, i] = held_position(x, pick_delta[b], substep_fraction)
+        particle_q_pred[b, i] = held_position(x, pick_delta[b], substep_fraction, picker_lower, picker_upper)
         return
     if inv_mass[i] == 0.0:
         particle_q_pred[b, i] = x
@@ -89,7 +91,8 @@ def launch_integrate(model, solver, state_in, control, q_pred, h: float, substep
         integrate_particles,
         dim=shape,
         inputs=[state_in.particle_q, state_in.particle_qd, model.inv_mass, control.pick_index,
-                control.pick_delta, substep_fraction, wp.vec3(*model.gravity), solver.config.damping, h],
+                control.pick_delta, substep_fraction, wp.vec3(*model.gravity), solver.config.damping, h,
+                wp.vec3(*model.picker_bounds[0]), wp.vec3(*model.picker_bounds[1])],
         outputs=[q_pred],
         device=model.device,
     )

@@ -18,9 +18,13 @@ def effective_inv_mass(inv_mass: wp.array(dtype=float), pick: int, i: int):
 
 
 @wp.func
-def held_position(x: wp.vec3, pick_delta: wp.vec3, substep_fraction: float):
-    """Where a held particle at ``x`` goes in one substep: its share of the per-step delta."""
-    return x + pick_delta * substep_fraction
+def held_position(x: wp.vec3, pick_delta: wp.vec3, substep_fraction: float, lower: wp.vec3, upper: wp.vec3):
+    """Where a held particle at ``x`` goes in one substep: its share of the per-step delta,
+    kept inside the picker's workspace box [lower, upper] (metres; SoftGym bounds its
+    picker the same way)."""
+    p = x + pick_delta * substep_fraction
+    return wp.vec3(wp.clamp(p[0], lower[0], upper[0]), wp.clamp(p[1], lower[1], upper[1]),
+                   wp.clamp(p[2], lower[2], upper[2]))
 
 
 @wp.kernel

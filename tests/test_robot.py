@@ -304,3 +304,28 @@ def test_recorded_task_plan_gives_verified_trajectory(tmp_path, name):
     assert _rot_angle(m[:, :3, :3], rot).max() <= math.radians(1.0)
     assert np.all(z["q"] >= P.Q_MIN) and np.all(z["q"] <= P.Q_MAX)
     assert np.abs(np.diff(z["q"], axis=0)).max() <= 0.1
+
+
+def test_held_path_is_the_delta_sum_inside_the_box_and_the_sim_path_at_its_wall():
+    """The TCP follows where the simulator moved the held particle: with no clamp that is
+    the running sum of the per-step deltas (the old waypoint rule); at the picker's box
+    wall it is the clamped path the cloth actually followed."""
+    from kp_warp.robot.waypoints import Plan, held_path
+    from kp_warp.tasks import make_task
+
+    task = make_task("cloth_diagonal_fold", dim=8, settle_steps=0, use_cache=False)
+    a = np.zeros((1, 6, 4))
+    a[..., 0] = -0.99
+    a[:, :2, 1] = 0.5   # +x, inside the box
+    a[:, 2:, 1] = -1.0  # then -x at full speed, into the wall at x = -0.417 m
+    res = task.simulator(1).rollout(task.start_q, a, candidates=[0], record=True)
+    plan = Plan(actions=a[0].astype(np.float32), pick_particles=res.pick[0].astype(np.int64),
+                deltas=res.delta[0], action_repeat=8, dt=0.01, states=res.states[0],
+                rest_q=task.start_q.astype(np.float32), goal_q=task.start_q.astype(np.float32), kind="cloth")
+    path = held_path(plan, 0, 0, 6)
+    assert path.shape == (48, 3)
+    summed = task.start_q[0] + np.cumsum(np.repeat(res.delta[0], 8, axis=0), axis=0)
+    np.testing.assert_allclose(path[:16], summed[:16], atol=1e-5)
+    np.testing.assert_allclose(path[-1], res.final_q[0, 0], atol=1e-6)
+    lo = task.model.picker_bounds[0][0]
+    assert summed[-1, 0] < lo - 0.05 and path[-1, 0] == pytest.approx(lo, abs=1e-5)

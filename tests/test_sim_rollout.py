@@ -109,3 +109,28 @@ def test_fused_springs_are_bit_identical(name, request):
                              sim.action_repeat, workers=1)
     np.testing.assert_array_equal(plain.rollout(sim.model.rest_q_np, actions).final_q,
                                   sim.rollout(sim.model.rest_q_np, actions).final_q)
+
+
+def test_picker_stays_in_its_workspace_box():
+    """A held corner driven outward for 10 steps stops at the task's box (SoftGym bounds its
+    picker the same way): exactly on the bound along x and y, unbounded z untouched, and
+    the NumPy twin does the same."""
+    from kp_warp.sim.numpy_ref import NumpyClothSolver
+    from kp_warp.tasks import make_task
+
+    task = make_task("cloth_diagonal_fold", dim=8, settle_steps=0, use_cache=False)
+    lo, hi = (np.array(b) for b in task.model.picker_bounds)
+    a = np.zeros((1, 6, 4))
+    a[..., 0] = -0.99  # slot 0 of one candidate: hold particle 0
+    a[..., 1], a[..., 2] = -1.0, 1.0  # -x and up at full speed: 6 x 8 x 0.01 m = 0.48 m each
+    res = task.simulator(1).rollout(task.start_q, a, candidates=[0], record=True)
+    q0 = res.final_q[0, 0]
+    assert q0[0] == pytest.approx(lo[0], abs=1e-6) and q0[1] == pytest.approx(hi[1], abs=1e-6)
+    assert q0[2] == pytest.approx(task.start_q[0, 2], abs=1e-6)
+    assert np.all(res.states[0, :, 0, 0] >= lo[0] - 1e-6)
+    # the twin clamps the same way
+    ref = NumpyClothSolver(task.model, task.solver)
+    q, qd = task.start_q[None].astype(np.float32), np.zeros((1, task.model.particle_count, 3), np.float32)
+    for _ in range(6 * 8):
+        q, qd = ref.step(q, qd, np.array([0]), np.array([[-0.01, 0.01, 0.0]], np.float32), 0.01)
+    np.testing.assert_allclose(q[0, 0], q0, atol=1e-5)

@@ -225,6 +225,17 @@ def test_make_results_states_scale_verdicts_and_disagreements(tmp_path):
     assert "> **Note, written by hand at generation:** these runs predate the fidelity fix" in noted
 
 
+def test_success_counts_runs_within_five_percent_of_the_object_size():
+    rows = [{"task": "t", "planner": "p", "final_cost": c, "object_size_m": "0.5"} for c in ("0.02", "0.025", "0.03")]
+    rows.append({"task": "t", "planner": "p", "final_cost": "0.001", "object_size_m": ""})  # size unknown: left out
+    k, n, pct = make_results.success(rows, "t", "p")
+    assert (k, n) == (2, 3)  # 0.02 and 0.025 are <= 0.05 x 0.5 m; 0.03 is not
+    assert pct == pytest.approx((0.02 + 0.025 + 0.03) / 3 / 0.5 * 100)
+    assert make_results.success(rows, "t", "other")[1] == 0
+    table = "\n".join(make_results.success_section(rows[:3]))
+    assert "| t | 0.500 | 2/3 (5%) |" in table
+
+
 def test_verdict_words():
     a, b = np.array([1.0, 1.1, 0.9, 1.0]), np.array([2.0, 2.1, 1.9, 2.0])
     assert make_results.verdict(a, b)[0] == "agrees"

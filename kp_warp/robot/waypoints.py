@@ -232,13 +232,28 @@ def pick_segments(pick_particles: np.ndarray) -> list[tuple[int, int, int]]:
     return holds
 
 
+def held_path(plan: Plan, particle: int, t0: int, t1: int) -> np.ndarray:
+    """The held particle's path in actions t0..t1-1, one point per sim step, sim frame.
+
+    A held particle is kinematic and moves by the same delta every sim step of an action
+    (clamped to the picker's box), so its path is the straight line between its positions
+    at the action boundaries (``plan.states``), split into ``action_repeat`` steps.
+
+    Returns:
+        ((t1 - t0) * action_repeat, 3) metres.
+    """
+    p = plan.states[t0:t1 + 1, particle].astype(np.float64)
+    f = np.arange(1, plan.action_repeat + 1) / plan.action_repeat
+    return (p[:-1, None, :] + (p[1:] - p[:-1])[:, None, :] * f[None, :, None]).reshape(-1, 3)
+
+
 def plan_to_waypoints(
     plan: Plan, frame: SimToRobot, grasp: GraspParams, home_pos: np.ndarray
 ) -> Waypoints:
     """Waypoints for every hold: approach, descend, close, follow deltas, open, retreat.
 
-    The held particle moves by ``deltas[t]`` each sim step for ``action_repeat`` steps
-    during action t; the TCP follows it from the grasp point, one waypoint per sim step.
+    The TCP follows the held particle from the grasp point, one waypoint per sim step
+    (:func:`held_path`: where the simulator moved it, the picker's workspace box included).
     Transit between holds is a straight line from one retreat to the next approach.
 
     Args:
@@ -268,8 +283,7 @@ def plan_to_waypoints(
         add(grasp_p + grasp.approach_height_m * up, 0, APPROACH, i)
         add(grasp_p, 0, GRASP, i)
         add(grasp_p.copy(), 1, CLOSE, i)
-        step = frame.vectors(np.repeat(plan.deltas[t0:t1], plan.action_repeat, axis=0))
-        follow = grasp_p + np.cumsum(step, axis=0)
+        follow = frame.points(held_path(plan, particle, t0, t1)) + grasp.grasp_height_offset_m * up
         follow[:, 2] = np.maximum(follow[:, 2], z_min)
         for p in follow:
             add(p, 1, FOLLOW, i)

@@ -15,6 +15,10 @@ import warp as wp
 from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING, cloth_rest_positions, rope_rest_positions
 
 
+UNBOUNDED = ((-1.0e6, -1.0e6, -1.0e6), (1.0e6, 1.0e6, 1.0e6))
+"""Picker bounds that never bind, metres."""
+
+
 @dataclass(frozen=True)
 class GridSprings:
     """The springs of a rows x cols grid (a :func:`build_cloth` cloth, or a
@@ -66,6 +70,8 @@ class Model:
         particle_radius: float, metres; the ground holds particles at y >= radius.
         gravity: (3,) m/s^2.
         grid_shape: (rows, cols) for a cloth, None for a rope.
+        picker_bounds: ((3,), (3,)) metres, the box the held particle stays in
+            (:meth:`bound_picker`); :data:`UNBOUNDED` by default.
     """
 
     kind: str
@@ -93,6 +99,17 @@ class Model:
     tether_anchors_np: np.ndarray = field(default=None, repr=False)
     spring_i: wp.array = field(default=None, repr=False)
     spring_j: wp.array = field(default=None, repr=False)
+    picker_bounds: tuple = UNBOUNDED
+
+    def bound_picker(self, margin: float, height: float) -> "Model":
+        """Keep the held particle inside a box around the rest shape (the picker's
+        workspace): x and z within the rest extent's centre +- (half the larger x-z extent
+        + ``margin``), y within [0, ``height``], metres. Returns ``self``."""
+        q = self.rest_q_np
+        centre = 0.5 * (q.min(0) + q.max(0))
+        half = 0.5 * float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0))) + float(margin)
+        self.picker_bounds = ((centre[0] - half, 0.0, centre[2] - half), (centre[0] + half, float(height), centre[2] + half))
+        return self
 
     @property
     def particle_count(self) -> int:

@@ -98,7 +98,8 @@ class NumpyClothSolver:
             x = x0 + v * h
             pinned = (w.reshape(B, n) == 0)
             x = np.where(pinned[..., None], x0, x)
-            x[hb, hp] = x0[hb, hp] + delta[hb] * np.float32(1.0 / c.substeps)
+            lo, hi = (np.asarray(b, np.float32) for b in self.model.picker_bounds)
+            x[hb, hp] = np.clip(x0[hb, hp] + delta[hb] * np.float32(1.0 / c.substeps), lo, hi)
             for _ in range(c.iterations):
                 x = self._springs(x.reshape(B, rows, cols, 3), w, w4, h, scale).reshape(B, n, 3)
             if c.tethers and hb.size:

@@ -228,6 +228,23 @@ def stack_layers(goal_q: np.ndarray, layer_offset: float, collision_distance: fl
     return q
 
 
+PICKER_MARGIN = 0.25
+"""The picker's box reaches this fraction of the object's size beyond its rest shape in x
+and z (0.139 m for the 0.556 m cloth: x, z within +-0.42 m, about SoftGym's +-0.4 m)."""
+PICKER_HEIGHT = 0.5
+"""The picker's box reaches this fraction of the object's size above the table."""
+
+
+def bound_picker(model: Model) -> Model:
+    """The tasks' picker workspace (``Model.bound_picker``): the rest shape's square
+    +- :data:`PICKER_MARGIN` of its size, up to :data:`PICKER_HEIGHT` of it above the table.
+    Plans cannot carry the picker out of it, so a robot placed to cover the box can follow
+    any plan (docs/robot.md)."""
+    q = model.rest_q_np
+    size = float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0)))
+    return model.bound_picker(PICKER_MARGIN * size, PICKER_HEIGHT * size)
+
+
 def _solver(kind: str, overrides: dict | None, spacing: float | None = None) -> SolverConfig:
     from kp_warp.sim import solver as S
 
@@ -297,7 +314,7 @@ def make_task(
             raise ValueError(f"rope_metric must be 'index' or 'bipartite', got {rope_metric!r}")
         params = dict(stretch=0.9, bend=0.8, mass=0.5) if name == "rope_straighten" else dict(
             stretch=0.95, bend=0.95, mass=0.8)
-        model = build_rope(41, device=device, **params)
+        model = bound_picker(build_rope(41, device=device, **params))
         rest = model.rest_q_np
         lift = np.array([0.0, rest[0, 1] - G.rope_straight_goal(41)[0, 1], 0.0])
         key = {"task": name, "params": params}
@@ -313,7 +330,7 @@ def make_task(
             sub = [Subgoal("fold", goal, lambda s0, g=goal: metric(g))]
         return Task(name, "rope", model, cfg, action_repeat or 2, horizon or 20, start, sub, None,
                     {"rope_metric": rope_metric})
-    model = build_cloth(dim, dim, spacing, device=device)
+    model = bound_picker(build_cloth(dim, dim, spacing, device=device))
     start = model.rest_q_np.copy()
     subgoals = []
     for fg in G.cloth_subgoals(fold, dim, spacing):
@@ -382,6 +399,7 @@ def make_custom_task(
         springs, kinds = mesh_springs(faces)
         model = build_model("cloth", rest_q, springs, kinds, {0: 0.8, 1: 0.9, 2: 1.0}, {0: 0, 1: 0, 2: 1e-4},
                             np.ones(n), 0.005, device)
+    model = bound_picker(model)
     cfg = _solver(kind, solver)
     goal = np.asarray(goal_q, dtype=np.float64)
     start = rest_q.copy() if start_q is None else np.asarray(start_q, dtype=np.float64)
