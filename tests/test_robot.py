@@ -329,3 +329,58 @@ def test_held_path_is_the_delta_sum_inside_the_box_and_the_sim_path_at_its_wall(
     np.testing.assert_allclose(path[-1], res.final_q[0, 0], atol=1e-6)
     lo = task.model.picker_bounds[0][0]
     assert summed[-1, 0] < lo - 0.05 and path[-1, 0] == pytest.approx(lo, abs=1e-5)
+
+
+def _corner_tour_plan(task) -> dict:
+    """A plan that holds one corner and drives the picker at full speed into every corner
+    of the task's workspace box (the simulator clamps it there), then releases."""
+    moves = [(-1, 1, -1), (1, 0, 0), (0, 0, 1), (-1, 0, 0), (0, -1, 0), (1, 0, 0), (0, 0, -1), (-1, 0, 0)]
+    acts = [np.array([-0.99, *m], float) for m in moves for _ in range(12)]
+    acts.append(np.array([0.99, 0.0, 0.0, 0.0]))
+    a = np.array(acts)[None]
+    res = task.simulator(1).rollout(task.start_q, a, candidates=[0], record=True)
+    return dict(actions=a[0].astype(np.float32), pick_particles=res.pick[0].astype(np.int64), deltas=res.delta[0],
+                action_repeat=np.int64(task.action_repeat), dt=np.float64(0.01), states=res.states[0],
+                rest_q=task.start_q.astype(np.float32), goal_q=task.start_q.astype(np.float32), kind="cloth")
+
+
+def test_default_table_pose_reaches_every_corner_of_the_picker_box(tmp_path):
+    """No plan can leave the picker's box (kp_warp.tasks.tasks.bound_picker), so a table pose
+    that reaches the box's corners reaches any plan. The default pose (0.5 m ahead, cloth
+    scaled to 0.30 m) does, for the larger (0.619 m) cloth's box: before the box, a real
+    diagonal-fold CEM plan put a waypoint 0.26 m from the base, out of reach."""
+    from experiments.panda import run_panda
+    from kp_warp.tasks import make_task
+
+    task = make_task("cloth_side_fold", dim=8, settle_steps=0, use_cache=False)
+    plan = _corner_tour_plan(task)
+    held = plan["states"][:, 0]
+    lo, hi = (np.array(b) for b in task.model.picker_bounds)
+    # the tour touched all eight corners of the box
+    for corner in np.array(np.meshgrid(*zip(lo, hi), indexing="ij")).reshape(3, -1).T:
+        assert np.min(np.linalg.norm(held - corner, axis=1)) < 1e-4, corner
+    np.savez(tmp_path / "plan.npz", **plan)
+    s = run_panda(tmp_path, {"enabled": True})
+    assert s["n_picks"] == 1
+    z = np.load(tmp_path / "panda_trajectory.npz")
+    m = P.mdh_forward_kinematics(z["q"])
+    assert np.linalg.norm(m[:, :3, 3] - z["target_pos"], axis=1).max() <= 1e-3
+    assert np.all(z["q"] >= P.Q_MIN) and np.all(z["q"] <= P.Q_MAX)
+
+
+def test_real_cem_plan_at_the_sweep_preset_gives_a_trajectory(tmp_path):
+    """experiments.run with robot=panda at the defaults on a real CEM(Simple) plan of the
+    diagonal fold at the sweep preset's cloth (0.556 m, 40 x 40), with the CEM budget cut to
+    8 samples x 2 iterations so that it runs in the suite."""
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-m", "experiments.run", "task=cloth_diagonal_fold", "planner=cem_simple",
+                        "preset=sweep", "planner.budget.cloth.population=8", "planner.budget.cloth.elites=2",
+                        "planner.budget.cloth.iterations=2", "robot=panda", "gif=false", "progress=false",
+                        f"hydra.run.dir={tmp_path}"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    plan = load_plan(tmp_path / "plan.npz")
+    s = json.loads((tmp_path / "panda_summary.json").read_text())
+    assert s["n_picks"] == len(pick_segments(plan.pick_particles)) > 0
+    z = np.load(tmp_path / "panda_trajectory.npz")
+    m = P.mdh_forward_kinematics(z["q"])
+    assert np.linalg.norm(m[:, :3, 3] - z["target_pos"], axis=1).max() <= 1e-3

@@ -104,11 +104,12 @@ class Model:
     def bound_picker(self, margin: float, height: float) -> "Model":
         """Keep the held particle inside a box around the rest shape (the picker's
         workspace): x and z within the rest extent's centre +- (half the larger x-z extent
-        + ``margin``), y within [0, ``height``], metres. Returns ``self``."""
+        + ``margin``), y within [particle radius (the ground), ``height``], metres. Returns
+        ``self``."""
         q = self.rest_q_np
         centre = 0.5 * (q.min(0) + q.max(0))
         half = 0.5 * float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0))) + float(margin)
-        self.picker_bounds = ((centre[0] - half, 0.0, centre[2] - half), (centre[0] + half, float(height), centre[2] + half))
+        self.picker_bounds = ((centre[0] - half, self.particle_radius, centre[2] - half), (centre[0] + half, float(height), centre[2] + half))
         return self
 
     @property
