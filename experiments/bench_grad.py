@@ -3,11 +3,14 @@
     python -m experiments.bench_grad [--seeds 3] [--tasks rope_fold cloth_side_fold] [--dim 30]
 
 For each task and seed both planners run with the same population and iterations (the
-small preset's: rope 200 x 30, cloth 30 x 30 with 64 x 15). Reported per task:
+rope 200 x 30; cloth: 40 x 40 at the paper's size, 64 x 15 unless given). Reported per task:
 - the rollouts ``cem_grad`` needed to reach ``cem_simple``'s final cost (each gradient
   step counted as 3 rollouts: its taped forward pass plus the backward pass counted as
   2; re-scoring refined samples counted as 1), as a fraction of ``cem_simple``'s budget;
-- the wall time of each planner, backward passes included.
+- the wall time of each planner, backward passes included;
+- what the tape's missing self-collision costs (:func:`tape_gap`): the tape's error on
+  the elites the full simulator scored, and the gain the tape saw against the gain left
+  once the refined samples are re-scored with self-collision on.
 Ends with one line of JSON.
 """
 
@@ -32,8 +35,38 @@ def run(task_name: str, planner: str, seed: int, dim: int, budget: dict, refine:
     res = run_pipeline(task, spec, seed=seed, workers=workers)
     wall = time.perf_counter() - t0
     plan = res.subgoals[-1].plan
-    return {"cost_history": plan.cost_history, "rollout_history": plan.extra["rollout_history"],
-            "final_cost": res.final_cost, "plan_cost": plan.cost, "wall_s": wall, "rollouts": plan.rollouts}
+    out = {"cost_history": plan.cost_history, "rollout_history": plan.extra["rollout_history"],
+           "final_cost": res.final_cost, "plan_cost": plan.cost, "wall_s": wall, "rollouts": plan.rollouts}
+    out.update(tape_gap(plan.extra.get("refine_history", [])))
+    return out
+
+
+def tape_gap(history: list[dict]) -> dict:
+    """What keeping self-collision off on the tape costs, over every refinement of a run:
+
+    - ``tape_gap_m``: mean |tape loss - full cost| of the same elites (the simpler model's
+      error on actions the full model scored);
+    - ``tape_gain_m``: mean improvement the tape saw over the Adam steps (first - last loss);
+    - ``full_gain_m``: mean improvement of the same samples once re-scored by the full
+      simulator (cost before - after refinement), finite samples only.
+    """
+    if not history:
+        return {}
+    before = np.concatenate([h["full_cost_before"] for h in history])
+    tape0 = np.concatenate([h["tape_loss_before"] for h in history])
+    tape1 = np.concatenate([h["tape_loss_last_step"] for h in history])
+    after = np.concatenate([h["full_cost_after"] for h in history])
+    ok = np.isfinite(before) & np.isfinite(tape0) & np.isfinite(tape1) & np.isfinite(after)
+    if not ok.any():
+        return {"tape_gap_m": None, "tape_gain_m": None, "full_gain_m": None, "refined_samples": int(len(before))}
+    return {"tape_gap_m": float(np.mean(np.abs(tape0[ok] - before[ok]))),
+            "tape_gain_m": float(np.mean(tape0[ok] - tape1[ok])),
+            "full_gain_m": float(np.mean(before[ok] - after[ok])),
+            "refined_samples": int(len(before))}
+
+
+def _m(x) -> str:
+    return "n/a" if x is None else f"{x:.4f} m"
 
 
 def rollouts_to_reach(history, rollouts, target):
@@ -48,7 +81,11 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--tasks", nargs="+", default=["rope_fold", "cloth_side_fold"])
-    ap.add_argument("--dim", type=int, default=30, help="cloth side (the small preset's)")
+    ap.add_argument("--dim", type=int, default=40, help="cloth side in particles (the sweep and small presets' "
+                                                        "40; the cloth keeps the paper's size in metres)")
+    ap.add_argument("--cloth-population", type=int, default=64)
+    ap.add_argument("--cloth-elites", type=int, default=8)
+    ap.add_argument("--cloth-iterations", type=int, default=15)
     ap.add_argument("--refine-elites", type=int, default=4)
     ap.add_argument("--refine-steps", type=int, default=5)
     ap.add_argument("--lr", type=float, default=0.05)
@@ -58,9 +95,10 @@ def main(argv=None) -> dict:
 
     wp.config.quiet = True
     budgets = {"rope": dict(population=200, elites=20, iterations=30),
-               "cloth": dict(population=64, elites=8, iterations=15)}
+               "cloth": dict(population=args.cloth_population, elites=args.cloth_elites,
+                             iterations=args.cloth_iterations)}
     refine = dict(elites=args.refine_elites, steps=args.refine_steps, lr=args.lr)
-    out = {"refine": refine, "tasks": {}}
+    out = {"refine": refine, "dim": args.dim, "budgets": budgets, "tasks": {}}
     print(f"{'task':18s} {'seed':>4s} {'simple cost':>12s} {'grad cost':>10s} {'grad rollouts to reach':>23s} "
           f"{'budget':>7s} {'simple s':>9s} {'grad s':>8s}")
     for name in args.tasks:
@@ -75,9 +113,12 @@ def main(argv=None) -> dict:
             rows.append({"seed": seed, "simple_cost": s["plan_cost"], "grad_cost": g["plan_cost"],
                          "simple_final_cost": s["final_cost"], "grad_final_cost": g["final_cost"],
                          "grad_rollouts_to_reach": reach, "simple_rollouts": budget_r,
-                         "grad_rollouts_total": g["rollouts"], "simple_wall_s": s["wall_s"], "grad_wall_s": g["wall_s"]})
+                         "grad_rollouts_total": g["rollouts"], "simple_wall_s": s["wall_s"], "grad_wall_s": g["wall_s"],
+                         **{k: g.get(k) for k in ("tape_gap_m", "tape_gain_m", "full_gain_m", "refined_samples")}})
             print(f"{name:18s} {seed:4d} {s['plan_cost']:12.4f} {g['plan_cost']:10.4f} "
-                  f"{str(reach):>23s} {budget_r:7d} {s['wall_s']:9.1f} {g['wall_s']:8.1f}", flush=True)
+                  f"{str(reach):>23s} {budget_r:7d} {s['wall_s']:9.1f} {g['wall_s']:8.1f}  "
+                  f"tape gap {_m(g.get('tape_gap_m'))}, gain on tape {_m(g.get('tape_gain_m'))}, "
+                  f"re-scored {_m(g.get('full_gain_m'))}", flush=True)
         reached = [r["grad_rollouts_to_reach"] / r["simple_rollouts"] for r in rows
                    if r["grad_rollouts_to_reach"] is not None]
         out["tasks"][name] = {

@@ -262,6 +262,8 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                                         progress=cb, refine=refine)
                 finally:
                     close()
+                if refine is not None:
+                    plan.extra["refine_history"] = refine.history
             steps = plan.steps or task.horizon
             actions = plan.actions[:steps]
             if spec.mode != "mpc":

@@ -175,3 +175,20 @@ def test_mpc_settings_are_checked():
         PlannerSpec("scripted", mode="mpc", replan_every=2)
     with pytest.raises(ValueError, match="mode"):
         PlannerSpec("cem_simple", mode="closed")
+
+
+def test_tape_gap_summarises_the_refinements():
+    """experiments.bench_grad's account of the tape's missing self-collision, on a made-up
+    refinement history: the mean |tape - full| on the same elites, and both gains."""
+    from experiments.bench_grad import tape_gap
+
+    hist = [{"full_cost_before": [0.30, 0.20], "tape_loss_before": [0.28, 0.21],
+             "tape_loss_last_step": [0.20, 0.15], "full_cost_after": [0.25, float("inf")]},
+            {"full_cost_before": [0.10], "tape_loss_before": [0.10], "tape_loss_last_step": [0.09],
+             "full_cost_after": [0.12]}]
+    g = tape_gap(hist)
+    # the inf sample is left out of every mean: rows (0.30, 0.28, 0.20, 0.25) and (0.10, 0.10, 0.09, 0.12)
+    assert g["tape_gap_m"] == pytest.approx((0.02 + 0.0) / 2)
+    assert g["tape_gain_m"] == pytest.approx((0.08 + 0.01) / 2)
+    assert g["full_gain_m"] == pytest.approx((0.05 - 0.02) / 2)
+    assert g["refined_samples"] == 3 and tape_gap([]) == {}

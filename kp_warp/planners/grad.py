@@ -68,11 +68,13 @@ def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, subgoal
         # A sample whose taped loss or gradient goes non-finite is dropped: it stops moving
         # and costs +inf, so it can never be an elite (a zeroed NaN gradient would keep it).
         dropped = np.zeros(len(a), dtype=bool)
+        tape_losses = []
         for k in range(1, cfg.steps + 1):
             deltas = wp.array((a[..., 1:] * sim.max_delta).astype(np.float32), dtype=wp.vec3,
                               device=task.model.device, requires_grad=True)
             out = rollout_grad(task.model, task.solver, start_q, pick, deltas, sim.action_repeat, terms=terms)
             g = out.grad_deltas.astype(np.float64) * sim.max_delta      # d cost / d normalised delta
+            tape_losses.append(np.asarray(out.loss, dtype=np.float64).copy())
             dropped |= ~np.isfinite(out.loss) | ~np.isfinite(g).all(axis=(1, 2))
             live = ~dropped
             m[live] = cfg.beta1 * m[live] + (1 - cfg.beta1) * g[live]
@@ -81,6 +83,14 @@ def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, subgoal
             a[live, :, 1:] = np.clip(a[live, :, 1:] - step, -1.0, 1.0)
         res = sim.rollout(start_q, a, candidates)
         costs = finite_costs(metric(res.final_q), res.finite & ~dropped)
+        # what the tape's simpler model (no self-collision) makes of the same actions: its
+        # loss at the elites as CEM scored them (full model), and the full model's cost of
+        # the refined samples, for experiments.bench_grad
+        refine.history.append({"full_cost_before": np.asarray(elite_costs[: cfg.elites], np.float64).tolist(),
+                               "tape_loss_before": tape_losses[0].tolist(),
+                               "tape_loss_last_step": tape_losses[-1].tolist(),
+                               "full_cost_after": costs.tolist()})
         return a, costs, len(a) * (cfg.steps * ROLLOUTS_PER_GRADIENT_STEP + 1)
 
+    refine.history = []
     return refine
