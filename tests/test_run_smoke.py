@@ -46,8 +46,10 @@ def test_every_pair_writes_its_results(sweep, task, planner):
     assert r["rollouts"] == (1 * len(r["subgoals"]) if planner == "scripted" else 8 * 2 * len(r["subgoals"]))
     assert len(r["cost_history"]) == (1 if planner == "scripted" else 2)
     assert all(len(k) >= 1 for k in r["key_particles_per_subgoal"])
-    # the rope's 0.5 m, or the tiny preset's 12 x 12 cloth at 6.25 mm: 11 spacings
-    assert r["object_size_m"] == pytest.approx(0.5 if task.startswith("rope") else 11 * 0.00625)
+    # the rope's 0.5 m, or the paper's cloth (the tiny preset's 12 x 12 particles keep its
+    # size): 89 spacings of 6.25 mm for the diagonal fold, 99 for the others
+    paper = 0.5 if task.startswith("rope") else (89 if task == "cloth_diagonal_fold" else 99) * 0.00625
+    assert r["object_size_m"] == pytest.approx(paper)
     if planner == "cem_original":
         assert r["subgoals"][0]["n_candidates"] == r["particles"]
     else:

@@ -274,8 +274,8 @@ def test_sweep_preset_composes_with_equal_budgets():
                 c = cfg.planner.cem
                 budget.add((kind, c.population, c.elites, c.iterations))
                 if kind == "cloth":
-                    assert cfg.task.dim == 24
-        assert budget == {("rope", 200, 20, 30), ("cloth", 12, 2, 5)}
+                    assert cfg.task.dim == 40
+        assert budget == {("rope", 200, 20, 30), ("cloth", 20, 3, 4)}
 
 
 # --- resuming a multirun --------------------------------------------------------------
