@@ -4,18 +4,24 @@
 
 Hydra stops at ``experiments/``; this module takes a :class:`~kp_warp.tasks.Task` and a
 :class:`PlannerSpec` and returns a :class:`RunResult`.
+
+Planning and execution may use different models (issue 12): the plan may be made on a
+coarse cloth of the same size (``PlannerSpec.model="coarse"``,
+:mod:`kp_warp.planners.coarse`) and executed on another simulator (a mismatched model,
+:mod:`kp_warp.sim.mismatch`). What is executed is what is scored.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
 from kp_warp.planners.base import PlanResult
 from kp_warp.planners.cem import CEMConfig, cem_plan
+from kp_warp.planners.coarse import CoarseMap
 from kp_warp.planners.scripted import scripted_plan
 from kp_warp.sim.rollout import RolloutResult
 from kp_warp.tasks import Task
@@ -38,6 +44,10 @@ class PlannerSpec:
             the first ``replan_every`` actions, replan from the state reached over the
             remaining horizon, warm-started from the previous mean shifted by them).
         replan_every: K, actions executed between replans in "mpc" mode.
+        model: "full" (plan on the task's model) or "coarse" (plan on an M x M cloth of
+            the same physical size, execute on the task's; a named cloth task only).
+        coarse_dim: M, the coarse cloth's side in particles (model="coarse"; >= 4 and
+            fewer than the task's).
     """
 
     name: str
@@ -47,6 +57,8 @@ class PlannerSpec:
     refine: dict | None = None
     mode: str = "open_loop"
     replan_every: int | None = None
+    model: str = "full"
+    coarse_dim: int | None = None
 
     def __post_init__(self):
         if self.name not in PLANNER_KINDS:
@@ -64,6 +76,18 @@ class PlannerSpec:
             if self.cem.cost_mode != "final":
                 raise ValueError("mode=mpc executes the first replan_every actions of each plan; "
                                  "use cem.cost_mode=final")
+        if self.model not in ("full", "coarse"):
+            raise ValueError(f"planner.model must be 'full' or 'coarse', got {self.model!r}")
+        if self.model == "coarse":
+            if self.name == "scripted":
+                raise ValueError("planner.model=coarse needs a CEM planner; the scripted policy does not plan")
+            m = self.coarse_dim
+            if isinstance(m, bool) or not isinstance(m, int) or m < 4:
+                raise ValueError(f"planner.model=coarse needs planner.coarse_dim, an integer >= 4 (the coarse "
+                                 f"cloth's side in particles), got {m!r}")
+        elif self.coarse_dim is not None:
+            raise ValueError(f"planner.coarse_dim={self.coarse_dim!r} is set but planner.model=full; "
+                             f"set planner.model=coarse to plan on the coarse cloth")
 
 
 @dataclass
@@ -126,7 +150,8 @@ def planned_rollouts(task: Task, spec: PlannerSpec) -> int:
     return (per_plan * len(plan_horizons(task, spec)) + 1) * len(task.subgoals)
 
 
-def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) -> tuple[float, float]:
+def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None,
+                     plan_task: Task | None = None) -> tuple[float, float]:
     """About how long a run takes, from two timed batches of one action each.
 
     A batched rollout costs a fixed overhead per launch plus a share per instance, so one
@@ -135,13 +160,16 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) 
     give that line. It is extrapolated to the population and scaled by the horizon, then
     multiplied by the CEM iterations of every plan (MPC replans over shorter horizons),
     plus one execution rollout per subgoal. A crumpled cloth's contacts cost more than the flat start's, so for a cloth
-    the figure is a lower estimate (about 1.3x; docs/sim.md).
+    the figure is a lower estimate (about 1.3x; docs/sim.md). The batches are timed on
+    ``plan_task`` (the coarse task of ``planner.model=coarse``; default ``task``), where
+    the rollouts are spent; the execution rollouts are counted at its rate too.
 
     Returns:
         (seconds for the whole run, seconds per planning iteration, or per scripted
         rollout).
     """
-    sim = task.simulator(workers)
+    plan_task = task if plan_task is None else plan_task
+    sim = plan_task.simulator(workers)
     pop = 1 if spec.name == "scripted" else spec.cem.population
     iterations = 1 if spec.name == "scripted" else spec.cem.iterations
     small = sim.workers
@@ -151,7 +179,7 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) 
             acts = np.zeros((batch, 1, 4))
             acts[..., 0] = 1.0  # nothing held: the cost of the physics, not of a pick
             t = time.perf_counter()
-            sim.rollout(task.start_q, acts, candidates=[0])
+            sim.rollout(plan_task.start_q, acts, candidates=[0])
             return time.perf_counter() - t
 
         timed(small)  # first use allocates buffers
@@ -171,7 +199,9 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None) 
 
 
 def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: int, spec: PlannerSpec,
-                     seed: int, progress=None, refine=None) -> tuple[PlanResult, RolloutResult]:
+                     seed: int, progress=None, refine=None, exec_sim=None, exec_candidates: np.ndarray | None = None,
+                     restrict: Callable[[np.ndarray], np.ndarray] | None = None,
+                     exec_metric=None) -> tuple[PlanResult, RolloutResult]:
     """Closed-loop CEM for one subgoal: plan over the remaining horizon, execute the first
     K = ``spec.replan_every`` actions, observe the state reached, replan from it, each
     replan warm-started from the previous sampling mean shifted by K. The key particles
@@ -179,21 +209,35 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
 
     With K >= horizon this is one plan executed whole: the open-loop run, bit for bit.
 
+    Plans are made on ``sim`` and executed on ``exec_sim`` (default ``sim``): each replan
+    starts from the state reached on the execution model. ``sim``, ``cand`` and ``metric``
+    are the planning model's; where it is another object (a coarse cloth), ``restrict``
+    maps an executed state (N, 3) to its planning start, ``exec_candidates`` are the
+    particles ``cand``'s pick slots mean on the execution model, and ``exec_metric``
+    scores the executed state.
+
+    Args:
+        start: (N, 3) executed start, metres.
+
     Returns:
-        A :class:`PlanResult` of the executed actions (its cost is the executed final
-        state's metric, its ``rollouts`` the planning rollouts of every replan;
-        ``extra["replans"]``), and the executed trajectory.
+        A :class:`PlanResult` of the executed actions over ``exec_candidates`` (its cost is
+        the executed final state's ``exec_metric``, its ``rollouts`` the planning rollouts
+        of every replan; ``extra["replans"]``), and the executed trajectory.
     """
+    exec_sim = sim if exec_sim is None else exec_sim
+    exec_cand = np.asarray(cand if exec_candidates is None else exec_candidates)
+    restrict = restrict or (lambda q: q)
+    exec_metric = metric if exec_metric is None else exec_metric
     k_exec = int(spec.replan_every)
     state, mean, done, r = np.asarray(start, dtype=np.float64), None, 0, 0
     actions, states, picks, deltas = [], [np.asarray(start, np.float32)[None]], [], []
     history, seconds, rollouts = [], [], 0
     finite = True
     while done < horizon:
-        plan = cem_plan(sim, state, cand, metric, horizon - done, spec.cem, seed=seed + 7 * r,
+        plan = cem_plan(sim, restrict(state), cand, metric, horizon - done, spec.cem, seed=seed + 7 * r,
                         progress=progress if r == 0 else None, refine=refine, init_mean=mean)
         k = min(k_exec, horizon - done)
-        ex = sim.rollout(state, plan.actions[None, :k], cand, record=True)
+        ex = exec_sim.rollout(state, plan.actions[None, :k], exec_cand, record=True)
         finite &= bool(ex.finite[0])
         actions.append(plan.actions[:k])
         states.append(ex.states[0, 1:])
@@ -208,15 +252,71 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
         r += 1
     acts = np.concatenate(actions)
     final = state[None].astype(np.float32)
-    cost = float(metric(final)[0]) if finite else float("inf")
-    result = PlanResult(acts, np.asarray(cand), cost, history, seconds, rollouts, horizon, {"replans": r})
+    cost = float(exec_metric(final)[0]) if finite else float("inf")
+    result = PlanResult(acts, exec_cand, cost, history, seconds, rollouts, horizon, {"replans": r})
     return result, RolloutResult(final, np.array([finite]), np.concatenate(states)[None], None,
                                  np.concatenate(picks)[None], np.concatenate(deltas)[None])
 
 
+def check_planning_model(task: Task, spec: PlannerSpec) -> None:
+    """Refuse a planning model that ``task`` cannot have.
+
+    Raises:
+        ValueError: ``spec.model="coarse"`` on a rope or custom task, or with a
+            ``coarse_dim`` not below the task's cloth side.
+    """
+    if spec.model != "coarse":
+        return
+    if task.kind != "cloth" or task.name == "custom" or task.model.grid_shape is None:
+        raise ValueError(f"planner.model=coarse needs one of the named cloth tasks (a grid cloth); "
+                         f"task {task.name!r} is a {task.kind}" + (" from a goal file" if task.name == "custom" else ""))
+    side = min(task.model.grid_shape)
+    if spec.coarse_dim >= side:
+        raise ValueError(f"planner.coarse_dim={spec.coarse_dim} is not coarser than the task's "
+                         f"{task.model.grid_shape[0]} x {task.model.grid_shape[1]} cloth; use a smaller M "
+                         f"or planner.model=full")
+
+
+def make_coarse_task(task: Task, dim: int, solver: dict | None = None, settle_steps: int = 100) -> Task:
+    """``task`` on a ``dim`` x ``dim`` cloth: ``make_task`` of the same name, horizon,
+    action repeat and device. ``make_task`` keeps the cloth's physical size at any
+    ``dim`` (spacing side / (dim - 1)) with that resolution's solver settings, to which
+    ``solver`` adds overrides."""
+    from kp_warp.tasks import make_task
+
+    return make_task(task.name, dim=int(dim), horizon=task.horizon, action_repeat=task.action_repeat,
+                     solver=solver, settle_steps=settle_steps, device=task.model.device)
+
+
+def coarse_map(task: Task, spec: PlannerSpec, coarse_task: Task) -> CoarseMap:
+    """The particle map between ``task`` and the coarse task it is planned on, after
+    checking that the coarse task is that task at ``spec.coarse_dim``.
+
+    Raises:
+        ValueError: another task, size, horizon or action repeat, or another physical
+            size of cloth (:meth:`CoarseMap.between`).
+    """
+    m = spec.coarse_dim
+    found = (coarse_task.name, coarse_task.model.grid_shape, coarse_task.horizon, coarse_task.action_repeat,
+             len(coarse_task.subgoals))
+    want = (task.name, (m, m), task.horizon, task.action_repeat, len(task.subgoals))
+    if found != want:
+        raise ValueError(f"the coarse task must be {task.name} on a {m} x {m} cloth with the task's horizon and "
+                         f"action repeat; (name, grid, horizon, action_repeat, subgoals) = {found}, expected {want}")
+    return CoarseMap.between(task.rest_q, coarse_task.rest_q)
+
+
 def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,
-                 progress_factory: Callable | None = None, log: Callable[[str], None] = lambda s: None) -> RunResult:
+                 progress_factory: Callable | None = None, log: Callable[[str], None] = lambda s: None,
+                 exec_sim=None, coarse_task: Task | None = None) -> RunResult:
     """Simplify, plan and execute every subgoal of ``task`` in turn (paper Sec. III-D).
+
+    Key particles are always extracted on the task's goals, and plans always executed and
+    scored on the task's cloth or rope. With ``spec.model="coarse"`` the plans are made
+    on the coarse task (:mod:`kp_warp.planners.coarse`): candidates mapped to the coarse
+    particles nearest them, each plan started from the executed state restricted to the
+    coarse cloth and scored by the coarse subgoal's metric; the plan's pick slots are
+    mapped back to the fine particles nearest the coarse candidates.
 
     Args:
         task: the task.
@@ -226,10 +326,27 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
         progress_factory: ``f(subgoal_name, iterations) -> (callback, close)`` for a
             progress bar; callback(iteration, best_cost).
         log: line logger.
+        exec_sim: a ``BatchedSimulator`` of the task's object that the plans are executed
+            on, e.g. a mismatched model (:func:`kp_warp.sim.mismatch.execution_model`);
+            None: the simulator plans are made on, as the paper. The caller closes it.
+        coarse_task: with ``spec.model="coarse"``, the task on the coarse cloth (None:
+            :func:`make_coarse_task`).
+
+    Raises:
+        ValueError: a planning model the task cannot have (:func:`check_planning_model`,
+            :func:`coarse_map`).
     """
     from kp_warp.simplify import reduce_action_space
 
+    check_planning_model(task, spec)
+    cmap = None
+    if spec.model == "coarse":
+        coarse_task = coarse_task if coarse_task is not None else make_coarse_task(task, spec.coarse_dim)
+        cmap = coarse_map(task, spec, coarse_task)
+    plan_task = task if cmap is None else coarse_task
     sim = task.simulator(workers)
+    plan_sim = sim if cmap is None else plan_task.simulator(workers)
+    ex_sim = sim if exec_sim is None else exec_sim
     start = task.start_q.copy()
     runs, all_states, all_actions, all_pick, all_delta = [], [start[None].astype(np.float32)], [], [], []
     try:
@@ -242,6 +359,14 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
             log(f"[{sg.name}] {len(key)} key particles {key.tolist()} (N_S = {red.n_elements}); "
                 f"planning over {len(cand)} candidates")
             metric = sg.make_metric(start)
+            # what the planner sees: the task's own object, or the coarse cloth
+            p_sg, p_start, p_cand, p_metric, x_cand = sg, start, cand, metric, cand
+            if cmap is not None:
+                p_sg, p_start = plan_task.subgoals[k], cmap.restrict(start)
+                p_cand = np.arange(cmap.coarse_count) if spec.candidates == "all" else cmap.coarse_particles(cand)
+                p_metric, x_cand = p_sg.make_metric(p_start), cmap.fine_particles(p_cand)
+                log(f"[{sg.name}] on the {spec.coarse_dim} x {spec.coarse_dim} cloth: coarse candidates "
+                    f"{p_cand.tolist()}, executed as fine particles {x_cand.tolist()}")
             if spec.name == "scripted":
                 plan = scripted_plan(sim, start, sg.goal_q, key, metric, task.horizon)
             else:
@@ -252,20 +377,25 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                 if spec.refine is not None:
                     from kp_warp.planners.grad import make_refiner
 
-                    refine = make_refiner(task, sim, start, cand, sg, spec.refine)
+                    refine = make_refiner(plan_task, plan_sim, p_start, p_cand, p_sg, spec.refine)
                 try:
                     if spec.mode == "mpc":
-                        plan, ex = mpc_plan_execute(sim, start, cand, metric, task.horizon, spec, seed + 1000 * k,
-                                                    cb, refine)
+                        plan, ex = mpc_plan_execute(
+                            plan_sim, start, p_cand, p_metric, task.horizon, spec, seed + 1000 * k, cb, refine,
+                            exec_sim=ex_sim, exec_candidates=x_cand,
+                            restrict=None if cmap is None else cmap.restrict, exec_metric=metric)
                     else:
-                        plan = cem_plan(sim, start, cand, metric, task.horizon, spec.cem, seed=seed + 1000 * k,
-                                        progress=cb, refine=refine)
+                        plan = cem_plan(plan_sim, p_start, p_cand, p_metric, task.horizon, spec.cem,
+                                        seed=seed + 1000 * k, progress=cb, refine=refine)
                 finally:
                     close()
+                if cmap is not None:
+                    plan = replace(plan, candidates=x_cand,
+                                               extra={**plan.extra, "coarse_candidates": p_cand})
             steps = plan.steps or task.horizon
             actions = plan.actions[:steps]
             if spec.mode != "mpc":
-                ex = sim.rollout(start, actions[None], plan.candidates, record=True)
+                ex = ex_sim.rollout(start, actions[None], plan.candidates, record=True)
             if not ex.finite[0]:
                 raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")
             final_cost = float(metric(ex.final_q)[0])
@@ -279,6 +409,8 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
             log(f"[{sg.name}] plan cost {plan.cost:.4f} m, executed cost {final_cost:.4f} m")
     finally:
         sim.close()
+        if plan_sim is not sim:
+            plan_sim.close()
     return RunResult(runs, np.concatenate(all_states), np.concatenate(all_actions).astype(np.float32),
                      np.concatenate(all_pick).astype(np.int64), np.concatenate(all_delta).astype(np.float32),
                      runs[-1].final_cost)

@@ -1,0 +1,159 @@
+"""Planning on a coarse cloth (issue 12, part 3): the particle maps against a brute-force
+nearest search, the settings' checks, and the pipeline end to end on tiny cloths."""
+
+import numpy as np
+import pytest
+
+from kp_warp.pipeline import PlannerSpec, check_planning_model, run_pipeline
+from kp_warp.planners import CEMConfig
+from kp_warp.planners.coarse import CoarseMap, unique_in_order
+from kp_warp.sim.model import build_cloth
+
+SIDE = 0.6   # metres
+
+
+def _rest(dim):
+    return build_cloth(dim, dim, spacing=SIDE / (dim - 1)).rest_q_np
+
+
+def _check_nearest(mapping, points, targets):
+    """``mapping[i]`` is a nearest target of point i, by the distance to every target; where
+    the nearest is unique by a clear margin it is that one."""
+    d = np.linalg.norm(points[:, None, :] - targets[None, :, :], axis=2)
+    best = d.min(axis=1)
+    np.testing.assert_allclose(d[np.arange(len(points)), mapping], best, rtol=0, atol=1e-12)
+    second = np.partition(d, 1, axis=1)[:, 1] if d.shape[1] > 1 else np.full(len(d), np.inf)
+    clear = second > best + 1e-9
+    assert clear.any()
+    np.testing.assert_array_equal(mapping[clear], d.argmin(axis=1)[clear])
+
+
+@pytest.mark.parametrize("fine, coarse", [(40, 17), (90, 25), (12, 6), (10, 4), (7, 5)])
+def test_maps_are_the_nearest_particles_at_rest(fine, coarse):
+    qf, qc = _rest(fine), _rest(coarse)
+    m = CoarseMap.between(qf, qc)
+    assert m.coarse_of_fine.shape == (fine * fine,) and m.fine_of_coarse.shape == (coarse * coarse,)
+    _check_nearest(m.coarse_of_fine, qf, qc)
+    _check_nearest(m.fine_of_coarse, qc, qf)
+    # corners map to corners
+    for cf, cc in zip([0, fine - 1, fine * fine - 1], [0, coarse - 1, coarse * coarse - 1]):
+        assert m.coarse_of_fine[cf] == cc and m.fine_of_coarse[cc] == cf
+
+
+def test_key_particles_map_to_their_nearest_coarse_particles_deduped_in_order():
+    qf, qc = _rest(40), _rest(17)
+    m = CoarseMap.between(qf, qc)
+    key = np.array([1599, 0, 1, 39, 41, 1560, 0])       # 0, 1 and 41 share a coarse particle
+    near = [int(np.argmin(np.linalg.norm(qc - qf[i], axis=1))) for i in key]
+    expect = []
+    for c in near:
+        if c not in expect:
+            expect.append(c)
+    np.testing.assert_array_equal(m.coarse_particles(key), expect)
+    assert expect == [288, 0, 16, 272]
+    np.testing.assert_array_equal(unique_in_order([3, 1, 3, 2, 1]), [3, 1, 2])
+
+
+def test_coarse_picks_map_back_in_order_and_states_restrict_to_the_nearest_fine_particles():
+    qf, qc = _rest(90), _rest(25)
+    m = CoarseMap.between(qf, qc)
+    picks = np.array([624, 0, 312, 0])
+    near = [int(np.argmin(np.linalg.norm(qf - qc[j], axis=1))) for j in picks]
+    np.testing.assert_array_equal(m.fine_particles(picks), near)          # slots keep their order
+    q = np.random.default_rng(0).normal(size=(2, len(qf), 3))             # any fine state, batched
+    r = m.restrict(q)
+    assert r.shape == (2, len(qc), 3)
+    for j in (0, 1, 300, 624):
+        jn = int(np.argmin(np.linalg.norm(qf - qc[j], axis=1)))
+        np.testing.assert_array_equal(r[:, j], q[:, jn])
+    # the fine rest shape restricts to (about) the coarse one: the same cloth
+    assert np.abs(m.restrict(qf) - qc).max() <= 0.5 * np.sqrt(2) * SIDE / 89 + 1e-12
+
+
+def test_a_coarse_cloth_of_another_size_is_refused():
+    with pytest.raises(ValueError, match="same physical size"):
+        CoarseMap.between(build_cloth(12, 12).rest_q_np, build_cloth(6, 6).rest_q_np)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(model="medium"), "planner.model"),
+    (dict(model="coarse"), "coarse_dim"),
+    (dict(model="coarse", coarse_dim=3), "coarse_dim"),
+    (dict(model="coarse", coarse_dim=6.0), "coarse_dim"),
+    (dict(model="coarse", coarse_dim=True), "coarse_dim"),
+    (dict(coarse_dim=6), "planner.model=coarse"),
+])
+def test_bad_coarse_settings_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PlannerSpec("cem_simple", **kwargs)
+
+
+def test_coarse_needs_a_cem_planner_and_a_cloth_task_it_is_coarser_than():
+    from kp_warp.tasks import make_task
+
+    with pytest.raises(ValueError, match="CEM planner"):
+        PlannerSpec("scripted", model="coarse", coarse_dim=6)
+    rope = make_task("rope_fold", settle_steps=5)
+    with pytest.raises(ValueError, match="cloth"):
+        check_planning_model(rope, PlannerSpec("cem_simple", model="coarse", coarse_dim=6))
+    cloth = make_task("cloth_side_fold", dim=6, settle_steps=5, horizon=3)
+    with pytest.raises(ValueError, match="not coarser"):
+        check_planning_model(cloth, PlannerSpec("cem_simple", model="coarse", coarse_dim=6))
+
+
+@pytest.fixture(scope="module")
+def side_fold():
+    from kp_warp.tasks import make_task
+
+    return make_task("cloth_side_fold", dim=12, settle_steps=5, horizon=3)
+
+
+def _coarse_spec(mode="open_loop", candidates="key"):
+    return PlannerSpec("cem_simple", candidates=candidates, cem=CEMConfig(population=8, elites=2, iterations=2),
+                       mode=mode, replan_every=2 if mode == "mpc" else None, model="coarse", coarse_dim=6)
+
+
+@pytest.mark.parametrize("mode", ["open_loop", "mpc"])
+def test_coarse_plan_runs_end_to_end_and_is_executed_on_the_fine_cloth(side_fold, same_size_coarse_task, mode):
+    task = side_fold
+    coarse = same_size_coarse_task(task, 6)
+    spec = _coarse_spec(mode)
+    r = run_pipeline(task, spec, seed=1, workers=1, coarse_task=coarse)
+    cmap = CoarseMap.between(task.rest_q, coarse.rest_q)
+    sg = r.subgoals[0]
+    assert np.isfinite(r.final_cost)
+    assert r.states.shape == (task.horizon + 1, 144, 3) and r.actions.shape == (task.horizon, 4)
+    # the key particles were extracted on the fine goal; planned over the coarse ones nearest
+    coarse_cand = sg.plan.extra["coarse_candidates"]
+    np.testing.assert_array_equal(coarse_cand, cmap.coarse_particles(sg.key_particles))
+    assert coarse_cand.max() < 36
+    # the candidates reported are fine particles: those nearest the coarse candidates
+    np.testing.assert_array_equal(sg.candidates, cmap.fine_particles(coarse_cand))
+    assert set(r.pick_particles.tolist()) <= set(sg.candidates.tolist()) | {-1}
+    metric = task.subgoals[0].make_metric(task.start_q)
+    assert r.final_cost == pytest.approx(float(metric(r.states[-1][None])[0]), abs=1e-12)
+    if mode == "open_loop":
+        # executed on the fine cloth: the fine rollout of the plan's actions over those particles
+        sim = task.simulator(1)
+        ex = sim.rollout(task.start_q, sg.plan.actions[None], sg.candidates, record=True)
+        sim.close()
+        np.testing.assert_array_equal(r.states, ex.states[0])
+    else:
+        assert sg.plan.extra["replans"] == 2
+
+
+def test_coarse_all_candidates_are_every_coarse_particle(side_fold, same_size_coarse_task):
+    coarse = same_size_coarse_task(side_fold, 6)
+    r = run_pipeline(side_fold, _coarse_spec(candidates="all"), seed=0, workers=1, coarse_task=coarse)
+    np.testing.assert_array_equal(r.subgoals[0].plan.extra["coarse_candidates"], np.arange(36))
+    assert len(r.subgoals[0].candidates) == 36 and np.isfinite(r.final_cost)
+
+
+def test_a_coarse_task_that_is_not_the_task_is_refused(side_fold, same_size_coarse_task):
+    from kp_warp.tasks import make_task
+
+    other = make_task("cloth_diagonal_fold", dim=6, settle_steps=5, horizon=3)
+    with pytest.raises(ValueError, match="coarse task must be cloth_side_fold"):
+        run_pipeline(side_fold, _coarse_spec(), workers=1, coarse_task=other)
+    with pytest.raises(ValueError, match="coarse task must be"):
+        run_pipeline(side_fold, _coarse_spec(), workers=1, coarse_task=same_size_coarse_task(side_fold, 5))
