@@ -15,6 +15,18 @@ gif: true            # write plan.gif
 progress: true       # tqdm bar per CEM iteration
 resume: true         # skip if the run dir already holds results.json of this same config
 
+# The model plans are executed (and scored) on; planning always uses the task's. The defaults
+# are no mismatch. A stiffness scale s divides a compliant spring family's compliance by s and
+# multiplies a position-based family's stiffness by s, clipped at 1 (kp_warp/sim/mismatch.py).
+execute:
+  _target_: kp_warp.sim.mismatch.Mismatch
+  solver: {}           # SolverConfig overrides for execution, e.g. +execute.solver.friction=0.5
+  stretch_scale: 1.0   # x stretch and shear stiffness
+  bend_scale: 1.0      # x bend stiffness
+  mass_scale: 1.0      # x every particle's mass
+  perturb: 0.0         # sigma: stretch, bend, mass, friction each further x exp(N(0, perturb))
+  perturb_seed: 0      # seed of those four draws
+
 hydra:
   job:
     chdir: false

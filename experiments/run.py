@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import hydra
@@ -92,6 +93,37 @@ def planner_spec(cfg: DictConfig):
     return instantiate(args, _convert_="all")
 
 
+def mismatch_spec(cfg: DictConfig):
+    """The :class:`~kp_warp.sim.mismatch.Mismatch` of ``cfg.execute`` (none where the
+    config has no ``execute`` block)."""
+    from kp_warp.sim.mismatch import Mismatch
+
+    if cfg.get("execute") is None:
+        return Mismatch()
+    return instantiate(OmegaConf.to_container(cfg.execute, resolve=True), _convert_="all")
+
+
+def build_coarse_task(cfg: DictConfig, device: str, dim: int):
+    """The run's task on a ``dim`` x ``dim`` cloth (``planner.model=coarse``): the same task
+    config with ``task.dim`` replaced, so its overrides (solver, settling) carry over.
+    ``make_task`` keeps the cloth's physical size at any dim."""
+    coarse = cfg.copy()
+    OmegaConf.update(coarse, "task.dim", int(dim), force_add=True)
+    return build_task(coarse, device)
+
+
+def execution_simulator(cfg: DictConfig, task, mismatch):
+    """The simulator plans are executed on: None without a mismatch (the planning one),
+    else a ``BatchedSimulator`` of :func:`kp_warp.sim.mismatch.execution_model`."""
+    if not mismatch.active:
+        return None
+    from kp_warp.sim.mismatch import execution_model
+    from kp_warp.sim.rollout import BatchedSimulator
+
+    model, solver = execution_model(task.model, task.solver, mismatch)
+    return BatchedSimulator(model, solver, task.action_repeat, workers=cfg.workers)
+
+
 def tqdm_progress(enabled: bool):
     def factory(name: str, iterations: int):
         if not enabled:
@@ -109,20 +141,32 @@ def tqdm_progress(enabled: bool):
     return factory
 
 
-def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, wall: float, gif: bool) -> dict:
-    from kp_warp.io import atomic_save_npz, atomic_write_bytes, atomic_write_json
-    from kp_warp import viz
+@dataclass
+class Run:
+    """What :func:`plan_run` built and produced for one config.
 
-    atomic_write_bytes(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True).encode())
-    goal = task.subgoals[-1].goal_q
-    atomic_save_npz(out / "plan.npz", actions=result.actions, pick_particles=result.pick_particles,
-                    deltas=result.deltas, action_repeat=np.int64(task.action_repeat), dt=np.float64(0.01),
-                    states=result.states.astype(np.float32), rest_q=task.rest_q.astype(np.float32),
-                    goal_q=goal.astype(np.float32), start_q=task.start_q.astype(np.float32),
-                    kind=np.array(task.kind), subgoal_steps=np.array([len(s.states) - 1 for s in result.subgoals]),
-                    subgoal_goals=np.stack([s.goal_q for s in task.subgoals]).astype(np.float32))
+    Attributes:
+        task: the task, on which plans are executed and scored.
+        spec: the planner.
+        result: the pipeline's :class:`~kp_warp.pipeline.RunResult`.
+        mismatch: the execution model's :class:`~kp_warp.sim.mismatch.Mismatch`.
+        coarse_task: the task plans were made on with ``planner.model=coarse``, else None.
+        device: the Warp device.
+    """
+
+    task: object
+    spec: object
+    result: object
+    mismatch: object
+    coarse_task: object
+    device: str
+
+
+def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
+    """The run's results.json content."""
+    task, spec, result, mismatch = run.task, run.spec, run.result, run.mismatch
     subs = []
-    for sg, goal_sg in zip(result.subgoals, task.subgoals):
+    for sg in result.subgoals:
         subs.append({
             "name": sg.name, "key_particles": sg.key_particles.tolist(), "n_candidates": int(len(sg.candidates)),
             "n_elements": int(sg.reduction.n_elements), "error_history": list(map(float, sg.reduction.error_history)),
@@ -135,26 +179,50 @@ def write_outputs(out: Path, cfg: DictConfig, task, spec, result, device: str, w
             "final_cost": sg.final_cost, "rollouts": sg.plan.rollouts, "executed_actions": int(len(sg.states) - 1),
             "replans": int(sg.plan.extra.get("replans", 1)),
             "rollouts_per_action": sg.plan.rollouts / max(1, len(sg.states) - 1),
+            "candidates": np.asarray(sg.candidates, dtype=int).tolist(),
+            "coarse_candidates": (np.asarray(sg.plan.extra["coarse_candidates"], dtype=int).tolist()
+                                  if "coarse_candidates" in sg.plan.extra else None),
         })
-    results = {
-        "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": device,
+    return {
+        "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": run.device,
         "preset": cfg.get("preset_name", "paper"), "kind": task.kind,
         "particles": int(task.model.particle_count),
         "object_size_m": task.object_size_m,
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
         "mode": spec.mode, "replan_every": spec.replan_every,
+        "planner_model": spec.model, "coarse_dim": spec.coarse_dim,
+        "planning_particles": int((run.coarse_task or task).model.particle_count),
+        "mismatch": mismatch.active, "execute": mismatch.record(),
         "key_particles": subs[-1]["key_particles"],
         "key_particles_per_subgoal": [s["key_particles"] for s in subs],
         "cost_history": subs[-1]["cost_history"],
         "final_cost": result.final_cost,
         "iteration_seconds": [t for s in subs for t in s["iteration_seconds"]],
+        "planning_seconds": float(sum(t for s in subs for t in s["iteration_seconds"])),
         "rollouts": int(sum(s["rollouts"] for s in subs)),
         "wall_seconds": wall,
         "subgoals": subs,
         "config_hash": config_hash(cfg),
     }
-    viz.plot_cost_curves({s["name"]: s["cost_history"] for s in subs}, out / "cost.png",
+
+
+def write_outputs(out: Path, cfg: DictConfig, run: Run, wall: float, gif: bool) -> dict:
+    """Write the run's files into ``out``, results.json last; returns its content."""
+    from kp_warp.io import atomic_save_npz, atomic_write_bytes, atomic_write_json
+    from kp_warp import viz
+
+    task, spec, result = run.task, run.spec, run.result
+    atomic_write_bytes(out / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True).encode())
+    goal = task.subgoals[-1].goal_q
+    atomic_save_npz(out / "plan.npz", actions=result.actions, pick_particles=result.pick_particles,
+                    deltas=result.deltas, action_repeat=np.int64(task.action_repeat), dt=np.float64(0.01),
+                    states=result.states.astype(np.float32), rest_q=task.rest_q.astype(np.float32),
+                    goal_q=goal.astype(np.float32), start_q=task.start_q.astype(np.float32),
+                    kind=np.array(task.kind), subgoal_steps=np.array([len(s.states) - 1 for s in result.subgoals]),
+                    subgoal_goals=np.stack([s.goal_q for s in task.subgoals]).astype(np.float32))
+    results = results_record(cfg, run, wall)
+    viz.plot_cost_curves({s["name"]: s["cost_history"] for s in results["subgoals"]}, out / "cost.png",
                          f"{task.name} / {spec.name} (seed {cfg.seed})")
     viz.plot_snapshots(task.start_q, goal, result.states[-1], task.kind, out / "snapshots.png",
                        key=result.subgoals[-1].key_particles,
@@ -221,28 +289,60 @@ def log_estimate(task, spec, cfg: DictConfig, rollouts: int, seconds: float, per
     log.warning(msg + hint)
 
 
+def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
+    """Build what ``cfg`` names and run the pipeline: the task, the planner, the execution
+    model and, with ``planner.model=coarse``, the coarse task. Bad settings fail before
+    any simulation.
+
+    Args:
+        cfg: the composed config (``seed`` checked by the caller).
+        custom: :func:`read_custom_goal`'s result for ``task=custom``, read if None.
+        progress: a tqdm bar per CEM iteration.
+    """
+    from kp_warp.pipeline import check_planning_model, coarse_map, estimate_seconds, planned_rollouts, run_pipeline
+
+    device = resolve_device(str(cfg.device))
+    spec = planner_spec(cfg)          # bad planner settings fail before any simulation
+    mismatch = mismatch_spec(cfg)     # and so do bad execution settings
+    check_planning_model(spec, cfg.task.kind, cfg.task.name)
+    task = build_task(cfg, device, custom)
+    check_planning_model(spec, task.kind, task.name, task.model.grid_shape)
+    coarse = None
+    if spec.model == "coarse":
+        coarse = build_coarse_task(cfg, device, spec.coarse_dim)
+        coarse_map(task, spec, coarse)    # a coarse cloth of another size fails here, before the estimate
+    log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
+             task.model.particle_count, spec.name, cfg.seed, device)
+    if coarse is not None:
+        log.info("planning on a %d x %d cloth, executing on the task's", spec.coarse_dim, spec.coarse_dim)
+    if mismatch.active:
+        log.info("executing on a mismatched model: %s", mismatch.record())
+    log_estimate(task, spec, cfg, planned_rollouts(task, spec),
+                 *estimate_seconds(task, spec, cfg.workers, plan_task=coarse))
+    exec_sim = execution_simulator(cfg, task, mismatch)
+    try:
+        result = run_pipeline(task, spec, seed=cfg.seed, workers=cfg.workers,
+                              progress_factory=tqdm_progress(progress), log=log.info,
+                              exec_sim=exec_sim, coarse_task=coarse)
+    finally:
+        if exec_sim is not None:
+            exec_sim.close()
+    return Run(task, spec, result, mismatch, coarse, device)
+
+
 def main(cfg: DictConfig) -> dict:
     t0 = time.perf_counter()
     out = Path(HydraConfig.get().runtime.output_dir)
-    seed = check_seed(cfg.seed)
+    check_seed(cfg.seed)
     custom = read_custom_goal(cfg)    # sets task.kind, on which the budget and the config hash depend
     if cfg.get("resume", True):
         done = finished(out, cfg)
         if done is not None:
             log.info("skipping: %s/results.json already holds this config's finished run", out)
             return done
-    device = resolve_device(str(cfg.device))
-    spec = planner_spec(cfg)          # bad planner settings fail before any simulation
-    task = build_task(cfg, device, custom)
-    from kp_warp.pipeline import estimate_seconds, planned_rollouts, run_pipeline
-
-    log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
-             task.model.particle_count, spec.name, seed, device)
-    log_estimate(task, spec, cfg, planned_rollouts(task, spec), *estimate_seconds(task, spec, cfg.workers))
-    result = run_pipeline(task, spec, seed=seed, workers=cfg.workers,
-                          progress_factory=tqdm_progress(bool(cfg.progress)), log=log.info)
-    results = write_outputs(out, cfg, task, spec, result, device, time.perf_counter() - t0, bool(cfg.gif))
-    log.info("final cost %.4f m; wrote %s", result.final_cost, out)
+    run = plan_run(cfg, custom, progress=bool(cfg.progress))
+    results = write_outputs(out, cfg, run, time.perf_counter() - t0, bool(cfg.gif))
+    log.info("final cost %.4f m; wrote %s", run.result.final_cost, out)
     if cfg.robot.get("enabled", False):
         from experiments.panda import run_panda
 

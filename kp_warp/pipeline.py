@@ -258,8 +258,14 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
                                  np.concatenate(picks)[None], np.concatenate(deltas)[None])
 
 
-def check_planning_model(task: Task, spec: PlannerSpec) -> None:
-    """Refuse a planning model that ``task`` cannot have.
+def check_planning_model(spec: PlannerSpec, kind: str, name: str, grid_shape: tuple | None = None) -> None:
+    """Refuse a planning model that the task cannot have.
+
+    Args:
+        spec: the planner.
+        kind, name: the task's ("cloth", "cloth_side_fold").
+        grid_shape: the task's (rows, cols) once it is built; None checks what the name
+            and kind say (before building the task, so a bad setting fails early).
 
     Raises:
         ValueError: ``spec.model="coarse"`` on a rope or custom task, or with a
@@ -267,14 +273,12 @@ def check_planning_model(task: Task, spec: PlannerSpec) -> None:
     """
     if spec.model != "coarse":
         return
-    if task.kind != "cloth" or task.name == "custom" or task.model.grid_shape is None:
+    if kind != "cloth" or name == "custom":
         raise ValueError(f"planner.model=coarse needs one of the named cloth tasks (a grid cloth); "
-                         f"task {task.name!r} is a {task.kind}" + (" from a goal file" if task.name == "custom" else ""))
-    side = min(task.model.grid_shape)
-    if spec.coarse_dim >= side:
+                         f"task {name!r} is a {kind}" + (" from a goal file" if name == "custom" else ""))
+    if grid_shape is not None and spec.coarse_dim >= min(grid_shape):
         raise ValueError(f"planner.coarse_dim={spec.coarse_dim} is not coarser than the task's "
-                         f"{task.model.grid_shape[0]} x {task.model.grid_shape[1]} cloth; use a smaller M "
-                         f"or planner.model=full")
+                         f"{grid_shape[0]} x {grid_shape[1]} cloth; use a smaller M or planner.model=full")
 
 
 def make_coarse_task(task: Task, dim: int, solver: dict | None = None, settle_steps: int = 100) -> Task:
@@ -338,7 +342,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
     """
     from kp_warp.simplify import reduce_action_space
 
-    check_planning_model(task, spec)
+    check_planning_model(spec, task.kind, task.name, task.model.grid_shape)
     cmap = None
     if spec.model == "coarse":
         coarse_task = coarse_task if coarse_task is not None else make_coarse_task(task, spec.coarse_dim)

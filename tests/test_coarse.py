@@ -93,12 +93,15 @@ def test_coarse_needs_a_cem_planner_and_a_cloth_task_it_is_coarser_than():
 
     with pytest.raises(ValueError, match="CEM planner"):
         PlannerSpec("scripted", model="coarse", coarse_dim=6)
-    rope = make_task("rope_fold", settle_steps=5)
+    spec = PlannerSpec("cem_simple", model="coarse", coarse_dim=6)
     with pytest.raises(ValueError, match="cloth"):
-        check_planning_model(rope, PlannerSpec("cem_simple", model="coarse", coarse_dim=6))
+        check_planning_model(spec, "rope", "rope_fold")
+    with pytest.raises(ValueError, match="goal file"):
+        check_planning_model(spec, "cloth", "custom")
+    check_planning_model(spec, "cloth", "cloth_side_fold")            # the size is checked once built
     cloth = make_task("cloth_side_fold", dim=6, settle_steps=5, horizon=3)
     with pytest.raises(ValueError, match="not coarser"):
-        check_planning_model(cloth, PlannerSpec("cem_simple", model="coarse", coarse_dim=6))
+        run_pipeline(cloth, spec, workers=1)
 
 
 @pytest.fixture(scope="module")

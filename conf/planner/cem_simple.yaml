@@ -16,3 +16,5 @@ cem:
 simplify: {}         # reduce_action_space overrides, e.g. {threshold: 0.01}
 mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every actions from the state reached
 replan_every: null  # K, actions executed between replans (mode=mpc)
+model: full         # full: plan on the task's object | coarse: on a coarse_dim x coarse_dim cloth of the same size (cloth tasks)
+coarse_dim: null    # M, the coarse cloth's side in particles (model=coarse; >= 4, below the task's)
