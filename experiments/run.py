@@ -189,6 +189,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "particles": int(task.model.particle_count),
         "object_size_m": task.object_size_m,
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
+        "elites": int(spec.cem.elites) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
         "mode": spec.mode, "replan_every": spec.replan_every,
         "planner_model": spec.model, "coarse_dim": spec.coarse_dim,

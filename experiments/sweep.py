@@ -4,6 +4,9 @@
                                 [preset=sweep] [n_jobs=2] [launcher=joblib|slurm|basic]
                                 [dir=sweeps/NAME] [plot=true] [dry_run=false] [HYDRA_OVERRIDE ...]
 
+``sweep=mpc`` runs :mod:`experiments.mpc_study` instead (open loop vs MPC, nominal vs
+mismatched execution, and planning on coarse cloths), with that module's options.
+
 This is a thin driver over a plain Hydra multirun; ``dry_run=true`` prints the exact
 command, which can also be typed by hand. What it adds:
 
@@ -160,7 +163,13 @@ def code_version() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    if "sweep=mpc" in argv:
+        # the open-loop vs MPC / coarse-planning study is its own driver (one process, runs in turn)
+        from experiments.mpc_study import main as mpc_study
+
+        return mpc_study([a for a in argv if a != "sweep=mpc"])
+    opts, passthrough = parse_args(argv)
     try:
         cmd = multirun_command(opts, passthrough)
     except ValueError as e:

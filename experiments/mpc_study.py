@@ -1,0 +1,376 @@
+"""Open loop against MPC, on the nominal and on a mismatched model, and planning on coarse
+cloths (issue 12): ``python -m experiments.sweep sweep=mpc`` or
+``python -m experiments.mpc_study``.
+
+    python -m experiments.mpc_study [preset=sweep] [dir=sweeps/mpc] [seeds=5|0,3,7]
+        [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
+        [stretch=0.7] [bend=0.7] [mass=1.3] [friction=0.5]
+        [coarse_task=cloth_side_fold] [coarse_dims=15,25,40] [coarse_fine_dim=null] [coarse=true]
+        [plot=true] [HYDRA_OVERRIDE ...]
+
+**The MPC study**: every task x {nominal, mismatched} execution x {open loop, MPC} x seed.
+
+- *Mismatched* executes on the model ``execute.stretch_scale=stretch
+  execute.bend_scale=bend execute.mass_scale=mass execute.solver.friction=friction``
+  (conf/config.yaml ``execute``; kp_warp/sim/mismatch.py); planning always sees the task's.
+- *MPC* is ``planner.mode=mpc planner.replan_every=K``: R = ceil(T / K) plans per subgoal.
+- **Equal planning rollouts.** Open loop spends P x I rollouts per subgoal (the preset's
+  population and iterations, after the overrides). MPC gets I // R iterations per replan
+  (at least 1) and a population of round(P I / (R (I // R))), elites scaled with it, so
+  that its R replans spend P x I rollouts too, give or take half a replan's iterations
+  (:func:`mpc_budget`). Later replans plan over shorter horizons, so they simulate fewer
+  steps for the same rollouts.
+
+**The coarse curve**: ``coarse_task`` planned open loop on M x M cloths (``planner.model=coarse``)
+for each M in ``coarse_dims`` below the fine cloth's side, and on the full cloth, executed
+and scored on the full cloth, nominal model; the fine cloth's side is ``coarse_fine_dim``
+(default the preset's ``task.dim``). It reports executed cost and planning seconds
+(``planning_seconds``: the CEM iterations' wall time) against M.
+
+Each cell (one run) writes ``DIR/cells/NAME.json`` atomically: its settings, its config
+hash and experiments.run's results record. A cell whose file holds this config's hash
+is skipped, so running the same command again resumes; a failed cell writes nothing and
+runs again. Then ``DIR/mpc.csv``, ``DIR/coarse.csv``, ``DIR/figures/mpc.png`` (bars of
+the mean executed cost, +- one standard deviation over seeds), ``DIR/figures/coarse.png``,
+and a markdown table on stdout.
+
+Any argument that is not one of the keys above is a Hydra override for every run, e.g.
+``planner.cem.iterations=10`` or ``workers=1``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+TASKS = ["rope_fold", "cloth_diagonal_fold", "cloth_side_fold"]
+DEFAULTS = {
+    "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
+    "replan_every": "5", "stretch": "0.7", "bend": "0.7", "mass": "1.3", "friction": "0.5",
+    "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": "true",
+    "plot": "true",
+}
+"""The study's own keys and their defaults."""
+EXECUTIONS = ("nominal", "mismatched")
+ARMS = ("open", "mpc")
+MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "planning_seconds", "wall_seconds", "rollouts",
+               "population", "elites", "iterations", "replan_every", "replans"]
+COARSE_COLUMNS = ["task", "model", "coarse_dim", "planning_particles", "particles", "seed", "final_cost",
+                  "planning_seconds", "wall_seconds", "rollouts"]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the study.
+
+    Attributes:
+        study: "mpc" or "coarse".
+        task: task name.
+        execution: "nominal" or "mismatched".
+        arm: "open" or "mpc" (study "mpc"); "full" or "coarse" (study "coarse").
+        seed: planner seed.
+        coarse_dim: M for the coarse arm, else None.
+        overrides: the Hydra overrides that make its config.
+    """
+
+    study: str
+    task: str
+    execution: str
+    arm: str
+    seed: int
+    coarse_dim: int | None = None
+    overrides: tuple = field(default=(), compare=False)
+
+    @property
+    def name(self) -> str:
+        arm = self.arm if self.coarse_dim is None else f"{self.arm}{self.coarse_dim}"
+        return f"{self.study}__{self.task}__{self.execution}__{arm}__seed{self.seed}"
+
+
+def mpc_budget(population: int, elites: int, iterations: int, horizon: int, replan_every: int) -> dict:
+    """CEM settings for MPC that spend what open loop spends per subgoal (the module
+    docstring's rule).
+
+    Returns:
+        {"population", "elites", "iterations", "replans"}: iterations per replan, and the
+        replans R = ceil(horizon / replan_every).
+    """
+    if min(population, iterations, horizon, replan_every) < 1 or elites < 1:
+        raise ValueError(f"population, elites, iterations, horizon and replan_every must be >= 1, got "
+                         f"{population}, {elites}, {iterations}, {horizon}, {replan_every}")
+    replans = math.ceil(horizon / replan_every)
+    it = max(1, iterations // replans)
+    pop = max(2, round(population * iterations / (replans * it)))
+    return {"population": pop, "elites": min(pop - 1, max(1, round(elites * pop / population))),
+            "iterations": it, "replans": replans}
+
+
+def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
+    """The study's options (``key=value`` for a key of :data:`DEFAULTS`) and the Hydra
+    overrides passed to every run (everything else)."""
+    if any(a in ("-h", "--help") for a in argv):
+        print(__doc__)
+        raise SystemExit(0)
+    own = [a for a in argv if "=" in a and a.partition("=")[0] in DEFAULTS]
+    return {**DEFAULTS, **dict(a.split("=", 1) for a in own)}, [a for a in argv if a not in own]
+
+
+def _int_list(value: str, what: str) -> list[int]:
+    try:
+        out = [int(v) for v in str(value).strip("[]").split(",") if v]
+    except ValueError:
+        raise ValueError(f"{what} must be a comma list of integers, got {value!r}") from None
+    if not out:
+        raise ValueError(f"{what} is empty")
+    return out
+
+
+def _positive(opts: dict, key: str) -> float:
+    try:
+        v = float(opts[key])
+    except ValueError:
+        raise ValueError(f"{key} must be a number, got {opts[key]!r}") from None
+    if not v > 0:
+        raise ValueError(f"{key} must be > 0, got {v}")
+    return v
+
+
+def _compose(overrides: list[str]):
+    from hydra import compose
+
+    return compose(config_name="config", overrides=list(overrides))
+
+
+def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
+    """Every cell of the study, seed-major (a study stopped early has whole seeds).
+    Must run inside ``hydra.initialize_config_dir`` (it composes the configs to read the
+    budgets and the cloth size)."""
+    from experiments.sweep import TASKS as ALL_TASKS
+    from experiments.sweep import _bool, _names, seed_list
+
+    seeds = seed_list(opts["seeds"])
+    tasks = _names(opts["tasks"], TASKS, "tasks", ALL_TASKS)
+    k = _int_list(opts["replan_every"], "replan_every")[0]
+    if k < 1:
+        raise ValueError(f"replan_every must be >= 1, got {k}")
+    mismatch = [f"execute.stretch_scale={_positive(opts, 'stretch')}", f"execute.bend_scale={_positive(opts, 'bend')}",
+                f"execute.mass_scale={_positive(opts, 'mass')}",
+                f"++execute.solver.friction={_positive(opts, 'friction')}"]
+    base = [f"preset={opts['preset']}", f"planner={opts['planner']}", "gif=false", "progress=false", *passthrough]
+    arms: list[tuple] = []
+    for task in tasks:
+        cfg = _compose([*base, f"task={task}"])
+        cem = cfg.planner.cem
+        budget = mpc_budget(int(cem.population), int(cem.elites), int(cem.iterations), int(cfg.task.horizon), k)
+        mpc = ["planner.mode=mpc", f"planner.replan_every={k}", f"planner.cem.population={budget['population']}",
+               f"planner.cem.elites={budget['elites']}", f"planner.cem.iterations={budget['iterations']}"]
+        for execution in EXECUTIONS:
+            for arm in ARMS:
+                extra = (mismatch if execution == "mismatched" else []) + (mpc if arm == "mpc" else [])
+                arms.append(("mpc", task, execution, arm, None, [*base, f"task={task}", *extra]))
+    if _bool(opts["coarse"]):
+        task = opts["coarse_task"]
+        _names(task, TASKS, "coarse_task", ALL_TASKS)
+        if not task.startswith("cloth_"):
+            raise ValueError(f"coarse_task must be a cloth task, got {task!r}")
+        fine = [*base, f"task={task}"] + ([f"task.dim={int(opts['coarse_fine_dim'])}"]
+                                          if opts["coarse_fine_dim"] not in (None, "", "null") else [])
+        side = int(_compose(fine).task.dim)
+        dims = _int_list(opts["coarse_dims"], "coarse_dims")
+        skipped = [m for m in dims if not 4 <= m < side]
+        if skipped:
+            print(f"coarse curve: skipping M = {skipped} (needs 4 <= M < the fine cloth's {side})", file=sys.stderr)
+        for m in sorted(set(dims) - set(skipped)):
+            arms.append(("coarse", task, "nominal", "coarse", m,
+                         [*fine, "planner.model=coarse", f"planner.coarse_dim={m}"]))
+        arms.append(("coarse", task, "nominal", "full", None, fine))
+    return [Cell(study, task, execution, arm, seed, m, tuple(ov + [f"seed={seed}"]))
+            for seed in seeds for study, task, execution, arm, m, ov in arms]
+
+
+def run_cell(cell: Cell, out_dir: Path) -> tuple[dict, bool]:
+    """Run one cell, or read it back if its file holds this config's finished run.
+
+    Returns:
+        (the cell's record, whether it ran now).
+    """
+    from experiments import run as R
+    from kp_warp.io import atomic_write_json
+
+    cfg = _compose(list(cell.overrides))
+    h = R.config_hash(cfg)
+    path = out_dir / "cells" / f"{cell.name}.json"
+    if path.exists():
+        try:
+            done = json.loads(path.read_text())
+            if done.get("config_hash") == h:
+                return done, False
+        except (OSError, ValueError):
+            pass
+    t0 = time.perf_counter()
+    run = R.plan_run(cfg)
+    results = R.results_record(cfg, run, time.perf_counter() - t0)
+    record = {**{k: v for k, v in asdict(cell).items() if k != "overrides"}, "overrides": list(cell.overrides),
+              "config_hash": h, "results": results}
+    atomic_write_json(path, record)
+    return record, True
+
+
+def _row(record: dict, columns: list[str]) -> dict:
+    r = record["results"]
+    replans = [s["replans"] for s in r["subgoals"]]
+    values = {**record, **r, "model": r["planner_model"], "replans": max(replans),
+              "coarse_dim": record["coarse_dim"] or int(round(math.sqrt(r["planning_particles"])))}
+    return {c: values.get(c) for c in columns}
+
+
+def write_csv(path: Path, rows: list[dict], columns: list[str]) -> Path:
+    from kp_warp.io import atomic_write_bytes
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def _stats(values) -> tuple[float, float, int]:
+    """Mean, sample standard deviation (0 for one value) and count of the finite values."""
+    x = np.asarray([float(v) for v in values], dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return math.nan, math.nan, 0
+    return float(x.mean()), float(x.std(ddof=1)) if len(x) > 1 else 0.0, len(x)
+
+
+def _fmt(values, digits: int = 4) -> str:
+    m, s, n = _stats(values)
+    return "n/a" if n == 0 else f"{m:.{digits}f} ± {s:.{digits}f} ({n})"
+
+
+def markdown_tables(mpc_rows: list[dict], coarse_rows: list[dict]) -> str:
+    """The study's results as markdown: executed cost (m) by task x execution x arm, and
+    executed cost and planning seconds by M."""
+    lines = []
+    if mpc_rows:
+        lines += ["Executed cost, metres (mean ± std over seeds (n)); MPC at the open loop's planning rollouts.", "",
+                  "| task | execution | open loop | MPC |", "|---|---|---|---|"]
+        for task in dict.fromkeys(r["task"] for r in mpc_rows):
+            for ex in EXECUTIONS:
+                cells = [[r["final_cost"] for r in mpc_rows if (r["task"], r["execution"], r["arm"]) == (task, ex, a)]
+                         for a in ARMS]
+                if any(cells):
+                    lines.append(f"| {task} | {ex} | {_fmt(cells[0])} | {_fmt(cells[1])} |")
+    if coarse_rows:
+        lines += ["", f"Planning on M x M, executing on the full cloth ({coarse_rows[0]['task']}, nominal model).", "",
+                  "| M | model | executed cost, m | planning seconds |", "|---|---|---|---|"]
+        for (m, model) in sorted({(int(r["coarse_dim"]), r["model"]) for r in coarse_rows}):
+            sel = [r for r in coarse_rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]
+            lines.append(f"| {m} | {model} | {_fmt([r['final_cost'] for r in sel])} | "
+                         f"{_fmt([r['planning_seconds'] for r in sel], 2)} |")
+    return "\n".join(lines)
+
+
+def plot_mpc(rows: list[dict], path: Path) -> Path:
+    """Grouped bars: per task, {nominal, mismatched} x {open loop, MPC}, mean executed cost
+    +- one standard deviation over seeds."""
+    from experiments.plot import _plt, _save
+
+    plt = _plt()
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    fig, ax = plt.subplots(figsize=(max(5.0, 2.4 * len(tasks)), 3.6))
+    width = 0.2
+    for j, (ex, arm) in enumerate((e, a) for e in EXECUTIONS for a in ARMS):
+        stats = [_stats([r["final_cost"] for r in rows if (r["task"], r["execution"], r["arm"]) == (t, ex, arm)])
+                 for t in tasks]
+        x = np.arange(len(tasks)) + (j - 1.5) * width
+        ax.bar(x, [s[0] for s in stats], width, yerr=[s[1] for s in stats], capsize=3,
+               color="tab:blue" if arm == "open" else "tab:orange", hatch="//" if ex == "mismatched" else None,
+               edgecolor="black", linewidth=0.5, label=f"{'open loop' if arm == 'open' else 'MPC'}, {ex}")
+    ax.set_xticks(np.arange(len(tasks)), tasks)
+    ax.set_ylabel("executed cost (m)")
+    ax.set_title("Open loop vs MPC at equal planning rollouts (mean ± std over seeds)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_coarse(rows: list[dict], path: Path) -> Path:
+    """Executed cost and planning seconds against the planning cloth's side M (the full
+    cloth at its own side), mean +- one standard deviation over seeds."""
+    from experiments.plot import _plt, _save
+
+    plt = _plt()
+    groups = sorted({(int(r["coarse_dim"]), r["model"]) for r in rows})
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.4))
+    for ax, key, label in ((axes[0], "final_cost", "executed cost (m)"),
+                           (axes[1], "planning_seconds", "planning seconds")):
+        for model, marker in (("coarse", "o"), ("full", "s")):
+            pts = [(m, _stats([r[key] for r in rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]))
+                   for m, mo in groups if mo == model]
+            if pts:
+                ax.errorbar([p[0] for p in pts], [p[1][0] for p in pts], yerr=[p[1][1] for p in pts], marker=marker,
+                            capsize=3, linestyle="-" if model == "coarse" else "none",
+                            label="planned on M x M" if model == "coarse" else "planned on the full cloth")
+        ax.set_xlabel("planning cloth side M (particles)")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{rows[0]['task']}: planning on a coarse cloth, executed on the full one")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hydra import initialize_config_dir
+    from tqdm import tqdm
+
+    from experiments.sweep import _bool
+
+    opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
+    out_dir = Path(opts["dir"]).resolve()
+    records, failed = [], []
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        try:
+            cells = make_cells(opts, passthrough)
+        except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        bar = tqdm(cells, desc="mpc study", unit="run", file=sys.stderr, dynamic_ncols=True)
+        for cell in bar:
+            bar.set_postfix_str(cell.name)
+            try:
+                record, _ = run_cell(cell, out_dir)
+            except KeyboardInterrupt:
+                raise
+            except Exception as e:  # noqa: BLE001 - one failed cell must not stop the others
+                failed.append((cell.name, f"{type(e).__name__}: {e}"))
+                continue
+            records.append(record)
+        bar.close()
+    mpc_rows = [_row(r, MPC_COLUMNS) for r in records if r["study"] == "mpc"]
+    coarse_rows = [_row(r, COARSE_COLUMNS) for r in records if r["study"] == "coarse"]
+    write_csv(out_dir / "mpc.csv", mpc_rows, MPC_COLUMNS)
+    write_csv(out_dir / "coarse.csv", coarse_rows, COARSE_COLUMNS)
+    if _bool(opts["plot"]):
+        if mpc_rows:
+            plot_mpc(mpc_rows, out_dir / "figures" / "mpc.png")
+        if coarse_rows:
+            plot_coarse(coarse_rows, out_dir / "figures" / "coarse.png")
+    print(markdown_tables(mpc_rows, coarse_rows))
+    print(f"\n{len(records)}/{len(cells)} runs finished in {out_dir}", flush=True)
+    for name, err in failed:
+        print(f"  failed: {name}: {err}", flush=True)
+    return 0 if not failed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""experiments.mpc_study: the equal-rollout budget rule, the sweep=mpc dispatch, and the
+whole study at a tiny size (its cells, resume, CSVs, figures and table)."""
+
+import csv
+import inspect
+import json
+import math
+
+import pytest
+
+from experiments import mpc_study as S
+
+
+@pytest.mark.parametrize("pop, elites, iters, horizon, k", [
+    (200, 20, 30, 20, 5), (20, 3, 4, 15, 5), (12, 2, 5, 15, 5), (8, 2, 2, 6, 5), (333, 33, 30, 15, 4),
+    (10, 2, 3, 20, 1), (50, 5, 10, 15, 15), (50, 5, 10, 15, 20),
+])
+def test_mpc_budget_spends_the_open_loop_rollouts(pop, elites, iters, horizon, k):
+    b = S.mpc_budget(pop, elites, iters, horizon, k)
+    replans = len(range(horizon, 0, -k))                       # the pipeline's plan horizons
+    assert b["replans"] == replans == math.ceil(horizon / k)
+    spent = b["population"] * b["iterations"] * replans
+    assert abs(spent - pop * iters) <= b["iterations"] * replans / 2
+    assert b["iterations"] == max(1, iters // replans)
+    assert 1 <= b["elites"] < b["population"]
+    if k >= horizon:                                            # one plan: open loop's own budget
+        assert (b["population"], b["elites"], b["iterations"]) == (pop, elites, iters)
+
+
+def test_mpc_budget_refuses_nonsense():
+    with pytest.raises(ValueError, match="replan_every"):
+        S.mpc_budget(10, 2, 3, 15, 0)
+
+
+def test_sweep_mpc_dispatches_to_the_study(monkeypatch):
+    from experiments import sweep
+
+    seen = []
+    monkeypatch.setattr(S, "main", lambda argv: seen.append(argv) or 0)
+    assert sweep.main(["sweep=mpc", "preset=tiny", "seeds=2"]) == 0
+    assert seen == [["preset=tiny", "seeds=2"]]
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_tiny_study_runs_resumes_and_reports(tmp_path, monkeypatch, capsys):
+    import experiments.run as R
+    from conftest import coarse_task_like
+    from kp_warp.tasks import make_task
+
+    if "side" not in inspect.signature(make_task).parameters:
+        # make_task does not keep the cloth's size at another dim yet: stand in for it
+        monkeypatch.setattr(R, "build_coarse_task",
+                            lambda cfg, device, dim: coarse_task_like(R.build_task(cfg, device), dim, 5))
+    out = tmp_path / "study"
+    args = ["preset=tiny", "seeds=1", "tasks=rope_fold,cloth_side_fold", "coarse_dims=6,40", f"dir={out}",
+            "workers=1", "task.settle_steps=5"]
+    assert S.main(args) == 0
+    text = capsys.readouterr()
+    assert "| rope_fold | nominal |" in text.out and "| cloth_side_fold | mismatched |" in text.out
+    assert "skipping M = [40]" in text.err                       # not below the tiny preset's 12
+
+    mpc = _rows(out / "mpc.csv")
+    assert len(mpc) == 2 * 2 * 2
+    assert {(r["task"], r["execution"], r["arm"]) for r in mpc} == {
+        (t, e, a) for t in ("rope_fold", "cloth_side_fold") for e in S.EXECUTIONS for a in S.ARMS}
+    for r in mpc:
+        assert math.isfinite(float(r["final_cost"])) and float(r["planning_seconds"]) > 0
+        assert int(r["rollouts"]) == 8 * 2                     # the tiny budget, MPC's too
+        assert int(r["replans"]) == (2 if r["arm"] == "mpc" else 1)   # horizon 6, K = 5
+    cell = json.loads((out / "cells" / "mpc__cloth_side_fold__mismatched__mpc__seed0.json").read_text())
+    assert cell["results"]["mismatch"] is True and cell["results"]["mode"] == "mpc"
+    assert cell["results"]["execute"]["solver"] == {"friction": 0.5}
+    assert cell["results"]["execute"]["stretch_scale"] == 0.7
+    nominal = json.loads((out / "cells" / "mpc__cloth_side_fold__nominal__open__seed0.json").read_text())
+    assert nominal["results"]["mismatch"] is False
+
+    coarse = _rows(out / "coarse.csv")
+    assert sorted((r["model"], int(r["coarse_dim"]), int(r["planning_particles"])) for r in coarse) == [
+        ("coarse", 6, 36), ("full", 12, 144)]
+    assert all(int(r["particles"]) == 144 and math.isfinite(float(r["final_cost"])) for r in coarse)
+    for fig in ("mpc.png", "coarse.png"):
+        assert (out / "figures" / fig).stat().st_size > 0
+
+    # a second invocation runs nothing and writes the same tables
+    before = (out / "mpc.csv").read_text(), (out / "coarse.csv").read_text()
+    def ran_again(*a, **k):
+        raise RuntimeError("a finished cell ran again")
+
+    monkeypatch.setattr(R, "plan_run", ran_again)
+    assert S.main(args + ["plot=false"]) == 0
+    assert ((out / "mpc.csv").read_text(), (out / "coarse.csv").read_text()) == before
+    # another setting is another config: its cell runs again (here: fails, and says so)
+    assert S.main(args + ["plot=false", "coarse=false", "stretch=0.5"]) == 1
+    text = capsys.readouterr().out
+    assert "failed: mpc__rope_fold__mismatched__open__seed0: RuntimeError: a finished cell ran again" in text
+    assert "failed: mpc__rope_fold__nominal" not in text
+
+
+def test_bad_study_options_fail_before_any_run(capsys):
+    assert S.main(["tasks=rope_knot"]) == 2
+    assert "rope_knot" in capsys.readouterr().err
+    assert S.main(["stretch=-1"]) == 2
+    assert "stretch" in capsys.readouterr().err
+    assert S.main(["coarse_task=rope_fold"]) == 2
+    assert "cloth task" in capsys.readouterr().err
