@@ -145,6 +145,27 @@ def test_softer_stretch_springs_stretch_more_under_the_same_pull():
     assert soft > 1.5 * nominal > 0
 
 
+def test_a_uniform_mass_scale_acts_only_through_compliant_springs():
+    """With a kinematic picker, a position-based solve sees only mass ratios: scaling every
+    mass leaves the rope (no compliant springs) where it was, to rounding; the cloth's
+    compliant bend springs do feel it."""
+    from kp_warp.sim.solver import rope_solver_config
+
+    def carry(model, solver, repeat):
+        sim = BatchedSimulator(model, solver, repeat, workers=1)
+        a = np.zeros((1, 6, 4))
+        a[..., 0], a[..., 1], a[..., 2] = -1.0, 0.5, 1.0
+        q = sim.rollout(model.rest_q_np, a, candidates=[0]).final_q[0]
+        sim.close()
+        return q
+
+    rope, cloth = build_rope(41, stretch=0.95, bend=0.95, mass=0.8), build_cloth(10, 10, bend_compliance=1e-4)
+    for model, solver, repeat, moved in ((rope, rope_solver_config(), 2, False),
+                                         (cloth, cloth_solver_config(), 8, True)):
+        d = np.abs(carry(model, solver, repeat) - carry(perturbed_model(model, mass_scale=1.3), solver, repeat)).max()
+        assert (d > 1e-4) if moved else (d < 1e-6), (model.kind, d)
+
+
 # ---- the pipeline -------------------------------------------------------------------
 
 
