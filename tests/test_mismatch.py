@@ -3,7 +3,6 @@ given the scaled parameters, its views against each other, physics that the scal
 change, and the pipeline: bit for bit without a mismatch, executed on the other model with
 one, MPC replanning from the state reached there."""
 
-import dataclasses
 
 import numpy as np
 import pytest
@@ -11,7 +10,7 @@ import pytest
 from kp_warp.sim.mismatch import Mismatch, execution_model, perturbed_model, scale_springs
 from kp_warp.sim.model import build_cloth, build_rope
 from kp_warp.sim.rollout import BatchedSimulator
-from kp_warp.sim.solver import SolverConfig, cloth_solver_config
+from kp_warp.sim.solver import cloth_solver_config
 
 VIEWS = ("spring_stiffness", "spring_compliance", "adj_stiffness", "adj_compliance", "inv_mass")
 
