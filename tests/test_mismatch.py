@@ -3,7 +3,6 @@ given the scaled parameters, its views against each other, physics that the scal
 change, and the pipeline: bit for bit without a mismatch, executed on the other model with
 one, MPC replanning from the state reached there."""
 
-
 import numpy as np
 import pytest
 
