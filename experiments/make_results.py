@@ -417,8 +417,81 @@ def grad_section(docs: Path) -> list[str]:
     return lines + [""] + verdicts + [""]
 
 
+def _by(rows, **match) -> np.ndarray:
+    return np.array([float(r["final_cost"]) for r in rows if all(str(r[k]) == str(v) for k, v in match.items())])
+
+
+def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
+    """Issue 12's study (``python -m experiments.sweep sweep=mpc``), from ``mpc.csv`` and
+    ``coarse.csv`` in ``mpc_dir``: open loop against MPC on the nominal and the mismatched
+    model, and the executed cost and planning time against the coarse cloth's side."""
+    from kp_warp.io import atomic_write_bytes
+
+    mpc_csv, coarse_csv = mpc_dir / "mpc.csv", mpc_dir / "coarse.csv"
+    if not mpc_csv.exists() and not coarse_csv.exists():
+        return []
+    lines = ["## Closed loop under model mismatch, and planning on a coarse cloth", "",
+             f"From `python -m experiments.sweep sweep=mpc` ({mpc_dir}); the CSVs are copied to docs/results/. "
+             "Plans are made on the task's model; *mismatched* executes them on a cloth with 0.7x stretch and bend "
+             "stiffness, 1.3x mass and ground friction 0.5 (the rope: the same scales). MPC replans every 5 "
+             "actions from the state reached, at equal total planning rollouts (experiments/mpc_study.py).", ""]
+    for name in ("mpc.csv", "coarse.csv"):
+        if (mpc_dir / name).exists():
+            atomic_write_bytes(docs / "results" / name, (mpc_dir / name).read_bytes())
+    for name in ("mpc.png", "coarse.png"):
+        if (mpc_dir / "figures" / name).exists():
+            atomic_write_bytes(docs / "figures" / name, (mpc_dir / "figures" / name).read_bytes())
+    if mpc_csv.exists():
+        rows = read_csv(mpc_csv)
+        lines += ["| task | execution | open loop (m) | MPC (m) | MPC vs open loop | Welch p | seeds |",
+                  "|---|---|---|---|---|---|---|"]
+        verdicts = []
+        for t in sorted({r["task"] for r in rows}, key=lambda x: (x.startswith("cloth"), x)):
+            for e in ("nominal", "mismatched"):
+                a, b = _by(rows, task=t, execution=e, arm="mpc"), _by(rows, task=t, execution=e, arm="open")
+                if not len(a) or not len(b):
+                    continue
+                d, lo, hi, p = welch_ci(a, b)
+                rel = d / np.mean(b) * 100
+                lines.append(f"| {t} | {e} | {_f(np.mean(b))} ± {_f(np.std(b))} | {_f(np.mean(a))} ± {_f(np.std(a))} | "
+                             f"{'+' if rel > 0 else ''}{_g(rel)}% | {_g(p)} | {len(a)} |")
+                if e == "mismatched" and t.startswith("cloth"):
+                    verdicts.append(f"- {t}: under mismatch MPC's mean executed cost is {_g(-rel)}% below open loop's "
+                                    f"(target ≥ 30%): **{'met' if -rel >= 30 else 'missed'}**.")
+        lines += [""] + verdicts + [""]
+        if (docs / "figures" / "mpc.png").exists():
+            lines += [f"![mpc]({os.path.relpath(docs / 'figures' / 'mpc.png', out_parent)})", "",
+                      "Mean executed final cost (± one standard deviation over seeds) of open loop and MPC, on the "
+                      "nominal and the mismatched model.", ""]
+    if coarse_csv.exists():
+        rows = read_csv(coarse_csv)
+        full = [r for r in rows if r["model"] == "full"]
+        f_cost = np.mean([float(r["final_cost"]) for r in full]) if full else np.nan
+        f_time = np.mean([float(r["planning_seconds"]) for r in full]) if full else np.nan
+        lines += ["| planning cloth | particles | executed cost (m) | planning s | speed-up | cost vs full | seeds |",
+                  "|---|---|---|---|---|---|---|"]
+        hits = []
+        for m in sorted({r["coarse_dim"] for r in rows if r["model"] == "coarse"}, key=int) + ["full"]:
+            rs = full if m == "full" else [r for r in rows if r["model"] == "coarse" and r["coarse_dim"] == m]
+            if not rs:
+                continue
+            c = np.mean([float(r["final_cost"]) for r in rs])
+            ts = np.mean([float(r["planning_seconds"]) for r in rs])
+            label = f"{m} x {m}" if m != "full" else f"full ({rs[0]['particles']} particles)"
+            lines.append(f"| {label} | {rs[0]['planning_particles']} | {_f(c)} | {ts:.1f} | {f_time / ts:.1f}x | "
+                         f"{(c / f_cost - 1) * 100:+.0f}% | {len(rs)} |")
+            if m != "full" and f_time / ts >= 5 and c <= 1.2 * f_cost:
+                hits.append(m)
+        lines += ["", "Target: at some M, at least 5x faster planning with an executed cost within 20% of planning "
+                  f"on the full cloth: **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**.", ""]
+        if (docs / "figures" / "coarse.png").exists():
+            lines += [f"![coarse]({os.path.relpath(docs / 'figures' / 'coarse.png', out_parent)})", "",
+                      "Executed cost on the full cloth and planning time against the planning cloth's side.", ""]
+    return lines
+
+
 def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_",
-                 note: str | None = None) -> Path:
+                 note: str | None = None, mpc_dir=None) -> Path:
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
@@ -464,6 +537,8 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     lines += ["", "Our scale is not the paper's wherever the scale table differs from 200 samples (rope) / "
               "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
     lines += key_lines + plan_lines + timing_section(rows, sweep_log, paper_rows) + grad_section(docs)
+    if mpc_dir is not None:
+        lines += mpc_section(Path(mpc_dir), docs, out.parent)
     gpu = [r for r in rows if str(r["device"]).startswith("cuda")]
     lines += ["## GPU", "", (f"{len(gpu)} runs of this sweep ran on a GPU ({_counts([r['device'] for r in gpu])})."
                              if gpu else "No GPU was lent to this task, so no paper-scale GPU run was made; "
@@ -488,8 +563,9 @@ def main(argv=None) -> None:
     ap.add_argument("--docs", default=None, help="where figures/ and results/ copies go (default docs/)")
     ap.add_argument("--note", default=None, help="a hand-written paragraph shown, marked as such, under the header "
                                                  "(e.g. that the runs predate a simulator change)")
+    ap.add_argument("--mpc", default=None, help="the sweep=mpc study's directory (mpc.csv, coarse.csv, figures/)")
     a = ap.parse_args(argv)
-    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note)}")
+    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note, mpc_dir=a.mpc)}")
 
 
 if __name__ == "__main__":

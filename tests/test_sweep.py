@@ -236,6 +236,28 @@ def test_success_counts_runs_within_five_percent_of_the_object_size():
     assert "| t | 0.500 | 2/3 (5%) |" in table
 
 
+def test_mpc_section_computes_the_targets(tmp_path):
+    """The MPC and coarse tables of RESULTS.md from hand-made study CSVs: MPC 38% below
+    open loop under mismatch meets the 30% target; a coarse M that is 6x faster and 10%
+    costlier meets the coarse target, one 2x faster does not."""
+    d = tmp_path / "mpc"
+    d.mkdir()
+    head = "task,execution,arm,seed,final_cost,planning_seconds\n"
+    body = "".join(f"cloth_side_fold,{e},{a},{s},{c + 0.01 * s:.3f},1\n" for e, a, c in
+                   [("nominal", "open", 0.10), ("nominal", "mpc", 0.09), ("mismatched", "open", 0.20),
+                    ("mismatched", "mpc", 0.12)] for s in range(3))
+    (d / "mpc.csv").write_text(head + body)
+    (d / "coarse.csv").write_text("task,model,coarse_dim,planning_particles,particles,seed,final_cost,planning_seconds\n"
+                                  "cloth_side_fold,full,,1600,1600,0,0.100,60\n"
+                                  "cloth_side_fold,coarse,10,100,1600,0,0.110,10\n"
+                                  "cloth_side_fold,coarse,25,625,1600,0,0.100,30\n")
+    text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
+    assert "| cloth_side_fold | mismatched | 0.2100 ± 0.0082 | 0.1300 ± 0.0082 | -38.1% |" in text
+    assert "MPC's mean executed cost is 38.1% below open loop's (target ≥ 30%): **met**" in text
+    assert "| 10 x 10 | 100 | 0.1100 | 10.0 | 6.0x | +10% | 1 |" in text
+    assert "**met at M = 10**" in text and (tmp_path / "docs" / "results" / "coarse.csv").exists()
+
+
 def test_verdict_words():
     a, b = np.array([1.0, 1.1, 0.9, 1.0]), np.array([2.0, 2.1, 1.9, 2.0])
     assert make_results.verdict(a, b)[0] == "agrees"
