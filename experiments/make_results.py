@@ -398,6 +398,11 @@ def grad_section(docs: Path) -> list[str]:
     verdicts = []
     for f in files:
         data = json.loads(f.read_text())
+        if "budgets" in data:
+            b = data["budgets"]
+            verdicts.append(f"- {f.name}: cloth {data['dim']} x {data['dim']} particles (the paper's size), "
+                            f"{b['cloth']['population']} samples x {b['cloth']['iterations']} iterations; rope "
+                            f"{b['rope']['population']} x {b['rope']['iterations']}.")
         for task, t in data["tasks"].items():
             for r in t["rows"]:
                 reach = r["grad_rollouts_to_reach"]
@@ -414,6 +419,17 @@ def grad_section(docs: Path) -> list[str]:
                             + (f", after {np.mean(fracs):.2f} of the budget on average (max {max(fracs):.2f})"
                                if fracs else "")
                             + f": the 0.5 target is **{'met' if met else 'missed'}**.")
+    tape = [(task, r) for f in files for task, t in json.loads(f.read_text())["tasks"].items() for r in t["rows"]
+            if r.get("tape_gap_m") is not None]
+    if tape:
+        lines_t = ["", "What the tape's missing self-collision costs (cem_grad's refinements, per run): the tape's error "
+                   "on elites the full simulator scored, and the improvement the Adam steps made on the tape against "
+                   "the improvement left once the refined samples are re-scored with self-collision on.", "",
+                   "| task | seed | mean abs(tape − full) on the same elites (m) | gain on the tape (m) | gain re-scored (m) | "
+                   "refined samples |", "|---|---|---|---|---|---|"]
+        lines_t += [f"| {task} | {r['seed']} | {_f(r['tape_gap_m'])} | {_f(r['tape_gain_m'])} | {_f(r['full_gain_m'])} | "
+                    f"{r['refined_samples']} |" for task, r in tape]
+        lines += lines_t
     return lines + [""] + verdicts + [""]
 
 
