@@ -499,7 +499,9 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
             if m != "full" and f_time / ts >= 5 and c <= 1.2 * f_cost:
                 hits.append(m)
         lines += ["", "Target: at some M, at least 5x faster planning with an executed cost within 20% of planning "
-                  f"on the full cloth: **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**.", ""]
+                  f"on the full cloth: **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**. Read it with the "
+                  "success table: a cost ratio between plans that both leave the cloth unfolded says nothing about "
+                  "folding.", ""]
         if (docs / "figures" / "coarse.png").exists():
             lines += [f"![coarse]({os.path.relpath(docs / 'figures' / 'coarse.png', out_parent)})", "",
                       "Executed cost on the full cloth and planning time against the planning cloth's side.", ""]
