@@ -117,11 +117,9 @@ def mpc_budget(population: int, elites: int, iterations: int, horizon: int, repl
 def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
     """The study's options (``key=value`` for a key of :data:`DEFAULTS`) and the Hydra
     overrides passed to every run (everything else)."""
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
-        raise SystemExit(0)
-    own = [a for a in argv if "=" in a and a.partition("=")[0] in DEFAULTS]
-    return {**DEFAULTS, **dict(a.split("=", 1) for a in own)}, [a for a in argv if a not in own]
+    from experiments.sweep import split_options
+
+    return split_options(argv, DEFAULTS, __doc__)
 
 
 def _int_list(value: str, what: str) -> list[int]:

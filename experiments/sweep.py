@@ -89,18 +89,25 @@ def seed_list(value: str) -> list[int]:
     return seeds
 
 
-def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
-    """The driver's options and the Hydra overrides passed through to every run."""
-    opts, passthrough = dict(DEFAULTS), []
+def split_options(argv: list[str], defaults: dict, doc: str) -> tuple[dict, list[str]]:
+    """``key=value`` arguments whose key is in ``defaults`` (over the defaults), and the rest
+    (Hydra overrides to pass through); ``-h`` / ``--help`` prints ``doc`` and exits."""
+    opts, passthrough = dict(defaults), []
     for a in argv:
         key, eq, value = a.partition("=")
-        if eq and key in DEFAULTS:
+        if eq and key in defaults:
             opts[key] = value
         elif a in ("-h", "--help"):
-            print(__doc__)
+            print(doc)
             raise SystemExit(0)
         else:
             passthrough.append(a)
+    return opts, passthrough
+
+
+def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
+    """The driver's options and the Hydra overrides passed through to every run."""
+    opts, passthrough = split_options(argv, DEFAULTS, __doc__)
     if opts["dir"] is None:
         opts["dir"] = str(Path("sweeps") / opts["sweep"])
     return opts, passthrough

@@ -262,21 +262,26 @@ def test_entry_point_smoke(tmp_path):
     assert s["max_velocity_fraction"] <= 0.25 + 1e-9
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("task", ["cloth_diagonal_fold", "cloth_side_fold"])
-def test_real_task_run_gives_verified_trajectory(tmp_path, task):
-    """experiments.run with robot=panda on a tiny real task run: the plan.npz it writes
-    becomes a trajectory that meets the same targets."""
+def _run_with_panda(tmp_path, overrides):
+    """experiments.run with ``overrides`` and robot=panda into ``tmp_path``; checks that it
+    succeeded and that every hold of the plan became a pick, and returns the trajectory npz."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    r = subprocess.run([sys.executable, "-m", "experiments.run", f"task={task}",
-                        "planner=scripted", "preset=tiny", "robot=panda", "gif=false",
+    r = subprocess.run([sys.executable, "-m", "experiments.run", *overrides, "robot=panda", "gif=false",
                         "progress=false", f"hydra.run.dir={tmp_path}"],
                        cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     plan = load_plan(tmp_path / "plan.npz")
     s = json.loads((tmp_path / "panda_summary.json").read_text())
     assert s["n_picks"] == len(pick_segments(plan.pick_particles)) > 0
-    z = np.load(tmp_path / "panda_trajectory.npz")
+    return np.load(tmp_path / "panda_trajectory.npz")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["cloth_diagonal_fold", "cloth_side_fold"])
+def test_real_task_run_gives_verified_trajectory(tmp_path, task):
+    """experiments.run with robot=panda on a tiny real task run: the plan.npz it writes
+    becomes a trajectory that meets the same targets."""
+    z = _run_with_panda(tmp_path, [f"task={task}", "planner=scripted", "preset=tiny"])
     m = P.mdh_forward_kinematics(z["q"])
     assert np.linalg.norm(m[:, :3, 3] - z["target_pos"], axis=1).max() <= 1e-3
     rot = np.broadcast_to(z["target_rot"], m[:, :3, :3].shape)
@@ -372,15 +377,8 @@ def test_real_cem_plan_at_the_sweep_preset_gives_a_trajectory(tmp_path):
     """experiments.run with robot=panda at the defaults on a real CEM(Simple) plan of the
     diagonal fold at the sweep preset's cloth (0.556 m, 40 x 40), with the CEM budget cut to
     8 samples x 2 iterations so that it runs in the suite."""
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    r = subprocess.run([sys.executable, "-m", "experiments.run", "task=cloth_diagonal_fold", "planner=cem_simple",
-                        "preset=sweep", "planner.budget.cloth.population=8", "planner.budget.cloth.elites=2",
-                        "planner.budget.cloth.iterations=2", "robot=panda", "gif=false", "progress=false",
-                        f"hydra.run.dir={tmp_path}"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr[-3000:]
-    plan = load_plan(tmp_path / "plan.npz")
-    s = json.loads((tmp_path / "panda_summary.json").read_text())
-    assert s["n_picks"] == len(pick_segments(plan.pick_particles)) > 0
-    z = np.load(tmp_path / "panda_trajectory.npz")
+    z = _run_with_panda(tmp_path, ["task=cloth_diagonal_fold", "planner=cem_simple", "preset=sweep",
+                                   "planner.budget.cloth.population=8", "planner.budget.cloth.elites=2",
+                                   "planner.budget.cloth.iterations=2"])
     m = P.mdh_forward_kinematics(z["q"])
     assert np.linalg.norm(m[:, :3, 3] - z["target_pos"], axis=1).max() <= 1e-3
