@@ -191,6 +191,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
         "elites": int(spec.cem.elites) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
+        "cem": spec.cem.record() if spec.name != "scripted" else None,
         "mode": spec.mode, "replan_every": spec.replan_every,
         "planner_model": spec.model, "coarse_dim": spec.coarse_dim,
         "planning_particles": int((run.coarse_task or task).model.particle_count),

@@ -67,15 +67,30 @@ class PlannerSpec:
             raise ValueError(f"candidates must be 'key', 'all' or 'random', got {self.candidates!r}")
         if self.mode not in ("open_loop", "mpc"):
             raise ValueError(f"mode must be 'open_loop' or 'mpc', got {self.mode!r}")
+        if not isinstance(self.cem, CEMConfig):
+            raise ValueError(f"planner.cem must be a CEMConfig, got {type(self.cem).__name__}")
+        if not isinstance(self.simplify, dict):
+            raise ValueError(f"planner.simplify must be a mapping of reduce_action_space options, got {self.simplify!r}")
+        if self.name == "cem_grad" and self.refine is None:
+            raise ValueError("planner cem_grad needs a planner.refine block (elites, steps, lr); without it, it is "
+                             "plain CEM: use planner=cem_simple")
+        if self.refine is not None and self.name != "cem_grad":
+            raise ValueError(f"planner.refine is set on planner {self.name!r}; only cem_grad refines elites "
+                             f"(use planner=cem_grad, or drop the refine block)")
         if self.mode == "mpc":
             if self.name == "scripted":
                 raise ValueError("mode=mpc needs a CEM planner; the scripted policy does not plan")
-            if self.replan_every is None or int(self.replan_every) < 1:
-                raise ValueError(f"mode=mpc needs replan_every >= 1 (actions between replans), "
-                                 f"got {self.replan_every!r}")
+            k = self.replan_every
+            if isinstance(k, bool) or not isinstance(k, (int, float)) or not float(k).is_integer() or k < 1:
+                raise ValueError(f"mode=mpc needs planner.replan_every, an integer >= 1 (actions between "
+                                 f"replans), got {k!r}")
+            self.replan_every = int(k)
             if self.cem.cost_mode != "final":
                 raise ValueError("mode=mpc executes the first replan_every actions of each plan; "
                                  "use cem.cost_mode=final")
+        elif self.replan_every is not None:
+            raise ValueError(f"planner.replan_every={self.replan_every!r} is set but planner.mode={self.mode!r}; "
+                             f"set planner.mode=mpc to replan, or drop replan_every")
         if self.model not in ("full", "coarse"):
             raise ValueError(f"planner.model must be 'full' or 'coarse', got {self.model!r}")
         if self.model == "coarse":
@@ -146,7 +161,7 @@ def planned_rollouts(task: Task, spec: PlannerSpec) -> int:
     """Rollouts a run spends: population x iterations per plan for CEM (one plan per
     subgoal open loop, one per replan in MPC mode; cem_grad's refinement comes on top),
     one per subgoal for the scripted policy; plus one execution rollout per subgoal."""
-    per_plan = 1 if spec.name == "scripted" else spec.cem.population * spec.cem.iterations
+    per_plan = 1 if spec.name == "scripted" else spec.cem.rollouts()
     return (per_plan * len(plan_horizons(task, spec)) + 1) * len(task.subgoals)
 
 
@@ -171,7 +186,7 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None,
     plan_task = task if plan_task is None else plan_task
     sim = plan_task.simulator(workers)
     pop = 1 if spec.name == "scripted" else spec.cem.population
-    iterations = 1 if spec.name == "scripted" else spec.cem.iterations
+    pops = [1] if spec.name == "scripted" else [spec.cem.population_at(i) for i in range(spec.cem.iterations)]
     small = sim.workers
     large = max(2 * small, min(pop, 8 * small))
     try:
@@ -193,7 +208,7 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None,
         return (fixed + slope * batch) * horizon
 
     per_iteration = batch_seconds(pop, task.horizon)
-    planning = sum(iterations * batch_seconds(pop, h) for h in plan_horizons(task, spec))
+    planning = sum(batch_seconds(p, h) for h in plan_horizons(task, spec) for p in pops)
     total = len(task.subgoals) * (planning + batch_seconds(1, task.horizon))
     return total, per_iteration
 
@@ -201,7 +216,7 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None,
 def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: int, spec: PlannerSpec,
                      seed: int, progress=None, refine=None, exec_sim=None, exec_candidates: np.ndarray | None = None,
                      restrict: Callable[[np.ndarray], np.ndarray] | None = None,
-                     exec_metric=None) -> tuple[PlanResult, RolloutResult]:
+                     exec_metric=None, start_qd: np.ndarray | None = None) -> tuple[PlanResult, RolloutResult]:
     """Closed-loop CEM for one subgoal: plan over the remaining horizon, execute the first
     K = ``spec.replan_every`` actions, observe the state reached, replan from it, each
     replan warm-started from the previous sampling mean shifted by K. The key particles
@@ -216,8 +231,13 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
     particles ``cand``'s pick slots mean on the execution model, and ``exec_metric``
     scores the executed state.
 
+    The state passed from chunk to chunk is positions and velocities: a run split into
+    chunks executes as the same run whole (tested). With ``spec.cem.keep_elites`` > 0
+    each replan also carries the last plan's elites, shifted by the K actions executed.
+
     Args:
         start: (N, 3) executed start, metres.
+        start_qd: (N, 3) its velocities, m/s (None: at rest).
 
     Returns:
         A :class:`PlanResult` of the executed actions over ``exec_candidates`` (its cost is
@@ -229,15 +249,18 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
     restrict = restrict or (lambda q: q)
     exec_metric = metric if exec_metric is None else exec_metric
     k_exec = int(spec.replan_every)
-    state, mean, done, r = np.asarray(start, dtype=np.float64), None, 0, 0
+    state, mean, kept, done, r = np.asarray(start, dtype=np.float64), None, None, 0, 0
+    state_qd = np.zeros_like(state) if start_qd is None else np.asarray(start_qd, dtype=np.float64)
     actions, states, picks, deltas = [], [np.asarray(start, np.float32)[None]], [], []
     history, seconds, rollouts = [], [], 0
     finite = True
     while done < horizon:
+        moving = {} if r == 0 and start_qd is None else {"start_qd": restrict(state_qd)}
         plan = cem_plan(sim, restrict(state), cand, metric, horizon - done, spec.cem, seed=seed + 7 * r,
-                        progress=progress if r == 0 else None, refine=refine, init_mean=mean)
+                        progress=progress if r == 0 else None, refine=refine, init_mean=mean,
+                        init_elites=kept, **moving)
         k = min(k_exec, horizon - done)
-        ex = exec_sim.rollout(state, plan.actions[None, :k], exec_cand, record=True)
+        ex = exec_sim.rollout(state, plan.actions[None, :k], exec_cand, record=True, start_qd=state_qd)
         finite &= bool(ex.finite[0])
         actions.append(plan.actions[:k])
         states.append(ex.states[0, 1:])
@@ -246,8 +269,9 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
         history += plan.cost_history
         seconds += plan.iteration_seconds
         rollouts += plan.rollouts
-        state = ex.final_q[0].astype(np.float64)
+        state, state_qd = ex.final_q[0].astype(np.float64), ex.final_qd[0].astype(np.float64)
         mean = plan.extra["mean"][k:]
+        kept = plan.extra["elites"][:, k:] if len(plan.extra["elites"]) and k < horizon - done else None
         done += k
         r += 1
     acts = np.concatenate(actions)
@@ -255,7 +279,8 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
     cost = float(exec_metric(final)[0]) if finite else float("inf")
     result = PlanResult(acts, exec_cand, cost, history, seconds, rollouts, horizon, {"replans": r})
     return result, RolloutResult(final, np.array([finite]), np.concatenate(states)[None], None,
-                                 np.concatenate(picks)[None], np.concatenate(deltas)[None])
+                                 np.concatenate(picks)[None], np.concatenate(deltas)[None],
+                                 state_qd[None].astype(np.float32))
 
 
 def check_planning_model(spec: PlannerSpec, kind: str, name: str, grid_shape: tuple | None = None) -> None:
@@ -352,6 +377,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
     plan_sim = sim if cmap is None else plan_task.simulator(workers)
     ex_sim = sim if exec_sim is None else exec_sim
     start = task.start_q.copy()
+    start_qd = None   # at rest; each subgoal then starts from the executed state, velocities included
     runs, all_states, all_actions, all_pick, all_delta = [], [start[None].astype(np.float32)], [], [], []
     try:
         for k, sg in enumerate(task.subgoals):
@@ -372,7 +398,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                 log(f"[{sg.name}] on the {spec.coarse_dim} x {spec.coarse_dim} cloth: coarse candidates "
                     f"{p_cand.tolist()}, executed as fine particles {x_cand.tolist()}")
             if spec.name == "scripted":
-                plan = scripted_plan(sim, start, sg.goal_q, key, metric, task.horizon)
+                plan = scripted_plan(sim, start, sg.goal_q, key, metric, task.horizon, start_qd=start_qd)
             else:
                 cb, close = (None, lambda: None)
                 if progress_factory is not None:
@@ -387,10 +413,13 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                         plan, ex = mpc_plan_execute(
                             plan_sim, start, p_cand, p_metric, task.horizon, spec, seed + 1000 * k, cb, refine,
                             exec_sim=ex_sim, exec_candidates=x_cand,
-                            restrict=None if cmap is None else cmap.restrict, exec_metric=metric)
+                            restrict=None if cmap is None else cmap.restrict, exec_metric=metric,
+                            start_qd=start_qd)
                     else:
+                        p_qd = None if start_qd is None or cmap is None else cmap.restrict(start_qd)
                         plan = cem_plan(plan_sim, p_start, p_cand, p_metric, task.horizon, spec.cem,
-                                        seed=seed + 1000 * k, progress=cb, refine=refine)
+                                        seed=seed + 1000 * k, progress=cb, refine=refine,
+                                        start_qd=start_qd if cmap is None else p_qd)
                 finally:
                     close()
                 if refine is not None:
@@ -400,7 +429,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
             steps = plan.steps or task.horizon
             actions = plan.actions[:steps]
             if spec.mode != "mpc":
-                ex = ex_sim.rollout(start, actions[None], plan.candidates, record=True)
+                ex = ex_sim.rollout(start, actions[None], plan.candidates, record=True, start_qd=start_qd)
             if not ex.finite[0]:
                 raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")
             final_cost = float(metric(ex.final_q)[0])
@@ -410,7 +439,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
             all_actions.append(actions)
             all_pick.append(ex.pick[0])
             all_delta.append(ex.delta[0])
-            start = ex.final_q[0].astype(np.float64)
+            start, start_qd = ex.final_q[0].astype(np.float64), ex.final_qd[0].astype(np.float64)
             log(f"[{sg.name}] plan cost {plan.cost:.4f} m, executed cost {final_cost:.4f} m")
     finally:
         sim.close()

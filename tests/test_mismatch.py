@@ -257,10 +257,14 @@ def test_mpc_replans_from_the_state_reached_on_the_execution_model(rope_task):
     metric, cand = sg.make_metric(task.start_q), np.array([0, 20, 40])
     plan_sim, ex_sim = RecordingSim(task.simulator(1)), _exec_sim(task, MISMATCH)
     plan, ex = mpc_plan_execute(plan_sim, task.start_q, cand, metric, task.horizon, spec, 0, exec_sim=ex_sim)
-    # each chunk of two actions ran on the mismatched model from where the last one ended
+    # each chunk of two actions ran on the mismatched model from where the last one ended,
+    # its velocities included
+    qd = None
     for r in range(3):
-        chunk = ex_sim.rollout(ex.states[0, 2 * r], plan.actions[None, 2 * r:2 * r + 2], cand, record=True)
+        chunk = ex_sim.rollout(ex.states[0, 2 * r], plan.actions[None, 2 * r:2 * r + 2], cand, record=True,
+                               start_qd=qd)
         np.testing.assert_array_equal(chunk.states[0], ex.states[0, 2 * r:2 * r + 3])
+        qd = chunk.final_qd[0]
     # and every replan's CEM started from the state reached there (3 replans x 2 iterations)
     starts = [s for s in plan_sim.starts]
     assert len(starts) == 6

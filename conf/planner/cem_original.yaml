@@ -13,6 +13,14 @@ cem:
   init_var: 0.5
   elitism: true
   cost_mode: final   # final (Eq. 2) | best_step (authors' code)
+  # sampler: paper (white noise: the authors' CEM) | icem (noise coloured along the horizon,
+  # 1/f^beta, and elite memory; Pinneri et al. 2020). A preset may set it per object kind
+  # (planner.budget.<kind>.sampler); the four keys below, when null, take the sampler's values.
+  sampler: ${oc.select:planner.budget.${task.kind}.sampler,paper}
+  noise_beta: null        # spectral exponent of the noise along the horizon (paper 0, icem 2.5)
+  keep_elites: null       # fraction of the last elites carried into the next population (paper 0, icem 0.3)
+  population_decay: null  # gamma: iteration i draws population / gamma^i samples (both 1)
+  mean_last: null         # the last iteration also evaluates the mean (both false)
 simplify: {}         # reduce_action_space overrides, e.g. {threshold: 0.01}
 mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every actions from the state reached
 replan_every: null  # K, actions executed between replans (mode=mpc)

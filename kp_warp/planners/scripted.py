@@ -50,19 +50,21 @@ def scripted_actions(start_q: np.ndarray, goal_q: np.ndarray, key_particles: np.
     return actions
 
 
-def scripted_plan(sim, start_q, goal_q, key_particles, metric, horizon: int, lift: float | None = None) -> PlanResult:
+def scripted_plan(sim, start_q, goal_q, key_particles, metric, horizon: int, lift: float | None = None,
+                  start_qd=None) -> PlanResult:
     """Run the scripted policy once on the batched simulator and score it.
 
     ``lift`` defaults to one action's largest move, capped at 0.05 m: 0.02 m for the rope
     (2 steps x 0.01 m), whose 20 actions cannot spare three for a 5 cm lift per particle;
-    0.05 m for the cloth (8 steps x 0.01 m, capped).
+    0.05 m for the cloth (8 steps x 0.01 m, capped). ``start_qd``: the start's
+    velocities (N, 3), m/s (None: at rest).
     """
     t0 = time.perf_counter()
     if lift is None:
         lift = min(0.05, sim.max_delta * sim.action_repeat)
     actions = scripted_actions(start_q, goal_q, np.asarray(key_particles), horizon, sim.action_repeat, lift,
                                max_delta=sim.max_delta)
-    res = sim.rollout(start_q, actions[None], key_particles)
+    res = sim.rollout(start_q, actions[None], key_particles, start_qd=start_qd)
     from kp_warp.tasks.metrics import finite_costs
 
     cost = float(finite_costs(metric(res.final_q), res.finite)[0])

@@ -36,6 +36,9 @@ class RolloutResult:
         step_costs: (B, T + 1) float64 ``cost_fn`` at each action boundary, or None.
         pick: (B, T) int32 decoded picked particle per action (-1 None).
         delta: (B, T, 3) float32 decoded delta per sim step, metres.
+        final_qd: (B, N, 3) float32 velocities after the last action, m/s: with
+            ``final_q`` the state a next rollout (a next subgoal, an MPC chunk) starts
+            from, so that a cloth still moving is not stopped dead between them.
     """
 
     final_q: np.ndarray
@@ -44,6 +47,7 @@ class RolloutResult:
     step_costs: np.ndarray | None
     pick: np.ndarray
     delta: np.ndarray
+    final_qd: np.ndarray | None = None
 
 
 def load_kernels(device: str) -> None:
@@ -123,6 +127,7 @@ class BatchedSimulator:
         bounds = np.linspace(0, batch, min(self.workers, max(batch, 1)) + 1).astype(int)
         shards = [(s, e) for s, e in zip(bounds[:-1], bounds[1:]) if e > s]
         final = np.empty((batch, n, 3), np.float32)
+        final_qd = np.empty((batch, n, 3), np.float32)
         finite = np.ones(batch, bool)
         states = np.empty((batch, horizon + 1, n, 3), np.float32) if record else None
         costs = np.empty((batch, horizon + 1)) if cost_fn is not None else None
@@ -130,7 +135,7 @@ class BatchedSimulator:
         def run(k):
             s, e = shards[k]
             self._run_shard(self._solvers[k], q0[s:e], qd0[s:e], pick[s:e], delta[s:e],
-                            final[s:e], finite[s:e], None if states is None else states[s:e],
+                            final[s:e], final_qd[s:e], finite[s:e], None if states is None else states[s:e],
                             cost_fn, None if costs is None else costs[s:e])
 
         if self._pool is None or len(shards) == 1:
@@ -138,7 +143,7 @@ class BatchedSimulator:
                 run(k)
         else:
             list(self._pool.map(run, range(len(shards))))
-        return RolloutResult(final, finite, states, costs, pick, delta)
+        return RolloutResult(final, finite, states, costs, pick, delta, final_qd)
 
     def _broadcast(self, q, batch, name):
         q = np.asarray(q, dtype=np.float32)
@@ -151,7 +156,7 @@ class BatchedSimulator:
             raise ValueError(f"{name} contains NaN or inf")
         return q
 
-    def _run_shard(self, solver, q0, qd0, pick, delta, final, finite, states, cost_fn, costs):
+    def _run_shard(self, solver, q0, qd0, pick, delta, final, final_qd, finite, states, cost_fn, costs):
         dev = self.model.device
         b, horizon = pick.shape
         with wp.ScopedDevice(dev):
@@ -180,4 +185,5 @@ class BatchedSimulator:
                     observe(t + 1, s0.particle_q.numpy())
             q = s0.particle_q.numpy()
             final[:] = q
-            finite[:] &= np.isfinite(q).all(axis=(1, 2))
+            final_qd[:] = s0.particle_qd.numpy()
+            finite[:] &= np.isfinite(q).all(axis=(1, 2)) & np.isfinite(final_qd).all(axis=(1, 2))
