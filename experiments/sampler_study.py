@@ -1,0 +1,194 @@
+"""The paper's CEM sampler against the sample-efficient one (issue 17):
+``python -m experiments.sampler_study``.
+
+    python -m experiments.sampler_study [preset=sweep] [dir=sweeps/sampler] [seeds=2|0,3]
+        [tasks=cloth_diagonal_fold,cloth_side_fold] [planners=cem_simple,cem_original]
+        [samplers=paper,icem] [population=100] [elites=10] [iterations=10] [plot=true]
+        [HYDRA_OVERRIDE ...]
+
+Every task x planner x sampler x seed runs ``experiments.run`` in-process at the same
+budget (``population`` x ``iterations`` per subgoal, ``elites`` refitted), with
+``+planner.budget.<kind>.sampler=<sampler>``. Each cell writes ``DIR/cells/NAME.json``
+atomically and a rerun skips the cells whose file holds its config's hash
+(:func:`experiments.mpc_study.run_cell`), so a long study (the paper's 333 x 30 takes
+about half an hour a run at the sweep preset) resumes where it stopped.
+
+It writes ``DIR/sampler.csv`` (one row per run: final cost, the cost as a fraction of the
+object's size, whether it folded and when), ``DIR/figures/sampler.png`` (the best plan
+cost against rollouts, both samplers on the same axes, each seed a thin line) and prints a
+markdown table.
+
+*Rollouts to fold* is the rollout count at which the best plan's cost first falls to 5% of
+the object's size (:data:`FOLD_FRACTION`), counting the earlier subgoals' rollouts; empty
+where it never does. Any argument that is not a key above is a Hydra override for every run.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.mpc_study import CONF, Cell, _compose, _fmt, run_cell, write_csv
+
+DEFAULTS = {
+    "preset": "sweep", "dir": "sweeps/sampler", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
+    "planners": "cem_simple,cem_original", "samplers": "paper,icem", "population": "100", "elites": "10",
+    "iterations": "10", "plot": "true",
+}
+"""The study's own keys and their defaults."""
+FOLD_FRACTION = 0.05
+"""A run has folded when its cost is at most this fraction of the object's size."""
+COLUMNS = ["task", "planner", "sampler", "seed", "final_cost", "final_fraction", "folded", "rollouts_to_fold",
+           "rollouts", "population", "elites", "iterations", "planning_seconds", "wall_seconds", "n_key_particles",
+           "object_size_m", "cost_history", "rollout_history"]
+
+
+def rollout_curve(results: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(rollouts, best plan cost) after each CEM iteration of the last subgoal, the
+    rollouts counted from the run's start (earlier subgoals included)."""
+    subs = results["subgoals"]
+    before = sum(s["rollouts"] for s in subs[:-1])
+    last = subs[-1]
+    hist = last.get("rollout_history") or list(np.cumsum([results["population"]] * len(last["cost_history"])))
+    return before + np.asarray(hist, dtype=float), np.asarray(last["cost_history"], dtype=float)
+
+
+def rollouts_to_fold(results: dict, fraction: float = FOLD_FRACTION) -> float | None:
+    """The first rollout count at which the best plan's cost is at most ``fraction`` of the
+    object's size; None where it never is."""
+    x, cost = rollout_curve(results)
+    hit = np.flatnonzero(cost <= fraction * results["object_size_m"])
+    return float(x[hit[0]]) if len(hit) else None
+
+
+def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
+    """Every run of the study, seed-major."""
+    from experiments.sweep import TASKS, _names, seed_list
+
+    seeds = seed_list(opts["seeds"])
+    tasks = _names(opts["tasks"], TASKS, "tasks")
+    planners = _names(opts["planners"], ["cem_simple", "cem_original", "cem_random"], "planners")
+    samplers = _names(opts["samplers"], ["paper", "icem"], "samplers")
+    budget = {k: int(opts[k]) for k in ("population", "elites", "iterations")}
+    if budget["population"] < 2 or not 1 <= budget["elites"] < budget["population"] or budget["iterations"] < 1:
+        raise ValueError(f"need population >= 2, 1 <= elites < population, iterations >= 1; got {budget}")
+    cells = []
+    for seed in seeds:
+        for task in tasks:
+            kind = str(_compose([f"task={task}"]).task.kind)
+            for planner in planners:
+                for sampler in samplers:
+                    ov = [f"preset={opts['preset']}", f"task={task}", f"planner={planner}", "gif=false",
+                          "progress=false", f"planner.budget.{kind}.population={budget['population']}",
+                          f"planner.budget.{kind}.elites={budget['elites']}",
+                          f"planner.cem.iterations={budget['iterations']}",
+                          f"++planner.budget.{kind}.sampler={sampler}", *passthrough, f"seed={seed}"]
+                    cells.append(Cell("sampler", task, "nominal", f"{planner}-{sampler}", seed, None, tuple(ov)))
+    return cells
+
+
+def row(record: dict) -> dict:
+    r = record["results"]
+    planner, sampler = record["arm"].rsplit("-", 1)
+    x, cost = rollout_curve(r)
+    fold_at = rollouts_to_fold(r)
+    return {"task": r["task"], "planner": planner, "sampler": sampler, "seed": r["seed"],
+            "final_cost": r["final_cost"], "final_fraction": r["final_cost"] / r["object_size_m"],
+            "folded": r["final_cost"] <= FOLD_FRACTION * r["object_size_m"],
+            "rollouts_to_fold": fold_at, "rollouts": r["rollouts"], "population": r["population"],
+            "elites": r["elites"], "iterations": r["iterations"], "planning_seconds": r["planning_seconds"],
+            "wall_seconds": r["wall_seconds"], "n_key_particles": len(r["key_particles"]),
+            "object_size_m": r["object_size_m"], "cost_history": ";".join(f"{c:.6g}" for c in cost),
+            "rollout_history": ";".join(str(int(v)) for v in x)}
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """Final cost (m, mean ± std (n)), its share of the object's size, folds, and the
+    median rollouts to fold, by task, planner and sampler."""
+    lines = ["| task | planner | sampler | final cost, m | % of side | folded | rollouts to fold (median of folded) |",
+             "|---|---|---|---|---|---|---|"]
+    keys = list(dict.fromkeys((r["task"], r["planner"], r["sampler"]) for r in rows))
+    for task, planner, sampler in keys:
+        sel = [r for r in rows if (r["task"], r["planner"], r["sampler"]) == (task, planner, sampler)]
+        pct = 100 * np.mean([r["final_fraction"] for r in sel])
+        hits = [r["rollouts_to_fold"] for r in sel if r["rollouts_to_fold"] is not None]
+        med = f"{int(np.median(hits))}" if hits else f"none within {max(r['rollouts'] for r in sel)}"
+        lines.append(f"| {task} | {planner} | {sampler} | {_fmt([r['final_cost'] for r in sel])} | {pct:.1f}% | "
+                     f"{sum(r['folded'] for r in sel)}/{len(sel)} | {med} |")
+    return "\n".join(lines)
+
+
+def plot_sampler(rows: list[dict], path: Path) -> Path:
+    """Best plan cost against rollouts, one panel per task and planner, both samplers on
+    the same axes (each seed a line), with the fold threshold."""
+    from experiments.aggregate import floats
+    from experiments.plot import _plt, _save
+
+    plt = _plt()
+    panels = list(dict.fromkeys((r["task"], r["planner"]) for r in rows))
+    cols = min(2, len(panels))
+    fig, axes = plt.subplots(math.ceil(len(panels) / cols), cols, figsize=(5.2 * cols, 3.6 * math.ceil(len(panels) / cols)),
+                             squeeze=False)
+    for ax, (task, planner) in zip(axes.flat, panels):
+        for sampler, color in (("paper", "tab:blue"), ("icem", "tab:red")):
+            for k, r in enumerate(r for r in rows if (r["task"], r["planner"], r["sampler"]) == (task, planner, sampler)):
+                ax.plot(floats(r["rollout_history"]), floats(r["cost_history"]), color=color, lw=1.2, alpha=0.8,
+                        label=f"{'paper (white noise)' if sampler == 'paper' else 'iCEM (1/f^2.5 + elite memory)'}"
+                        if k == 0 else None)
+        size = next(r["object_size_m"] for r in rows if r["task"] == task)
+        ax.axhline(FOLD_FRACTION * size, color="gray", ls="--", lw=1, label="5% of the side")
+        ax.set_yscale("log")
+        ax.set_xlabel("rollouts")
+        ax.set_ylabel("best plan cost (m)")
+        ax.set_title(f"{task} / {planner}", fontsize=10)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from hydra import initialize_config_dir
+    from tqdm import tqdm
+
+    from experiments.sweep import _bool, split_options
+
+    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
+    out_dir = Path(opts["dir"]).resolve()
+    records, failed = [], []
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        try:
+            cells = make_cells(opts, passthrough)
+        except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        bar = tqdm(cells, desc="sampler study", unit="run", file=sys.stderr, dynamic_ncols=True)
+        for cell in bar:
+            bar.set_postfix_str(cell.name)
+            try:
+                record, _ = run_cell(cell, out_dir)
+            except KeyboardInterrupt:
+                raise
+            except Exception as e:  # noqa: BLE001 - one failed cell must not stop the others
+                failed.append((cell.name, f"{type(e).__name__}: {e}"))
+                continue
+            records.append(record)
+        bar.close()
+    rows = [row(r) for r in records]
+    write_csv(out_dir / "sampler.csv", rows, COLUMNS)
+    if rows and _bool(opts["plot"]):
+        plot_sampler(rows, out_dir / "figures" / "sampler.png")
+    if rows:
+        print(markdown_table(rows))
+    print(f"\n{len(records)}/{len(cells)} runs finished in {out_dir}", flush=True)
+    for name, err in failed:
+        print(f"  failed: {name}: {err}", flush=True)
+    return 0 if not failed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
