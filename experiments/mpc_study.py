@@ -223,6 +223,31 @@ def run_cell(cell: Cell, out_dir: Path) -> tuple[dict, bool]:
     return record, True
 
 
+def run_cells(cells: list[Cell], out_dir: Path, desc: str) -> tuple[list[dict], list[tuple[str, str]]]:
+    """Run (or read back) every cell under a progress bar; a failed cell is noted and the
+    others go on. Must run inside ``hydra.initialize_config_dir``.
+
+    Returns:
+        (the finished cells' records, (name, error) of each failed one).
+    """
+    from tqdm import tqdm
+
+    records, failed = [], []
+    bar = tqdm(cells, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True)
+    for cell in bar:
+        bar.set_postfix_str(cell.name)
+        try:
+            record, _ = run_cell(cell, out_dir)
+        except KeyboardInterrupt:
+            raise
+        except Exception as e:  # noqa: BLE001 - one failed cell must not stop the others
+            failed.append((cell.name, f"{type(e).__name__}: {e}"))
+            continue
+        records.append(record)
+    bar.close()
+    return records, failed
+
+
 def _row(record: dict, columns: list[str]) -> dict:
     r = record["results"]
     replans = [s["replans"] for s in r["subgoals"]]
@@ -329,31 +354,18 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     from hydra import initialize_config_dir
-    from tqdm import tqdm
 
     from experiments.sweep import _bool
 
     opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
     out_dir = Path(opts["dir"]).resolve()
-    records, failed = [], []
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
         try:
             cells = make_cells(opts, passthrough)
         except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
             print(f"error: {e}", file=sys.stderr)
             return 2
-        bar = tqdm(cells, desc="mpc study", unit="run", file=sys.stderr, dynamic_ncols=True)
-        for cell in bar:
-            bar.set_postfix_str(cell.name)
-            try:
-                record, _ = run_cell(cell, out_dir)
-            except KeyboardInterrupt:
-                raise
-            except Exception as e:  # noqa: BLE001 - one failed cell must not stop the others
-                failed.append((cell.name, f"{type(e).__name__}: {e}"))
-                continue
-            records.append(record)
-        bar.close()
+        records, failed = run_cells(cells, out_dir, "mpc study")
     mpc_rows = [_row(r, MPC_COLUMNS) for r in records if r["study"] == "mpc"]
     coarse_rows = [_row(r, COARSE_COLUMNS) for r in records if r["study"] == "coarse"]
     write_csv(out_dir / "mpc.csv", mpc_rows, MPC_COLUMNS)

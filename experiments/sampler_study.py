@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.mpc_study import CONF, Cell, _compose, _fmt, run_cell, write_csv
+from experiments.mpc_study import CONF, Cell, _compose, _fmt, run_cells, write_csv
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/sampler", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
@@ -153,31 +153,18 @@ def plot_sampler(rows: list[dict], path: Path) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     from hydra import initialize_config_dir
-    from tqdm import tqdm
 
     from experiments.sweep import _bool, split_options
 
     opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
     out_dir = Path(opts["dir"]).resolve()
-    records, failed = [], []
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
         try:
             cells = make_cells(opts, passthrough)
         except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
             print(f"error: {e}", file=sys.stderr)
             return 2
-        bar = tqdm(cells, desc="sampler study", unit="run", file=sys.stderr, dynamic_ncols=True)
-        for cell in bar:
-            bar.set_postfix_str(cell.name)
-            try:
-                record, _ = run_cell(cell, out_dir)
-            except KeyboardInterrupt:
-                raise
-            except Exception as e:  # noqa: BLE001 - one failed cell must not stop the others
-                failed.append((cell.name, f"{type(e).__name__}: {e}"))
-                continue
-            records.append(record)
-        bar.close()
+        records, failed = run_cells(cells, out_dir, "sampler study")
     rows = [row(r) for r in records]
     write_csv(out_dir / "sampler.csv", rows, COLUMNS)
     if rows and _bool(opts["plot"]):
