@@ -201,6 +201,10 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "key_particles_per_subgoal": [s["key_particles"] for s in subs],
         "cost_history": subs[-1]["cost_history"],
         "final_cost": result.final_cost,
+        # the executed plan, replayable on the task (kp_warp.planners.replay_actions): the
+        # normalised actions (T, 4) and the particle each one held (-1 none)
+        "actions": result.actions.astype(float).tolist(),
+        "pick_particles": result.pick_particles.astype(int).tolist(),
         "iteration_seconds": [t for s in subs for t in s["iteration_seconds"]],
         "planning_seconds": float(sum(t for s in subs for t in s["iteration_seconds"])),
         "rollouts": int(sum(s["rollouts"] for s in subs)),

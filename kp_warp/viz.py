@@ -69,16 +69,35 @@ def plot_cost_curves(histories: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def draw_side(ax, q: np.ndarray, kind: str, title: str = "", xlim=None, top: float | None = None):
+    """Side view (x right, height y up), the height stretched: a flap folded through the
+    layer below, which looks right from above, shows here as particles under it."""
+    q = np.asarray(q)
+    ax.scatter(q[:, 0], q[:, 1] * 1000.0, s=8 if kind == "rope" else 1, c=q[:, 2], cmap="coolwarm", zorder=2)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("height y (mm)")
+    if title:
+        ax.set_title(title)
+    if xlim is not None:
+        ax.set_xlim(*xlim)
+    ax.set_ylim(-2.0, 1000.0 * (top if top is not None else max(0.03, float(np.nanmax(q[:, 1])))) + 5.0)
+
+
 def plot_snapshots(start: np.ndarray, goal: np.ndarray, final: np.ndarray, kind: str, path: Path,
                    key: np.ndarray | None = None, title: str = "") -> None:
-    """Start, goal (with key particles) and final configurations, top view coloured by height."""
+    """Start, goal (with key particles) and final configurations: top views coloured by
+    height, and under each a side view (height in mm, colour the depth z)."""
     plt = _plt()
     lim = _limits(start, goal, final)
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), layout="constrained")
-    _draw(axes[0], start, kind, "start", lim=lim)
-    _draw(axes[1], goal, kind, "goal", key=key, lim=lim)
-    sc = _draw(axes[2], final, kind, "final", lim=lim)
-    fig.colorbar(sc, ax=axes, label="height y (m)", shrink=0.9)
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6.2), layout="constrained", height_ratios=[3, 1.3])
+    _draw(axes[0, 0], start, kind, "start", lim=lim)
+    _draw(axes[0, 1], goal, kind, "goal", key=key, lim=lim)
+    sc = _draw(axes[0, 2], final, kind, "final", lim=lim)
+    top = max(0.03, float(np.nanmax(np.concatenate([start[:, 1], goal[:, 1], final[:, 1]]))))
+    for ax, q, name in zip(axes[1], (start, goal, final), ("start", "goal", "final")):
+        draw_side(ax, q, kind, f"{name}, from the side", xlim=lim[0], top=top)
+    fig.colorbar(sc, ax=axes[0], label="height y (m)", shrink=0.9)
     if title:
         fig.suptitle(title)
     atomic_savefig(path, fig, dpi=110)

@@ -185,3 +185,22 @@ def test_cem_grad_needs_its_refine_block():
         PlannerSpec("cem_grad")
     assert PlannerSpec("cem_grad", refine={"elites": 2}).refine == {"elites": 2}
     assert PlannerSpec("cem_simple", mode="mpc", replan_every=3.0).replan_every == 3
+
+
+def test_pick_segments_hold_the_pick_noise_per_segment():
+    """pick_segment = 5 over T = 12: the pick value is constant within actions 0-4, 5-9 and
+    10-11 of every sample (a zero mean and one std, so only the noise varies), while the
+    deltas still vary from action to action."""
+    from kp_warp.planners.cem import draw_samples
+
+    x = draw_samples(np.random.default_rng(0), np.zeros((12, 4)), np.full((12, 4), 0.3), 50, 2.5, pick_segment=5)
+    for lo, hi in ((0, 5), (5, 10), (10, 12)):
+        np.testing.assert_array_equal(x[:, lo:hi, 0], np.repeat(x[:, lo:lo + 1, 0], hi - lo, axis=1))
+    assert np.all(x[:, 4, 0] != x[:, 5, 0])
+    assert np.all(np.diff(x[:, :, 1], axis=1) != 0)
+    # S = 1 is the coloured pick, the same draws as without the option
+    a = draw_samples(np.random.default_rng(0), np.zeros((12, 4)), np.ones((12, 4)), 5, 2.5)
+    b = draw_samples(np.random.default_rng(0), np.zeros((12, 4)), np.ones((12, 4)), 5, 2.5, pick_segment=1)
+    np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="pick_segment"):
+        CEMConfig(pick_segment=0)

@@ -5,7 +5,7 @@ run whole; so are MPC's chunks and a run's subgoals."""
 import numpy as np
 import pytest
 
-from kp_warp.sim.actions import encode_pick
+from kp_warp.sim.actions import encode_pick, over_all_particles
 
 
 def _held_corner_actions(n_actions, slot_count, rng):
@@ -67,10 +67,7 @@ def test_subgoals_start_from_the_executed_state_with_its_velocities():
     task = make_task("cloth_reflective_fold", dim=12, settle_steps=5, horizon=4)
     r = run_pipeline(task, PlannerSpec("scripted"), seed=0, workers=1)
     assert len(r.subgoals) == 2
-    n = task.model.particle_count
-    acts = r.actions.astype(np.float64).copy()
-    slots = np.where(r.pick_particles >= 0, r.pick_particles, n)
-    acts[:, 0] = encode_pick(slots, n)
+    acts = over_all_particles(r.actions, r.pick_particles, task.model.particle_count)
     sim = task.simulator(1)
     whole = sim.rollout(task.start_q, acts[None], None, record=True)
     np.testing.assert_allclose(r.states, whole.states[0], atol=1e-6)

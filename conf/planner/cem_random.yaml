@@ -21,6 +21,7 @@ cem:
   keep_elites: null       # fraction of the last elites carried into the next population (paper 0, icem 0.3)
   population_decay: null  # gamma: iteration i draws population / gamma^i samples (both 1)
   mean_last: null         # the last iteration also evaluates the mean (both false)
+  pick_segment: 1         # S > 1: the pick value is redrawn once per S actions (1: noised like the deltas)
 simplify: {}         # reduce_action_space overrides, e.g. {threshold: 0.01}
 mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every actions from the state reached
 replan_every: null  # K, actions executed between replans (mode=mpc)

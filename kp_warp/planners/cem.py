@@ -66,6 +66,10 @@ class CEMConfig:
         population_decay: gamma >= 1; iteration i draws max(population / gamma^i,
             2 x elites) samples (1: the same population every iteration).
         mean_last: the last iteration also evaluates the sampling mean itself.
+        pick_segment: S >= 1; with S > 1 the pick value's noise is one draw per segment
+            of S actions (the held particle then changes only at segment boundaries,
+            unless the mean does), the deltas' noise as above. 1: the pick is noised like
+            the deltas.
     """
 
     population: int = 200
@@ -80,6 +84,7 @@ class CEMConfig:
     keep_elites: float | None = None
     population_decay: float | None = None
     mean_last: bool | None = None
+    pick_segment: int = 1
 
     def __post_init__(self):
         _check_number("population", self.population, int, 2)
@@ -104,6 +109,8 @@ class CEMConfig:
         _check_number("population_decay", self.population_decay, float, 1.0)
         if not isinstance(self.mean_last, bool):
             raise ValueError(f"cem.mean_last must be true or false, got {self.mean_last!r}")
+        _check_number("pick_segment", self.pick_segment, int, 1)
+        self.pick_segment = int(self.pick_segment)
 
     def population_at(self, iteration: int) -> int:
         """Samples drawn at ``iteration`` (0-based): population / gamma^i, at least 2 x elites
@@ -119,7 +126,8 @@ class CEMConfig:
         """The sampler's settings, resolved, for results.json."""
         return {"sampler": self.sampler, "noise_beta": float(self.noise_beta),
                 "keep_elites": float(self.keep_elites), "population_decay": float(self.population_decay),
-                "mean_last": bool(self.mean_last), "init_var": float(self.init_var),
+                "mean_last": bool(self.mean_last), "pick_segment": self.pick_segment,
+                "init_var": float(self.init_var),
                 "cost_mode": self.cost_mode}
 
 
@@ -179,17 +187,21 @@ def evaluate(sim, start_q, actions, candidates, metric, cost_mode: str, start_qd
 
 
 def draw_samples(rng: np.random.Generator, mean: np.ndarray, std: np.ndarray, count: int,
-                 beta: float) -> np.ndarray:
+                 beta: float, pick_segment: int = 1) -> np.ndarray:
     """``count`` action sequences (count, T, 4) around ``mean`` (T, 4), clipped to [-1, 1].
 
     beta = 0 draws every value independently (the paper's sampler, the very same draws);
     beta > 0 colours each of the four action values along the horizon
-    (:func:`powerlaw_noise`)."""
+    (:func:`powerlaw_noise`). ``pick_segment`` S > 1 then redraws the pick value's noise
+    once per S actions (drawn after the rest, so S = 1 leaves the other draws as they were)."""
     horizon = mean.shape[0]
     if beta == 0.0:
         noise = rng.standard_normal((count,) + mean.shape)
     else:
         noise = powerlaw_noise(rng, beta, (count, mean.shape[1], horizon)).transpose(0, 2, 1)
+    if pick_segment > 1:
+        segments = -(-horizon // pick_segment)
+        noise[..., 0] = np.repeat(rng.standard_normal((count, segments)), pick_segment, axis=1)[:, :horizon]
     return np.clip(mean + std * noise, -1.0, 1.0)
 
 
@@ -238,7 +250,7 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
     for it in range(config.iterations):
         t0 = time.perf_counter()
         pop = config.population_at(it)
-        samples = draw_samples(rng, mean, std, pop, config.noise_beta)
+        samples = draw_samples(rng, mean, std, pop, config.noise_beta, config.pick_segment)
         # iCEM's memory: a fraction of the last elites in place of as many fresh samples
         # (never slot 0, which elitism holds)
         n_keep = min(int(np.ceil(config.keep_elites * len(elites))), pop - 1) if config.keep_elites > 0 else 0

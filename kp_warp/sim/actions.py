@@ -27,6 +27,27 @@ def encode_pick(slot: np.ndarray, candidate_count: int) -> np.ndarray:
     return (np.asarray(slot, dtype=np.float64) + 0.5) / (candidate_count + 1) * 2.0 - 1.0
 
 
+def over_all_particles(actions: np.ndarray, pick_particles: np.ndarray, particle_count: int) -> np.ndarray:
+    """Executed actions re-encoded to pick among all N particles (``candidates=None``), so
+    that a plan made over any candidates (or several subgoals' candidate sets) replays as
+    one rollout with the same picks and deltas.
+
+    Args:
+        actions: (..., T, 4) normalised actions.
+        pick_particles: (..., T) int, the particle each action held (-1 none).
+        particle_count: N.
+
+    Returns:
+        (..., T, 4) float64, the pick slot over N particles (slot N: none).
+    """
+    out = np.array(actions, dtype=np.float64)
+    picks = np.asarray(pick_particles)
+    if picks.shape != out.shape[:-1]:
+        raise ValueError(f"pick_particles must have shape {out.shape[:-1]}, got {picks.shape}")
+    out[..., 0] = encode_pick(np.where(picks >= 0, picks, particle_count), particle_count)
+    return out
+
+
 def validate_actions(actions: np.ndarray) -> np.ndarray:
     """Check a (B, T, 4) action batch; raise ValueError naming the problem."""
     a = np.asarray(actions)
