@@ -13,6 +13,7 @@ from kp_warp.tasks.metrics import (
     FoldDistance,
     MeanParticleDistance,
     finite_costs,
+    layer_order_fraction,
 )
 
 
@@ -138,3 +139,36 @@ def test_nonfinite_costs_become_inf():
     assert c[0] == 1.0 and np.all(np.isinf(c[1:]))
     with pytest.raises(ValueError, match="shape"):
         MeanParticleDistance(np.zeros((3, 3)))(np.zeros((2, 3, 2)))
+
+
+def test_layer_order_fraction_counts_particles_a_margin_above_their_partner():
+    # lower layer 0..3 flat at y = 0; upper 4..7 above them by 5, 2, 1.9 and -1 mm; particle 8
+    # is its own partner (a hinge) and is left out
+    q = np.zeros((9, 3))
+    q[:4, 0] = q[4:8, 0] = [0.0, 0.1, 0.2, 0.3]
+    q[4:8, 1] = [0.005, 0.002, 0.0019, -0.001]
+    pairs = [(np.array([4, 5, 6, 7, 8]), np.array([0, 1, 2, 3, 8]))]
+    assert layer_order_fraction(q, pairs) == pytest.approx(0.5)
+    assert layer_order_fraction(q, pairs, margin=0.0) == pytest.approx(0.75)
+    # batch form; the worst of two pairs
+    second = (np.array([4]), np.array([7]))
+    np.testing.assert_allclose(layer_order_fraction(np.stack([q, q]), pairs + [second]), [0.5, 0.5])
+    shifted = q.copy()
+    shifted[7, 1] = 0.004
+    assert layer_order_fraction(shifted, [second]) == 0.0
+
+
+def test_layer_order_fraction_nearest_partner_is_what_lies_beneath():
+    # the upper layer slid one cell along x: by index it reads against the wrong particles
+    q = np.zeros((8, 3))
+    q[:4, 0] = [0.0, 0.1, 0.2, 0.3]
+    q[:4, 1] = [0.0, 0.0, 0.0, 0.01]           # the lower layer's last particle is raised
+    q[4:, 0] = q[:4, 0] + 0.1
+    q[4:, 1] = 0.005
+    pairs = [(np.arange(4, 8), np.arange(4))]
+    # by index particle 7 (over x 0.4, nothing beneath) is checked against the raised particle 3;
+    # nearest: particles 6 and 7 both lie over 3
+    assert layer_order_fraction(q, pairs) == pytest.approx(0.75)
+    assert layer_order_fraction(q, pairs, partner="nearest") == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        layer_order_fraction(q, pairs, partner="closest")

@@ -226,6 +226,60 @@ class FoldDistance(TermsMetric):
         return DistanceTerms.concat(parts)
 
 
+LAYER_ORDER_MARGIN = 0.002
+"""How far, metres, an upper layer's particle must lie above its lower partner to count as
+in order in :func:`layer_order_fraction`: a particle that fell through the layer below, or
+sits in the lower layer's plane, reads 0 or less, a resting layer about a contact distance."""
+
+
+def layer_order_fraction(q: np.ndarray, pairs: list, margin: float = LAYER_ORDER_MARGIN,
+                         partner: str = "index") -> np.ndarray | float:
+    """Fraction of the upper layer's particles that lie at least ``margin`` above their
+    lower partner, for the worst of ``pairs``; metres in, dimensionless out.
+
+    Each pair is (upper, lower) as in :class:`FoldDistance` (``upper[i]`` should lie on
+    ``lower[i]``); particles that are their own partner (a diagonal fold's hinge) are left
+    out. The lower partner of ``upper[i]`` is:
+
+    - ``partner="index"``: ``lower[i]``, the goal's own pair (for goals and states close
+      to them);
+    - ``partner="nearest"``: the particle of the pair's lower layer (the set ``lower``)
+      nearest to it in the x-z plane, what actually lies beneath it (for a fold that
+      ended off its index partners, e.g. a one-pick fold).
+
+    Args:
+        q: (N, 3) or (B, N, 3) positions, metres.
+        pairs: list of ((k,) int, (k,) int) index pairs (upper, lower).
+        margin: metres.
+        partner: "index" or "nearest".
+
+    Returns:
+        The smallest per-pair fraction, a float for one configuration, (B,) for a batch.
+    """
+    if partner not in ("index", "nearest"):
+        raise ValueError(f"partner must be 'index' or 'nearest', got {partner!r}")
+    single = np.asarray(q).ndim == 2
+    q = _as_batch(q)
+    worst = np.ones(q.shape[0])
+    for upper, lower in pairs:
+        upper, lower = np.asarray(upper, np.int64), np.asarray(lower, np.int64)
+        keep = upper != lower
+        upper, lower = upper[keep], lower[keep]
+        if not len(upper):
+            continue
+        frac = np.empty(q.shape[0])
+        for b in range(q.shape[0]):
+            below = lower
+            if partner == "nearest":
+                from scipy.spatial import cKDTree
+
+                layer = np.unique(lower)
+                below = layer[cKDTree(q[b, layer][:, [0, 2]]).query(q[b, upper][:, [0, 2]])[1]]
+            frac[b] = np.mean(q[b, upper, 1] - q[b, below, 1] >= margin)
+        worst = np.minimum(worst, frac)
+    return float(worst[0]) if single else worst
+
+
 def finite_costs(cost: np.ndarray, finite: np.ndarray | None = None) -> np.ndarray:
     """Costs with every non-finite value, or non-finite rollout, set to +inf (never an elite)."""
     c = np.asarray(cost, dtype=np.float64).copy()
