@@ -9,12 +9,14 @@ every kernel a per-particle gather: deterministic, no atomics, differentiable un
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from kernels import contact, integration, springs
+from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.sim.model import Model
 from kp_warp.sim.state import Control, State
 
@@ -91,9 +93,36 @@ grid the fine one's stretch back; the counts were measured with the fidelity sce
 36, 40 and 44 particles a side (12.6-15.9 mm) and 25 (23 mm): tests/test_sim_fidelity.py."""
 
 
+CLOTH_THICKNESS = 0.008
+"""The cloth's contact distance on the paper's grid, metres: the least distance between two
+non-neighbouring particles, so two resting layers lie this far apart."""
+
+CONTACT_CLEARANCE = math.sqrt(CLOTH_THICKNESS**2 - 0.5 * CLOTH_SPACING**2)
+"""How far above the layer below a particle rests over the middle of one of that layer's
+cells on the paper's grid, metres (6.7 mm): :func:`cloth_contact_distance` keeps it."""
+
+
+def cloth_contact_distance(spacing: float | None) -> float:
+    """Contact distance, metres, of a cloth grid of ``spacing`` metres (None: the paper's):
+    max(:data:`CLOTH_THICKNESS`, sqrt(spacing^2 / 2 + :data:`CONTACT_CLEARANCE`^2)).
+
+    The contacts are between particles, so a layer is a lattice with holes: a particle above
+    the middle of a square cell is s / sqrt(2) from its four corners. With the paper's 8 mm
+    on a 40 x 40 grid at the paper's size (14-16 mm spacing) a folded layer fell through
+    the one beneath it: on the settled side fold every particle ended in the lower layer's
+    plane. At this distance a particle over a cell's centre rests as high above the lower
+    layer as on the paper's grid, 6.7 mm, so the rule gives 8 mm at 6.25 mm and keeps 8 mm
+    on finer grids (docs/sim.md, "Layers on coarse grids")."""
+    if spacing is None or spacing <= CLOTH_SPACING:
+        return CLOTH_THICKNESS
+    return math.sqrt(0.5 * spacing * spacing + CONTACT_CLEARANCE**2)
+
+
 def cloth_solver_config(spacing: float | None = None, **overrides) -> SolverConfig:
     """Recommended cloth settings (docs/sim.md) for a grid of ``spacing`` metres (None: the
-    paper's 6.25 mm); coarser grids take :data:`COARSE_CLOTH_SOLVE`'s solve for their band.
+    paper's 6.25 mm); coarser grids take :data:`COARSE_CLOTH_SOLVE`'s solve for their band,
+    and every grid the contact distance of its spacing (:func:`cloth_contact_distance`:
+    8 mm up to 6.25 mm, 12-13 mm at 40 x 40 on the paper's cloth).
 
     At the paper's spacing: small steps, 16 substeps x 4 Jacobi
     iterations per 0.01 s step (relaxation 1.65), self-collision every 4th substep with
@@ -115,7 +144,7 @@ def cloth_solver_config(spacing: float | None = None, **overrides) -> SolverConf
     pulled particles through the layer below and blew the carried cloth apart (mean strain
     169%)."""
     values = dict(substeps=16, iterations=4, relaxation=1.65, damping=4.0, friction=0.75,
-                  self_collision=True, collision_distance=0.008, collision_exclusion=0.015,
+                  self_collision=True, collision_distance=cloth_contact_distance(spacing), collision_exclusion=0.015,
                   collision_margin=0.05, collision_relaxation=0.5, collision_every=4, tethers=False,
                   particle_friction=1.0)
     if spacing is not None:

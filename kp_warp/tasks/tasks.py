@@ -29,7 +29,7 @@ from kp_warp.sim.rollout import BatchedSimulator
 from kp_warp.sim.solver import SolverConfig
 from kp_warp.tasks import goals as G
 from kp_warp.tasks.metrics import BipartiteDistance, EndpointLengthError, FoldDistance, MeanParticleDistance
-from kp_warp.tasks.validate import check_custom_object
+from kp_warp.tasks.validate import check_custom_object, rest_spacing
 
 TASK_NAMES = (
     "rope_straighten", "rope_fold",
@@ -378,7 +378,9 @@ def make_custom_task(
 
     A file without faces is a rope in index order (stretch + bend springs, the rope
     folding parameters); with faces, a cloth with stretch springs on the edges and bend
-    springs across them. The metric is the mean particle distance to ``goal_q`` (Eq. 2).
+    springs across them, and the contact distance of its rest spacing
+    (``kp_warp.sim.solver.cloth_contact_distance`` of the median rest edge). The metric is
+    the mean particle distance to ``goal_q`` (Eq. 2).
 
     Raises:
         ValueError: positions of the wrong shape, non-finite, wider than a tabletop
@@ -400,6 +402,12 @@ def make_custom_task(
         model = build_model("cloth", rest_q, springs, kinds, {0: 0.8, 1: 0.9, 2: 1.0}, {0: 0, 1: 0, 2: 1e-4},
                             np.ones(n), 0.005, device)
     model = bound_picker(model)
+    if kind == "cloth":
+        # the contact distance of the mesh's own spacing (holes in a coarse mesh let the
+        # layers of a fold pass through each other); the solve stays the paper grid's
+        from kp_warp.sim.solver import cloth_contact_distance
+
+        solver = {"collision_distance": cloth_contact_distance(rest_spacing(rest_q, faces)), **(solver or {})}
     cfg = _solver(kind, solver)
     goal = np.asarray(goal_q, dtype=np.float64)
     start = rest_q.copy() if start_q is None else np.asarray(start_q, dtype=np.float64)

@@ -51,6 +51,14 @@ def check_positions(name: str, q, shape: tuple | None = None) -> np.ndarray:
     return q
 
 
+def rest_spacing(rest_q: np.ndarray, faces: np.ndarray | None = None) -> float:
+    """The object's rest spacing, metres: the median length of its rest edges
+    (:func:`rest_edges`); a grid cloth's spacing, whichever diagonal splits its cells."""
+    q = np.asarray(rest_q, dtype=np.float64)
+    edges = rest_edges(len(q), faces)
+    return float(np.median(np.linalg.norm(q[edges[:, 0]] - q[edges[:, 1]], axis=1)))
+
+
 def check_rest_edges(rest_q: np.ndarray, faces: np.ndarray | None = None) -> None:
     """Refuse zero-length rest edges (e.g. every particle at one point) and a rest spacing
     too fine for a tabletop object."""
@@ -65,7 +73,7 @@ def check_rest_edges(rest_q: np.ndarray, faces: np.ndarray | None = None) -> Non
         raise ValueError(f"rest_q has {len(zero)} zero-length edges/springs of {len(edges)} (first: edge {k}, "
                          f"particles {int(edges[k, 0])} and {int(edges[k, 1])} at the same point); "
                          "every rest edge needs a length")
-    spacing = float(np.median(length))
+    spacing = rest_spacing(q, faces)
     if spacing < MIN_SPACING:
         raise ValueError(f"rest_q's edges are {spacing:.3g} m long (median); a tabletop rope or cloth needs "
                          f"at least {MIN_SPACING:g} m (are the positions in metres?)")
