@@ -1,6 +1,6 @@
 """Layer order of folded cloths: ``python -m experiments.bench_layers [dim=40] [size=paper|spacing]
 [distance=default|thickness|cell:H|scaled:K|METRES]
-[exclusion=default|x:K|METRES] [goals=side,diagonal,reflective,underneath]
+[exclusion=default|x:K|METRES] [solver.FIELD=VALUE ...] [goals=side,diagonal,reflective,underneath]
 [carry=true]``.
 
 Prints one JSON line per measurement (docs/sim.md, "Layers at coarse grids"):
@@ -19,7 +19,8 @@ particles, as the sweep and small presets build it; ``size=spacing``: the paper'
 spacing. ``distance`` overrides the contact distance of ``cloth_solver_config(spacing)`` (default:
 the rule, :func:`kp_warp.sim.solver.cloth_contact_distance`): ``thickness`` (8 mm),
 ``cell:H`` (the rule with clearance H metres), ``scaled:K`` (K x spacing) or metres;
-``exclusion``: ``x:K`` (max(15 mm, K x spacing)) or metres. One core (workers=1).
+``exclusion``: ``x:K`` (max(15 mm, K x spacing)) or metres; ``solver.FIELD=VALUE``: any
+other ``SolverConfig`` field (e.g. ``solver.collision_every=3``). One core (workers=1).
 """
 
 from __future__ import annotations
@@ -54,7 +55,27 @@ def config(spacing: float, opts: dict):
         over["collision_exclusion"] = max(cloth_solver_config().collision_exclusion, float(e[2:]) * spacing)
     elif e != "default":
         over["collision_exclusion"] = float(e)
+    over.update(opts["solver"])
     return cloth_solver_config(spacing, **over)
+
+
+def solver_overrides(args: list[str]) -> dict:
+    """``solver.FIELD=VALUE`` arguments as SolverConfig overrides, each VALUE of its field's
+    type; anything else is a usage error."""
+    import dataclasses
+
+    from kp_warp.sim.solver import SolverConfig
+
+    types = {f.name: type(getattr(SolverConfig(), f.name)) for f in dataclasses.fields(SolverConfig)}
+    out = {}
+    for a in args:
+        key, eq, value = a.partition("=")
+        field = key[len("solver."):]
+        if not (eq and key.startswith("solver.") and field in types):
+            raise SystemExit(f"unknown option {a!r}\n{__doc__}")
+        kind = types[field]
+        out[field] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+    return out
 
 
 def spacing_of(name: str, dim: int, size: str) -> float:
@@ -110,7 +131,8 @@ def main(argv=None):
     from experiments.sweep import split_options
 
     opts, rest = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    if rest or opts["size"] not in ("paper", "spacing"):
+    opts["solver"] = solver_overrides(rest)
+    if opts["size"] not in ("paper", "spacing"):
         raise SystemExit(__doc__)
     import warp as wp
 

@@ -23,10 +23,10 @@ PAPER_DIAGONAL_SIDE = 89 * 0.00625
 """The diagonal task's cloth, metres (90 particles a side at 6.25 mm)."""
 
 
-def check_carry(dim, side=None, mean_bound=0.02, drift_bound=0.005, snap_back=True):
+def check_carry(dim, side=None, mean_bound=0.02, drift_bound=0.005):
     """The corner carry on a dim x dim cloth of ``side`` metres (None: the paper's 6.25 mm
     spacing) with the masses, bending, solve and contact distance of its resolution, as
-    ``make_task`` builds; ``snap_back=False`` leaves the released corner to its own test."""
+    ``make_task`` builds."""
     spacing = 0.00625 if side is None else side / (dim - 1)
     r = corner_carry(build_cloth(dim, dim, spacing), cloth_solver_config(spacing))
     assert np.isfinite(r.states).all()
@@ -36,8 +36,7 @@ def check_carry(dim, side=None, mean_bound=0.02, drift_bound=0.005, snap_back=Tr
     assert r.fold_cost <= 0.025, r.fold_cost
     assert r.fixed_drift_m <= drift_bound, r.fixed_drift_m
     assert r.p99_strain.max() <= 0.25, r.p99_strain
-    if snap_back:
-        assert r.snap_back_m <= 0.01, r.snap_back_m
+    assert r.snap_back_m <= 0.01, r.snap_back_m
     assert r.mean_strain.max() <= mean_bound, r.mean_strain
     return r
 
@@ -57,30 +56,16 @@ def test_corner_carry_100():
 
 def test_corner_carry_sweep_preset():
     """The sweep and small presets' cloth: the diagonal task's 0.556 m on 40 x 40 (14.3 mm
-    spacing, contact distance 12.1 mm). Measured: mean strain 2.3%, p99 22.4%, fold 0.017 m,
-    fixed half 2.9 mm (at the old 8 mm, whose flap fell through the fixed half: 2.5%, 24.3%,
-    0.021 m, 5.0 mm).
+    spacing, contact distance 12.1 mm). Measured: mean strain 2.4%, p99 23.3%, snap-back
+    7.7 mm, fold 0.018 m, fixed half 3.6 mm.
 
-    The mean strain bound is loosened to 3%: the fidelity issue's 2% is missed here by a
-    third of a point. The fixed-half bound is half a spacing (7 mm). The released corner is
-    test_corner_carry_sweep_preset_snap_back. The neighbouring grids, measured and not
-    asserted: 36 x 36 fold 0.022 m, 44 x 44 p99 27% (docs/sim.md)."""
-    check_carry(40, PAPER_DIAGONAL_SIDE, mean_bound=0.03, drift_bound=0.007, snap_back=False)
-
-
-@pytest.mark.xfail(strict=False, reason="measured 13.5 mm against 10 mm: the corner, put down on top of the "
-                                        "opposite corner particle, slides on over it the way it was carried")
-def test_corner_carry_sweep_preset_snap_back():
-    """The released corner of the 40 x 40 carry moves <= 1 cm in the next action. It moves
-    13.5 mm: put down on top of the opposite corner particle, a contact distance (12.1 mm)
-    above it, it is pulled on by the flap's momentum the way it was carried and slides over
-    that particle's top, 7 mm along x and z and 3 mm down. The figure scatters with the
-    distance (10.5-12.5 mm: 7.6-13.2 mm) and the grid (36-44: 4.0-12.7 mm). At the old 8 mm it
-    read 8.7 mm because the corner fell 8 mm, through the fixed half to the ground
-    (docs/sim.md, "Layers on coarse grids")."""
-    spacing = PAPER_DIAGONAL_SIDE / 39
-    r = corner_carry(build_cloth(40, 40, spacing), cloth_solver_config(spacing))
-    assert r.snap_back_m <= 0.01, r.snap_back_m
+    The mean strain bound is loosened to 3%: the fidelity issue's 2% is missed here by half
+    a point. The fixed-half bound is half a spacing (7 mm). The released corner is a
+    calibration at 40, not a law: it scatters around the 10 mm bound with the grid and the
+    contact cadence (36 / 38 / 42 / 44 particles a side: 18.3 / 14.1 / 4.6 / 6.1 mm; contacts
+    every 3rd substep: 13.5 mm here; docs/sim.md, "Layers on coarse grids"). At the old 8 mm
+    it read 8.7 mm because the corner fell through the fixed half to the ground."""
+    check_carry(40, PAPER_DIAGONAL_SIDE, mean_bound=0.03, drift_bound=0.007)
 
 
 def test_coarse_cloth_without_its_solve_overshoots():

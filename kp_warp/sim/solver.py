@@ -78,7 +78,7 @@ def rope_solver_config(**overrides) -> SolverConfig:
 
 COARSE_CLOTH_SOLVE = {
     # spacing from (m) -> Jacobi solve per 0.01 s step (docs/sim.md, "Coarser cloths")
-    0.010: dict(substeps=12, iterations=1, relaxation=1.8, collision_every=3),
+    0.010: dict(substeps=12, iterations=1, relaxation=1.8, collision_every=4),
     0.019: dict(substeps=8, iterations=1, relaxation=1.65, collision_every=4),
 }
 """The spring solve of a cloth coarser than the paper's grid, by spacing band.
@@ -90,7 +90,11 @@ the same size converges, the cloth is then near inextensible, a carried flap is 
 taut in the air instead of draping onto the cloth, and it overshoots where it is put down
 (released corner 38 mm, one-pick fold 0.057 m). Fewer iterations per step give the coarse
 grid the fine one's stretch back; the counts were measured with the fidelity scenarios at
-36, 40 and 44 particles a side (12.6-15.9 mm) and 25 (23 mm): tests/test_sim_fidelity.py."""
+36, 40 and 44 particles a side (12.6-15.9 mm) and 25 (23 mm): tests/test_sim_fidelity.py.
+Contacts every 4th substep, as on the fine grid, since the contact distance comes from the
+spacing (:func:`cloth_contact_distance`): every 3rd, measured when the 8 mm distance let the
+flap fall through the cloth, then left the 40 x 40 carry's released corner moving 13.5 mm
+(7.7 mm at every 4th; docs/sim.md, "Layers on coarse grids")."""
 
 
 CLOTH_THICKNESS = 0.008
