@@ -25,7 +25,8 @@ PAPER_DIAGONAL_SIDE = 89 * 0.00625
 
 def check_carry(dim, side=None, mean_bound=0.02, drift_bound=0.005):
     """The corner carry on a dim x dim cloth of ``side`` metres (None: the paper's 6.25 mm
-    spacing) with the masses, bending and solve of its resolution, as ``make_task`` builds."""
+    spacing) with the masses, bending, solve and contact distance of its resolution, as
+    ``make_task`` builds."""
     spacing = 0.00625 if side is None else side / (dim - 1)
     r = corner_carry(build_cloth(dim, dim, spacing), cloth_solver_config(spacing))
     assert np.isfinite(r.states).all()
@@ -55,14 +56,15 @@ def test_corner_carry_100():
 
 def test_corner_carry_sweep_preset():
     """The sweep and small presets' cloth: the diagonal task's 0.556 m on 40 x 40 (14.3 mm
-    spacing). Measured: mean strain 2.5%, p99 24.3%, snap-back 8.7 mm, fold 0.021 m, fixed
-    half 5.0 mm.
+    spacing, contact distance 12.1 mm). Measured: mean strain 2.4%, p99 23.3%, snap-back
+    7.7 mm, fold 0.018 m, fixed half 3.6 mm.
 
     The mean strain bound is loosened to 3%: the fidelity issue's 2% is missed here by half
-    a point. The fixed-half bound is half a spacing (7 mm), where 5 mm is 0.8 of the fine
-    spacing. The neighbouring grids, measured and not asserted, sit on the edges of the
-    bounds: 36 x 36 snap-back 14 mm and fold 0.026 m, 38 x 38 fold 0.0255 m, 44 x 44 p99
-    28%; 42 x 42 passes all but the mean strain (2.5%)."""
+    a point. The fixed-half bound is half a spacing (7 mm). The released corner is a
+    calibration at 40, not a law: it scatters around the 10 mm bound with the grid and the
+    contact cadence (36 / 38 / 42 / 44 particles a side: 18.3 / 14.1 / 4.6 / 6.1 mm; contacts
+    every 3rd substep: 13.5 mm here; docs/sim.md, "Layers on coarse grids"). At the old 8 mm
+    it read 8.7 mm because the corner fell through the fixed half to the ground."""
     check_carry(40, PAPER_DIAGONAL_SIDE, mean_bound=0.03, drift_bound=0.007)
 
 
