@@ -184,6 +184,10 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
             "coarse_candidates": (np.asarray(sg.plan.extra["coarse_candidates"], dtype=int).tolist()
                                   if "coarse_candidates" in sg.plan.extra else None),
         })
+    from kp_warp.tasks.metrics import fold_success, final_layer_order
+
+    last = result.subgoals[-1]
+    layer_order = final_layer_order(task.subgoals[-1].make_metric(last.start_q), result.states[-1])
     return {
         "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": run.device,
         "preset": cfg.get("preset_name", "paper"), "kind": task.kind,
@@ -201,6 +205,9 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "key_particles_per_subgoal": [s["key_particles"] for s in subs],
         "cost_history": subs[-1]["cost_history"],
         "final_cost": result.final_cost,
+        "final_fraction": result.final_cost / task.object_size_m,
+        "layer_order": layer_order,
+        "success": fold_success(result.final_cost, task.object_size_m, layer_order),
         # the executed plan, replayable on the task (kp_warp.planners.replay_actions): the
         # normalised actions (T, 4) and the particle each one held (-1 none)
         "actions": result.actions.astype(float).tolist(),

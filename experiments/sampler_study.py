@@ -18,9 +18,11 @@ object's size, whether it folded and when), ``DIR/figures/sampler.png`` (the bes
 cost against rollouts, both samplers on the same axes, each seed a thin line) and prints a
 markdown table.
 
+A run has *folded* when its final cost is at most 5% of the object's size and at least 90%
+of each folded layer lies on the layer below (:func:`kp_warp.tasks.metrics.fold_success`).
 *Rollouts to fold* is the rollout count at which the best plan's cost first falls to 5% of
 the object's size (:data:`FOLD_FRACTION`), counting the earlier subgoals' rollouts; empty
-where it never does. Any argument that is not a key above is a Hydra override for every run.
+where it never does (the layer order is known only for the executed plan). Any argument that is not a key above is a Hydra override for every run.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.mpc_study import CONF, Cell, _compose, _fmt, run_cells, write_csv
+from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/sampler", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
@@ -39,9 +42,10 @@ DEFAULTS = {
     "iterations": "10", "plot": "true",
 }
 """The study's own keys and their defaults."""
-FOLD_FRACTION = 0.05
-"""A run has folded when its cost is at most this fraction of the object's size."""
-COLUMNS = ["task", "planner", "sampler", "seed", "final_cost", "final_fraction", "folded", "rollouts_to_fold",
+FOLD_FRACTION = SUCCESS_COST_FRACTION
+"""A plan has folded when its cost is at most this fraction of the object's size."""
+COLUMNS = ["task", "planner", "sampler", "seed", "final_cost", "final_fraction", "layer_order", "folded",
+           "rollouts_to_fold",
            "rollouts", "population", "elites", "iterations", "planning_seconds", "wall_seconds", "n_key_particles",
            "object_size_m", "cost_history", "rollout_history"]
 
@@ -97,7 +101,8 @@ def row(record: dict) -> dict:
     fold_at = rollouts_to_fold(r)
     return {"task": r["task"], "planner": planner, "sampler": sampler, "seed": r["seed"],
             "final_cost": r["final_cost"], "final_fraction": r["final_cost"] / r["object_size_m"],
-            "folded": r["final_cost"] <= FOLD_FRACTION * r["object_size_m"],
+            "layer_order": r.get("layer_order"),
+            "folded": fold_success(r["final_cost"], r["object_size_m"], r.get("layer_order")),
             "rollouts_to_fold": fold_at, "rollouts": r["rollouts"], "population": r["population"],
             "elites": r["elites"], "iterations": r["iterations"], "planning_seconds": r["planning_seconds"],
             "wall_seconds": r["wall_seconds"], "n_key_particles": len(r["key_particles"]),

@@ -280,6 +280,32 @@ def layer_order_fraction(q: np.ndarray, pairs: list, margin: float = LAYER_ORDER
     return float(worst[0]) if single else worst
 
 
+SUCCESS_COST_FRACTION = 0.05
+"""A run succeeds when its final cost is at most this fraction of the object's size (the
+rope's length, the cloth's side): 2.8-3.1 cm on the paper's cloths, 2.5 cm on the rope."""
+
+SUCCESS_LAYER_ORDER = 0.9
+"""...and, for a fold, when at least this fraction of each folded layer lies on the layer
+below (:func:`layer_order_fraction`, nearest partner): a flap through the cloth scores
+as well in the plane as one on it, so the cost alone cannot tell them apart."""
+
+
+def fold_success(cost: float, object_size: float, layer_order: float | None) -> bool:
+    """Issue 17's success: cost <= :data:`SUCCESS_COST_FRACTION` x the object's size, and
+    a layer order of at least :data:`SUCCESS_LAYER_ORDER` where the task has folded layers
+    (``layer_order`` None: a rope, no layers)."""
+    if not np.isfinite(cost) or cost > SUCCESS_COST_FRACTION * object_size:
+        return False
+    return layer_order is None or layer_order >= SUCCESS_LAYER_ORDER
+
+
+def final_layer_order(metric, q: np.ndarray) -> float | None:
+    """:func:`layer_order_fraction` of a final state (N, 3) over ``metric``'s folded
+    pairs, nearest partner; None for a metric without pairs (the rope tasks)."""
+    pairs = getattr(metric, "pairs", None)
+    return None if not pairs else float(layer_order_fraction(q, pairs, partner="nearest"))
+
+
 def finite_costs(cost: np.ndarray, finite: np.ndarray | None = None) -> np.ndarray:
     """Costs with every non-finite value, or non-finite rollout, set to +inf (never an elite)."""
     c = np.asarray(cost, dtype=np.float64).copy()

@@ -1,0 +1,32 @@
+"""Issue 17's success measure: a fold counts only with its cost at most 5% of the side and
+its layers in order."""
+
+import numpy as np
+
+from kp_warp.tasks.metrics import FoldDistance, final_layer_order, fold_success
+
+
+def _two_layer(gap):
+    """Particles 0-3 folded over 4-7: the upper layer ``gap`` metres above the lower one."""
+    lower = np.stack([np.arange(4) * 0.01, np.full(4, 0.005), np.zeros(4)], axis=1)
+    upper = lower + np.array([0.0, gap, 0.0])
+    return np.concatenate([upper, lower]), FoldDistance([(np.arange(4), np.arange(4, 8))], np.arange(4, 8),
+                                                         lower.copy())
+
+
+def test_success_needs_both_the_cost_and_the_layer_order():
+    assert fold_success(0.02, 0.5, 1.0)
+    assert not fold_success(0.026, 0.5, 1.0)          # 5.2% of the side
+    assert not fold_success(0.02, 0.5, 0.85)           # a flap partly through the cloth
+    assert fold_success(0.02, 0.5, None)               # a rope has no layers
+    assert not fold_success(float("nan"), 0.5, 1.0)
+
+
+def test_final_layer_order_reads_the_metric_pairs():
+    q, metric = _two_layer(0.008)
+    assert final_layer_order(metric, q) == 1.0
+    q, metric = _two_layer(0.0)                        # in the lower layer's plane
+    assert final_layer_order(metric, q) == 0.0
+    q[0, 1] += 0.004                                   # one of four lifted 4 mm above it
+    assert final_layer_order(metric, q) == 0.25
+    assert final_layer_order(object(), q) is None      # a metric without pairs
