@@ -24,12 +24,14 @@ import numpy as np
 COLUMNS = [
     "task", "planner", "seed", "status", "preset", "kind", "device", "particles", "object_size_m", "population",
     "elites", "iterations", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
-    "n_candidates", "n_elements", "final_cost", "plan_cost", "subgoal_final_costs", "rollouts",
+    "n_candidates", "n_elements", "final_cost", "plan_cost", "layer_order", "subgoal_final_costs", "rollouts",
     "wall_seconds", "mean_iteration_seconds", "simplify_seconds", "cost_history", "error_history",
     "element_counts", "error", "config_hash", "run_dir",
 ]
 """CSV columns, in order. ``status`` is ``ok`` (results.json), ``failed`` (failed.json) or
 ``unfinished`` (a started Hydra job with neither). Costs are metres (the task metric),
+``layer_order`` the final state's :func:`kp_warp.tasks.metrics.final_layer_order` (empty
+for a rope, or a run that predates it),
 times seconds; ``cost_history`` is the best cost after each CEM iteration of the last
 subgoal, ``error_history`` the simplification error of each model Alg. 1 tried for the
 last subgoal, at the N_S listed in ``element_counts`` (empty where the run did not record
@@ -117,6 +119,7 @@ def run_row(run_dir: Path, sweep_dir: Path) -> dict:
         key_particles_per_subgoal="|".join(_ints(k) for k in r.get("key_particles_per_subgoal", [])),
         n_candidates=last.get("n_candidates", ""), n_elements=last.get("n_elements", ""),
         final_cost=_num(r["final_cost"], ".8g"), plan_cost=_num(last.get("plan_cost"), ".8g"),
+        layer_order=_num(r.get("layer_order"), ".4f"),
         subgoal_final_costs=_join([s.get("final_cost") for s in subs], ".8g"), rollouts=r.get("rollouts", ""),
         wall_seconds=_num(r.get("wall_seconds"), ".4f"),
         mean_iteration_seconds=_num(float(np.mean(its)) if its else None, ".5g"),

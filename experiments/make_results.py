@@ -217,29 +217,32 @@ def summary_section(rows) -> list[str]:
     return out + [""]
 
 
-SUCCESS_FRACTION = 0.05
-"""A run succeeds when its final cost is at most this fraction of the object's size (the
-cloth's side, the rope's length: ``object_size_m`` in results.json)."""
-
-
 def success(rows, task, planner) -> tuple[int, int, float]:
-    """(runs whose final cost <= :data:`SUCCESS_FRACTION` x their object size, runs, mean
-    final cost as a percentage of the object size); runs without a recorded size count as
-    unknown and are left out."""
+    """(runs that succeeded, runs, mean final cost as a percentage of the object size).
+
+    A run succeeds by :func:`kp_warp.tasks.metrics.fold_success`: final cost at most 5% of
+    its object's size and, where the row records a layer order (folds), at least 90% of
+    each folded layer on the layer below. Runs without a recorded size count as unknown
+    and are left out."""
+    from kp_warp.tasks.metrics import fold_success
+
     rs = [r for r in rows if r["task"] == task and r["planner"] == planner and r.get("object_size_m")]
-    c = np.array([float(r["final_cost"]) for r in rs])
-    size = np.array([float(r["object_size_m"]) for r in rs])
     if not len(rs):
         return 0, 0, float("nan")
-    return int(np.sum(c <= SUCCESS_FRACTION * size)), len(rs), float(np.mean(c / size) * 100)
+    c = np.array([float(r["final_cost"]) for r in rs])
+    size = np.array([float(r["object_size_m"]) for r in rs])
+    order = [float(r["layer_order"]) if r.get("layer_order") else None for r in rs]
+    wins = sum(fold_success(ci, si, oi) for ci, si, oi in zip(c, size, order))
+    return int(wins), len(rs), float(np.mean(c / size) * 100)
 
 
 def success_section(rows) -> list[str]:
     """Success rate and mean cost as a share of the object's size, per task and planner."""
     ps = planners_of(rows)
-    out = ["## Success: final cost at most 5% of the object's size", "",
+    out = ["## Success: final cost at most 5% of the object's size, layers in order", "",
            "Seeds whose executed final cost is at most 5% of the object's size (the cloth's side, the rope's "
-           "length), and in brackets the mean final cost as a percentage of that size.", "",
+           "length) and, for a fold recorded with its layer order, with at least 90% of each folded layer "
+           "lying on the layer below; in brackets the mean final cost as a percentage of that size.", "",
            "| task | size (m) | " + " | ".join(planner_label(p) for p in ps) + " |", "|---|---|" + "---|" * len(ps)]
     for t in tasks_of(rows):
         sizes = {float(r["object_size_m"]) for r in rows if r["task"] == t and r.get("object_size_m")}

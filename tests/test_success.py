@@ -30,3 +30,16 @@ def test_final_layer_order_reads_the_metric_pairs():
     q[0, 1] += 0.004                                   # one of four lifted 4 mm above it
     assert final_layer_order(metric, q) == 0.25
     assert final_layer_order(object(), q) is None      # a metric without pairs
+
+
+def test_results_success_table_counts_layer_order():
+    from experiments.make_results import success
+
+    row = dict(task="cloth_side_fold", planner="cem_simple", object_size_m="0.6")
+    rows = [dict(row, final_cost="0.02", layer_order="0.95"), dict(row, final_cost="0.02", layer_order="0.5"),
+            dict(row, final_cost="0.05", layer_order="1.0"), dict(row, final_cost="0.01", layer_order="")]
+    wins, n, pct = success(rows, "cloth_side_fold", "cem_simple")
+    # the second has its flap through the cloth, the third is 8.3% of the side; an old row
+    # without a layer order is judged on its cost
+    assert (wins, n) == (2, 4)
+    assert pct == np.mean([0.02, 0.02, 0.05, 0.01]) / 0.6 * 100
