@@ -2,6 +2,7 @@
 its layers in order."""
 
 import numpy as np
+import pytest
 
 from kp_warp.tasks.metrics import FoldDistance, final_layer_order, fold_success
 
@@ -42,4 +43,4 @@ def test_results_success_table_counts_layer_order():
     # the second has its flap through the cloth, the third is 8.3% of the side; an old row
     # without a layer order is judged on its cost
     assert (wins, n) == (2, 4)
-    assert pct == np.mean([0.02, 0.02, 0.05, 0.01]) / 0.6 * 100
+    assert pct == pytest.approx(np.mean([0.02, 0.02, 0.05, 0.01]) / 0.6 * 100)
