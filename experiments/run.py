@@ -16,10 +16,26 @@ from pathlib import Path
 import hydra
 import numpy as np
 from hydra.core.hydra_config import HydraConfig
-from hydra.utils import instantiate
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate as hydra_instantiate
 from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger("kp_warp.run")
+
+
+def instantiate(config, *args, **kwargs):
+    """``hydra.utils.instantiate``, re-raising the library's own ``ValueError`` (e.g.
+    ``PlannerSpec``'s "mode must be ...") instead of Hydra's wrapper around it, whose
+    generic "Error in call to target" would otherwise be all that ``_entry`` prints."""
+    try:
+        return hydra_instantiate(config, *args, **kwargs)
+    except InstantiationException as e:
+        cause = e.__cause__
+        while isinstance(cause, InstantiationException):    # nested targets wrap once per level
+            cause = cause.__cause__
+        if isinstance(cause, ValueError):
+            raise cause from None
+        raise
 
 
 def resolve_device(name: str) -> str:

@@ -2,7 +2,6 @@
 whole study at a tiny size (its cells, resume, CSVs, figures and table)."""
 
 import csv
-import inspect
 import json
 import math
 
@@ -48,13 +47,6 @@ def _rows(path):
 
 def test_tiny_study_runs_resumes_and_reports(tmp_path, monkeypatch, capsys):
     import experiments.run as R
-    from conftest import coarse_task_like
-    from kp_warp.tasks import make_task
-
-    if "side" not in inspect.signature(make_task).parameters:
-        # make_task does not keep the cloth's size at another dim yet: stand in for it
-        monkeypatch.setattr(R, "build_coarse_task",
-                            lambda cfg, device, dim: coarse_task_like(R.build_task(cfg, device), dim, 5))
     out = tmp_path / "study"
     args = ["preset=tiny", "seeds=1", "tasks=rope_fold,cloth_side_fold", "coarse_dims=6,40", f"dir={out}",
             "workers=1", "task.settle_steps=5"]

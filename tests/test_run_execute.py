@@ -1,7 +1,6 @@
 """experiments.run with a mismatched execution model and with a coarse planning model:
 what results.json and plan.npz record, and that bad settings fail before any work."""
 
-import inspect
 import json
 from pathlib import Path
 
@@ -54,6 +53,22 @@ def test_bad_execute_and_coarse_settings_fail_before_work(tmp_path, args, messag
     assert not (tmp_path / "out" / "results.json").exists()
 
 
+@pytest.mark.parametrize("args, build, message", [
+    (["planner.mode=closed"], "planner_spec", "mode must be 'open_loop' or 'mpc', got 'closed'"),
+    (["execute.stretch_scale=0"], "mismatch_spec", "stretch_scale"),
+])
+def test_the_library_message_is_raised_not_hydras_wrapper(args, build, message):
+    """What ``_entry`` prints is the ValueError's own message: Hydra wraps an error raised
+    inside ``instantiate`` in an InstantiationException ("Error in call to target ..."),
+    which is no ValueError and which ``_entry`` would not catch."""
+    import experiments.run as R
+
+    cfg = _compose(["task=rope_fold", "preset=tiny", *args])
+    with pytest.raises(ValueError, match=message) as e:
+        getattr(R, build)(cfg)
+    assert type(e.value) is ValueError and "Error in call to target" not in str(e.value)
+
+
 def test_every_cem_planner_config_has_the_planning_model_keys():
     for name in ("cem_simple", "cem_original", "cem_random", "cem_grad"):
         planner = OmegaConf.load(Path(CONF, "planner", f"{name}.yaml"))
@@ -64,14 +79,7 @@ def test_coarse_run_through_the_entry_point(tmp_path, monkeypatch):
     """plan_run + results_record (what experiments.run.main runs) with planner.model=coarse
     on the tiny preset's 12 x 12 cloth, planned on 6 x 6."""
     import experiments.run as R
-    from conftest import coarse_task_like
-    from kp_warp.tasks import make_task
-
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    if "side" not in inspect.signature(make_task).parameters:
-        # make_task does not keep the cloth's size at another dim yet: stand in for it
-        monkeypatch.setattr(R, "build_coarse_task",
-                            lambda cfg, device, dim: coarse_task_like(R.build_task(cfg, device), dim, 5))
     cfg = _compose(["task=cloth_side_fold", "preset=tiny", "task.horizon=3", "task.settle_steps=5", "workers=1",
                     "planner.model=coarse", "planner.coarse_dim=6"])
     run_ = R.plan_run(cfg)
