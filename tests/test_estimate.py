@@ -23,25 +23,58 @@ def test_planned_rollouts_counts_every_subgoal(task):
     assert planned_rollouts(task, PlannerSpec("scripted")) == 2 * len(task.subgoals)
 
 
-def test_estimate_covers_every_iteration_and_is_near_the_real_run(task):
-    import time
+class _Clock:
+    """A stand-in for ``time``: ``perf_counter`` reads seconds that the fake simulator adds."""
 
-    from kp_warp.pipeline import run_pipeline
+    def __init__(self):
+        self.t = 0.0
 
-    spec = PlannerSpec("cem_simple", cem=CEMConfig(population=40, elites=4, iterations=3))
+    def perf_counter(self):
+        return self.t
+
+
+class _TimedSimulator:
+    """A simulator whose batch of B rollouts over T actions takes (fixed + slope B) T
+    seconds on ``clock``, and whose first call also pays ``first_use`` seconds."""
+
+    def __init__(self, clock, fixed, slope, first_use, workers=1):
+        self.clock, self.fixed, self.slope, self.first_use, self.workers = clock, fixed, slope, first_use, workers
+        self.batches = []
+
+    def rollout(self, start_q, actions, candidates=None, **kwargs):
+        batch, steps = np.shape(actions)[:2]
+        self.clock.t += (self.fixed + self.slope * batch) * steps + (self.first_use if not self.batches else 0.0)
+        self.batches.append(batch)
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("mode, replan_every", [("open_loop", None), ("mpc", 4)])
+def test_estimate_is_the_run_time_of_a_fixed_plus_per_rollout_cost(task, monkeypatch, mode, replan_every):
+    """On a simulator whose batches cost a fixed launch overhead plus a share per rollout
+    (the rope's overhead dominates: 50 ms a step against 2 ms a rollout), the estimate is
+    what the run would take: every CEM iteration of every plan (MPC: one per replan, over
+    the remaining horizon) plus one execution rollout per subgoal. The first-use cost is
+    left out. Scaling one rollout by the population would read 16x too much here."""
+    import kp_warp.pipeline as P
+
+    clock = _Clock()
+    fixed, slope, first_use = 0.05, 0.002, 3.0
+    sim = _TimedSimulator(clock, fixed, slope, first_use)
+    monkeypatch.setattr(P, "time", clock)
+    monkeypatch.setattr(task, "simulator", lambda workers=None: sim)
+    pop, iterations = 40, 3
+    spec = PlannerSpec("cem_simple", cem=CEMConfig(population=pop, elites=4, iterations=iterations),
+                       mode=mode, replan_every=replan_every)
     total, per_iteration = estimate_seconds(task, spec, workers=1)
-    assert np.isfinite(per_iteration) and per_iteration > 0
-    # at least the iterations of every subgoal, at most one more iteration's worth per subgoal
-    n = len(task.subgoals)
-    assert n * 3 * per_iteration <= total <= n * 4 * per_iteration
-    # a batched population costs far less than its rollouts one by one (the rope: launch
-    # overhead), so the estimate must not scale a single rollout: within 4x of a warm run
-    # (the first run also pays for first-use allocations, which the estimate leaves out)
-    run_pipeline(task, spec, seed=0, workers=1)
-    t = time.perf_counter()
-    run_pipeline(task, spec, seed=0, workers=1)
-    real = time.perf_counter() - t
-    assert real / 4 <= total <= 4 * real, (total, real)
+    h = task.horizon
+    horizons = [h] if mode == "open_loop" else [h - d for d in range(0, h, replan_every)]
+    plans = sum(iterations * (fixed + slope * pop) * t for t in horizons)
+    expected = len(task.subgoals) * (plans + (fixed + slope) * h)
+    assert per_iteration == pytest.approx((fixed + slope * pop) * h, rel=1e-9)
+    assert total == pytest.approx(expected, rel=1e-9), (total, expected)
+    assert len(sim.batches) == 3 and len(set(sim.batches[1:])) == 2   # two batch sizes, after a warm-up
 
 
 def test_long_runs_name_a_faster_preset(task, caplog):

@@ -85,14 +85,29 @@ def test_small_cloth_carry_strain():
     assert r.mean_strain.max() <= 0.02 and r.p99_strain.max() <= 0.25, (r.mean_strain, r.p99_strain)
 
 
+def _stopping_distance_by_integration(v0, mu, c, g, dt=1e-6):
+    """Distance to stop under dv/dt = -mu g - c v, stepped in time (error O(dt)),
+    independently of ``coulomb_stopping_distance``'s closed form."""
+    v, x = v0, 0.0
+    while v > 0.0:
+        a = mu * g + c * v
+        h = min(dt, v / a)                    # the last step ends at rest
+        x += v * h - 0.5 * a * h * h
+        v -= a * h
+    return x
+
+
 @pytest.mark.parametrize("damping", [0.0, 4.0])
 def test_ground_friction_stops_at_coulomb_distance(damping):
     """A flat cloth launched sideways at 1 m/s on the ground stops after v0^2 / (2 mu g)
-    (0.068 m at mu = 0.75), or the damped form with the solver's velocity damping."""
+    (0.068 m at mu = 0.75), or, with the solver's velocity damping c, where
+    dv/dt = -mu g - c v brings it to rest (integrated here, not read from the library)."""
     cfg = cloth_solver_config(damping=damping, self_collision=False)
-    r = ground_slide(build_cloth(20, 20), cfg, v0=1.0, seconds=0.5)
-    expected = coulomb_stopping_distance(1.0, 0.75, damping)
-    assert abs(r.expected_m - expected) < 1e-12
+    model = build_cloth(20, 20)
+    r = ground_slide(model, cfg, v0=1.0, seconds=0.5)
+    g, mu = -float(model.gravity[1]), cfg.friction
+    expected = 1.0 / (2.0 * mu * g) if damping == 0.0 else _stopping_distance_by_integration(1.0, mu, damping, g)
+    assert r.expected_m == pytest.approx(expected, rel=1e-4)
     assert abs(r.distance_m - expected) <= 0.1 * expected, (r.distance_m, expected)
 
 
