@@ -23,26 +23,37 @@ PAPER_DIAGONAL_SIDE = 89 * 0.00625
 """The diagonal task's cloth, metres (90 particles a side at 6.25 mm)."""
 
 
-def check_carry(dim, side=None, mean_bound=0.02, drift_bound=0.005):
+TARGETS = {"mean strain": 0.02, "p99 strain": 0.25, "released corner moves (m)": 0.01,
+           "one-pick fold (m)": 0.025, "fixed half moves (m)": 0.005}
+"""The bounds of every grid, the README's physical targets: a cloth carried at full speed
+stretches a few per cent, stays where it is put down, and the carry folds it."""
+
+
+def check_carry(dim, side=None, known_misses=()):
     """The corner carry on a dim x dim cloth of ``side`` metres (None: the paper's 6.25 mm
-    spacing) with the masses, bending and solve of its resolution, as ``make_task`` builds."""
+    spacing) with the masses, bending and solve of its resolution, as ``make_task`` builds,
+    against :data:`TARGETS`. A target in ``known_misses`` that the grid misses makes the
+    test an xfail that names the measured figure; any other miss fails it."""
     spacing = 0.00625 if side is None else side / (dim - 1)
     r = corner_carry(build_cloth(dim, dim, spacing), cloth_solver_config(spacing))
     assert np.isfinite(r.states).all()
     # the corner went where the picker took it (it is kinematic while held)
     assert r.corner_error_m < 1e-4, r.corner_error_m
-    # the cloth followed it: a fold happened, not a string pulled out of a flat sheet
-    assert r.fold_cost <= 0.025, r.fold_cost
-    assert r.fixed_drift_m <= drift_bound, r.fixed_drift_m
-    assert r.p99_strain.max() <= 0.25, r.p99_strain
-    assert r.snap_back_m <= 0.01, r.snap_back_m
-    assert r.mean_strain.max() <= mean_bound, r.mean_strain
+    measured = dict(zip(TARGETS, (r.mean_strain.max(), r.p99_strain.max(), r.snap_back_m, r.fold_cost,
+                                  r.fixed_drift_m)))
+    misses = {k: v for k, v in measured.items() if v > TARGETS[k]}
+    unexpected = set(misses) - set(known_misses)
+    assert not unexpected, {k: (measured[k], TARGETS[k]) for k in unexpected}
+    if misses:
+        pytest.xfail(f"{dim} x {dim} at {1000 * spacing:.2f} mm misses: "
+                     + ", ".join(f"{k} {v:.4g} > {TARGETS[k]}" for k, v in misses.items()))
     return r
 
 
 def test_corner_carry_90():
     """The diagonal task's own cloth (90 x 90, about 3.3 s per rollout here). Measured at
-    the defaults: mean strain 1.87%, p99 19.8%, snap-back 8.8 mm, fold cost 0.018 m."""
+    the defaults: mean strain 1.87%, p99 19.8%, snap-back 8.8 mm, fold cost 0.018 m, fixed
+    half 2.4 mm."""
     check_carry(90)
 
 
@@ -55,15 +66,12 @@ def test_corner_carry_100():
 
 def test_corner_carry_sweep_preset():
     """The sweep and small presets' cloth: the diagonal task's 0.556 m on 40 x 40 (14.3 mm
-    spacing). Measured: mean strain 2.5%, p99 24.3%, snap-back 8.7 mm, fold 0.021 m, fixed
-    half 5.0 mm.
-
-    The mean strain bound is loosened to 3%: the fidelity issue's 2% is missed here by half
-    a point. The fixed-half bound is half a spacing (7 mm), where 5 mm is 0.8 of the fine
-    spacing. The neighbouring grids, measured and not asserted, sit on the edges of the
-    bounds: 36 x 36 snap-back 14 mm and fold 0.026 m, 38 x 38 fold 0.0255 m, 44 x 44 p99
-    28%; 42 x 42 passes all but the mean strain (2.5%)."""
-    check_carry(40, PAPER_DIAGONAL_SIDE, mean_bound=0.03, drift_bound=0.007)
+    spacing), with ``COARSE_CLOTH_SOLVE``. A known miss: mean strain 2.5% against 2%, and
+    the fixed half moves 5.04 mm against 5 mm; p99 24.3%, snap-back 8.7 mm and fold 0.021 m
+    hold. The neighbouring grids (docs/sim.md) miss
+    more: 36 x 36 snap-back 14 mm and fold 0.026 m, 38 x 38 fold 0.0255 m, 44 x 44 p99 28%,
+    all of them the mean strain (2.5-2.6%)."""
+    check_carry(40, PAPER_DIAGONAL_SIDE, known_misses=("mean strain", "fixed half moves (m)"))
 
 
 def test_coarse_cloth_without_its_solve_overshoots():
@@ -76,13 +84,13 @@ def test_coarse_cloth_without_its_solve_overshoots():
     assert r.mean_strain.max() < 0.012, r.mean_strain
 
 
-def test_small_cloth_carry_strain():
-    """At 30 x 30 at the paper's spacing (a 0.18 m napkin) the strain bounds hold too; the
-    whole light napkin is dragged along by the flap's momentum, so its corner moves 5 cm
-    after release and the fold scores 0.057 m. The presets keep the paper's cloth size
-    instead (test_corner_carry_sweep_preset)."""
-    r = corner_carry(build_cloth(30, 30), cloth_solver_config())
-    assert r.mean_strain.max() <= 0.02 and r.p99_strain.max() <= 0.25, (r.mean_strain, r.p99_strain)
+def test_corner_carry_small_napkin():
+    """30 x 30 at the paper's spacing (a 0.18 m napkin): the strain bounds hold (mean 1.1%,
+    p99 10.7%), but the whole light napkin is dragged along by the flap's momentum, so a
+    known miss: its corner moves 37 mm after release, the fold scores 0.058 m and the fixed
+    half moves 12 mm. The presets keep the paper's cloth size instead
+    (test_corner_carry_sweep_preset)."""
+    check_carry(30, known_misses=("released corner moves (m)", "one-pick fold (m)", "fixed half moves (m)"))
 
 
 def _stopping_distance_by_integration(v0, mu, c, g, dt=1e-6):
