@@ -1,6 +1,12 @@
 """Shared fixtures."""
 
+from collections import namedtuple
+
 import pytest
+
+Call = namedtuple("Call", "kind start_q steps sim")
+"""One rollout seen by a :class:`RecordingSimulator`: "plan" or "exec", its (N, 3) start
+(float64 copy), its actions and the wrapper's name."""
 
 
 def coarse_task_like(task, dim: int, settle_steps: int = 5):
@@ -14,3 +20,35 @@ def coarse_task_like(task, dim: int, settle_steps: int = 5):
 def same_size_coarse_task():
     """:func:`coarse_task_like` as a fixture."""
     return coarse_task_like
+
+
+class RecordingSimulator:
+    """A simulator wrapper that records every rollout into ``calls`` as a :class:`Call`:
+    kind "exec" for a recorded rollout (``record=True``, what the pipeline executes) and
+    "plan" for the planner's batches. Other keywords (``start_qd``, ``cost_fn``) pass through."""
+
+    def __init__(self, sim, calls: list, name: str = ""):
+        self.sim, self.calls, self.name = sim, calls, name
+
+    def rollout(self, start_q, actions, candidates=None, **kwargs):
+        import numpy as np
+
+        kind = "exec" if kwargs.get("record") else "plan"
+        self.calls.append(Call(kind, np.array(start_q, dtype=np.float64, copy=True), int(np.shape(actions)[1]),
+                               self.name))
+        return self.sim.rollout(start_q, actions, candidates, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self.sim, name)
+
+
+def replans(calls: list) -> list:
+    """``RecordingSimulator.calls`` cut at each execution: [(planning calls, execution call)]."""
+    out, plans = [], []
+    for call in calls:
+        if call.kind == "exec":
+            out.append((plans, call))
+            plans = []
+        else:
+            plans.append(call)
+    return out

@@ -117,10 +117,17 @@ def _coarse_spec(mode="open_loop", candidates="key"):
 
 
 @pytest.mark.parametrize("mode", ["open_loop", "mpc"])
-def test_coarse_plan_runs_end_to_end_and_is_executed_on_the_fine_cloth(side_fold, same_size_coarse_task, mode):
+def test_coarse_plan_runs_end_to_end_and_is_executed_on_the_fine_cloth(side_fold, same_size_coarse_task, mode,
+                                                                     monkeypatch):
+    from conftest import RecordingSimulator, replans
+
     task = side_fold
     coarse = same_size_coarse_task(task, 6)
     spec = _coarse_spec(mode)
+    calls = []
+    make_fine, make_coarse = task.simulator, coarse.simulator
+    monkeypatch.setattr(task, "simulator", lambda workers=None: RecordingSimulator(make_fine(workers), calls, "fine"))
+    monkeypatch.setattr(coarse, "simulator", lambda workers=None: RecordingSimulator(make_coarse(workers), calls, "coarse"))
     r = run_pipeline(task, spec, seed=1, workers=1, coarse_task=coarse)
     cmap = CoarseMap.between(task.rest_q, coarse.rest_q)
     sg = r.subgoals[0]
@@ -135,14 +142,31 @@ def test_coarse_plan_runs_end_to_end_and_is_executed_on_the_fine_cloth(side_fold
     assert set(r.pick_particles.tolist()) <= set(sg.candidates.tolist()) | {-1}
     metric = task.subgoals[0].make_metric(task.start_q)
     assert r.final_cost == pytest.approx(float(metric(r.states[-1][None])[0]), abs=1e-12)
+    # every plan is made on the coarse cloth and every execution on the fine one
+    assert {(c.kind, c.sim) for c in calls} == {("plan", "coarse"), ("exec", "fine")}
+    sim = make_fine(1)
     if mode == "open_loop":
         # executed on the fine cloth: the fine rollout of the plan's actions over those particles
-        sim = task.simulator(1)
         ex = sim.rollout(task.start_q, sg.plan.actions[None], sg.candidates, record=True)
-        sim.close()
         np.testing.assert_array_equal(r.states, ex.states[0])
     else:
+        # horizon 3, two actions per replan: replan k plans on the coarse cloth from the fine
+        # state reached after 2k actions, restricted to the coarse particles, over the
+        # actions left, and those actions are executed on the fine cloth from that state
         assert sg.plan.extra["replans"] == 2
+        cuts = replans(calls)
+        assert len(cuts) == 2
+        for k, (plans, ex) in enumerate(cuts):
+            reached = r.states[2 * k]
+            np.testing.assert_array_equal(ex.start_q.astype(np.float32), reached)
+            assert ex.steps == min(2, 3 - 2 * k) and len(plans) >= 2
+            for p in plans:
+                np.testing.assert_array_equal(p.start_q.astype(np.float32), cmap.restrict(reached))
+                assert p.steps == 3 - 2 * k
+        first = sim.rollout(task.start_q, sg.plan.actions[None, :2], sg.candidates, record=True)
+        rest = sim.rollout(r.states[2], sg.plan.actions[None, 2:], sg.candidates, record=True)
+        np.testing.assert_array_equal(r.states, np.concatenate([first.states[0], rest.states[0, 1:]]))
+    sim.close()
 
 
 def test_coarse_all_candidates_are_every_coarse_particle(side_fold, same_size_coarse_task):

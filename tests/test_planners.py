@@ -137,31 +137,54 @@ def test_refined_sample_with_nonfinite_gradient_costs_inf(monkeypatch, poison):
     assert not np.array_equal(a[0], elites[0])    # the healthy samples still took their steps
 
 
-def _mpc_run(replan_every):
+def _mpc_run(replan_every, calls=None, monkeypatch=None):
     from kp_warp.pipeline import PlannerSpec, run_pipeline
     from kp_warp.tasks import make_task
 
     task = make_task("rope_fold", settle_steps=5, horizon=6)
+    if calls is not None:
+        from conftest import RecordingSimulator
+
+        make = task.simulator
+        monkeypatch.setattr(task, "simulator", lambda workers=None: RecordingSimulator(make(workers), calls))
     cem = CEMConfig(population=8, elites=2, iterations=2)
     spec = PlannerSpec("cem_simple", cem=cem, mode="open_loop" if replan_every is None else "mpc",
                        replan_every=replan_every)
-    return run_pipeline(task, spec, seed=3, workers=1)
+    return task, run_pipeline(task, spec, seed=3, workers=1)
 
 
 def test_mpc_with_k_equal_to_the_horizon_is_open_loop_bit_for_bit():
-    a, b = _mpc_run(None), _mpc_run(6)
+    (_, a), (_, b) = _mpc_run(None), _mpc_run(6)
     np.testing.assert_array_equal(a.actions, b.actions)
     np.testing.assert_array_equal(a.states, b.states)
     assert a.final_cost == b.final_cost
     assert b.subgoals[0].plan.extra["replans"] == 1
 
 
-def test_mpc_replans_from_the_state_reached():
-    r = _mpc_run(2)
+def test_mpc_replans_from_the_state_reached(monkeypatch):
+    """Replan r plans every rollout from the state that executing the first 2r actions
+    reached (not from the subgoal's start), over the 6 - 2r actions left, and executes
+    its first two actions from that same state."""
+    from conftest import replans
+
+    calls = []
+    task, r = _mpc_run(2, calls, monkeypatch)
     sg = r.subgoals[0]
     assert sg.plan.extra["replans"] == 3          # horizon 6, two actions per replan
     assert sg.plan.rollouts == 8 * 2 * 3          # population x iterations per replan
     assert r.actions.shape == (6, 4) and r.states.shape[0] == 7
+    cuts = replans(calls)
+    assert len(cuts) == 3
+    for k, (plans, ex) in enumerate(cuts):
+        reached = r.states[2 * k]                   # float32, as the simulator returns states
+        assert ex.steps == 2
+        np.testing.assert_array_equal(ex.start_q.astype(np.float32), reached)
+        assert len(plans) >= 2                   # CEM's iterations
+        for p in plans:
+            np.testing.assert_array_equal(p.start_q.astype(np.float32), reached)
+            assert p.steps == 6 - 2 * k
+    # the later replans start where the rope was moved to, not at the subgoal's start
+    assert np.abs(r.states[2] - task.start_q).max() > 1e-3
     # the executed trajectory is what is scored: its last state's metric is the cost
     assert sg.final_cost == pytest.approx(sg.plan.cost)
 
