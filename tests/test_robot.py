@@ -336,6 +336,39 @@ def test_held_path_is_the_delta_sum_inside_the_box_and_the_sim_path_at_its_wall(
     assert summed[-1, 0] < lo - 0.05 and path[-1, 0] == pytest.approx(lo, abs=1e-5)
 
 
+def test_held_path_bends_where_one_axis_meets_the_box_mid_action():
+    """The corner carried at full speed in -x and a quarter of it in -z reaches the box's
+    x wall (0.139 m out) 13.9 steps in, in the middle of the second 8-step action, and
+    goes on in z. The TCP path must be the simulator's own per step: the same rollout
+    stepped one sim step per action (action_repeat 1) records every step. A straight line
+    between the action boundaries cuts the corner by about 15 mm."""
+    from kp_warp.robot.waypoints import Plan, held_path
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.tasks import make_task
+
+    task = make_task("cloth_diagonal_fold", dim=8, settle_steps=0, use_cache=False)
+    a = np.zeros((1, 4, 4))
+    a[..., 0] = -0.99
+    a[..., 1], a[..., 3] = -1.0, -0.25
+    sim = task.simulator(1)
+    res = sim.rollout(task.start_q, a, candidates=[0], record=True)
+    sim.close()
+    plan = Plan(actions=a[0].astype(np.float32), pick_particles=res.pick[0].astype(np.int64),
+                deltas=res.delta[0], action_repeat=8, dt=0.01, states=res.states[0],
+                rest_q=task.start_q.astype(np.float32), goal_q=task.start_q.astype(np.float32), kind="cloth")
+    step = BatchedSimulator(task.model, task.solver, action_repeat=1, workers=1)
+    ref = step.rollout(task.start_q, np.repeat(a, 8, axis=1), candidates=[0], record=True).states[0, 1:, 0]
+    step.close()
+    path = held_path(plan, 0, 0, 4)
+    lo = task.model.picker_bounds[0]
+    assert ref[12, 0] > lo[0] + 1e-3 and ref[13, 0] == pytest.approx(lo[0], abs=1e-6)   # the wall, mid-action 2
+    assert ref[-1, 2] > lo[2] + 0.05                                                   # z goes on
+    np.testing.assert_allclose(path, ref, rtol=0, atol=1e-5)
+    b = plan.states[:, 0].astype(np.float64)
+    line = (b[:-1, None] + (b[1:] - b[:-1])[:, None] * (np.arange(1, 9) / 8)[None, :, None]).reshape(-1, 3)
+    assert np.abs(line - ref).max() > 0.01
+
+
 def _corner_tour_plan(task) -> dict:
     """A plan that holds one corner and drives the picker at full speed into every corner
     of the task's workspace box (the simulator clamps it there), then releases."""

@@ -235,16 +235,28 @@ def pick_segments(pick_particles: np.ndarray) -> list[tuple[int, int, int]]:
 def held_path(plan: Plan, particle: int, t0: int, t1: int) -> np.ndarray:
     """The held particle's path in actions t0..t1-1, one point per sim step, sim frame.
 
-    A held particle is kinematic and moves by the same delta every sim step of an action
-    (clamped to the picker's box), so its path is the straight line between its positions
-    at the action boundaries (``plan.states``), split into ``action_repeat`` steps.
+    A held particle is kinematic: every substep moves it by its share of the action's
+    per-step delta and clamps each axis to the picker's box (``kernels.picking.
+    held_position``). Clamping a constant increment every substep is clamping the running
+    sum, so after k steps of an action each axis is at p0 + k d, stopped at the wall where
+    it reaches one: the wall is then where the action ends (``plan.states``). One axis can
+    stop mid-action while the others go on, so the path bends inside the action, which a
+    straight line between the action boundaries would cut.
 
     Returns:
         ((t1 - t0) * action_repeat, 3) metres.
     """
-    p = plan.states[t0:t1 + 1, particle].astype(np.float64)
-    f = np.arange(1, plan.action_repeat + 1) / plan.action_repeat
-    return (p[:-1, None, :] + (p[1:] - p[:-1])[:, None, :] * f[None, :, None]).reshape(-1, 3)
+    p = plan.states[t0:t1 + 1, particle].astype(np.float64)                 # (A + 1, 3)
+    d = plan.deltas[t0:t1].astype(np.float64)                                # (A, 3) per step
+    k = np.arange(1, plan.action_repeat + 1, dtype=np.float64)[None, :, None]
+    free = p[:-1, None, :] + k * d[:, None, :]                               # (A, R, 3) unclamped
+    end = p[1:, None, :]
+    # moving up an axis it stops at the action's end value, moving down likewise; an axis
+    # with no delta can only have been put back inside the box at the first substep
+    path = np.where(d[:, None, :] > 0, np.minimum(free, end),
+                    np.where(d[:, None, :] < 0, np.maximum(free, end), end))
+    path[:, -1] = p[1:]
+    return path.reshape(-1, 3)
 
 
 def plan_to_waypoints(
