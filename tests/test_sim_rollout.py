@@ -134,3 +134,26 @@ def test_picker_stays_in_its_workspace_box():
     for _ in range(6 * 8):
         q, qd = ref.step(q, qd, np.array([0]), np.array([[-0.01, 0.01, 0.0]], np.float32), 0.01)
     np.testing.assert_allclose(q[0, 0], q0, atol=1e-5)
+
+
+def test_a_rest_shape_that_is_not_flat_gets_a_box_around_it():
+    """A rope standing upright (no x-z extent) gets a box from its 3-D extent: every rest
+    particle inside it, and its top particle, held still, stays where it is. The box used
+    to be built from the x-z extent alone: x = z = 0 and y in [0.0125, 0], which snapped
+    the held particle to the floor."""
+    from kp_warp.tasks import make_custom_task
+    from kp_warp.tasks.tasks import PICKER_MARGIN
+
+    n = 21
+    rest = np.zeros((n, 3))
+    rest[:, 1] = 0.0125 + np.linspace(0.0, 0.5, n)
+    task = make_custom_task(rest, rest, horizon=2)
+    lo, hi = (np.array(b) for b in task.model.picker_bounds)
+    assert np.all(rest >= lo - 1e-12) and np.all(rest <= hi + 1e-12)
+    assert np.all(hi - lo > 0) and hi[1] >= rest[:, 1].max() + PICKER_MARGIN * 0.5 - 1e-12
+    a = np.zeros((1, 2, 4))
+    a[..., 0] = -0.99                      # hold candidate 0, the top particle, and do not move it
+    sim = task.simulator(1)
+    res = sim.rollout(task.start_q, a, candidates=[n - 1], record=True)
+    sim.close()
+    np.testing.assert_allclose(res.states[0, :, n - 1], np.repeat(rest[None, n - 1], 3, axis=0), atol=1e-6)

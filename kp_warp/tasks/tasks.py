@@ -237,12 +237,17 @@ PICKER_HEIGHT = 0.5
 
 def bound_picker(model: Model) -> Model:
     """The tasks' picker workspace (``Model.bound_picker``): the rest shape's square
-    +- :data:`PICKER_MARGIN` of its size, up to :data:`PICKER_HEIGHT` of it above the table.
+    +- :data:`PICKER_MARGIN` of its size, up to :data:`PICKER_HEIGHT` of it above the table
+    and at least that margin above the rest shape's top. The size is the largest extent of
+    the rest shape in x, y or z, so that an object not lying flat (a standing rope: no x-z
+    extent) still gets a box around it rather than a point at the floor that every held
+    particle would be snapped to. For a flat object it is the x-z side, as before.
     Plans cannot carry the picker out of it, so a robot placed to cover the box can follow
     any plan (docs/robot.md)."""
     q = model.rest_q_np
-    size = float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0)))
-    return model.bound_picker(PICKER_MARGIN * size, PICKER_HEIGHT * size)
+    size = float(np.max(q.max(0) - q.min(0)))
+    height = max(PICKER_HEIGHT * size, float(q[:, 1].max()) + PICKER_MARGIN * size)
+    return model.bound_picker(PICKER_MARGIN * size, height)
 
 
 def _solver(kind: str, overrides: dict | None, spacing: float | None = None) -> SolverConfig:
