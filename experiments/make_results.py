@@ -437,6 +437,32 @@ def _by(rows, **match) -> np.ndarray:
     return np.array([float(r["final_cost"]) for r in rows if all(str(r[k]) == str(v) for k, v in match.items())])
 
 
+def _sd(x) -> float:
+    """Sample standard deviation (ddof 1, as experiments/mpc_study.py's table and figure);
+    0 for one value."""
+    x = np.asarray(x, dtype=float)
+    return float(x.std(ddof=1)) if len(x) > 1 else 0.0
+
+
+def _setting(rows: list[dict], column: str, **match) -> str:
+    """The value of ``column`` over the matching rows of mpc.csv, as written there; several
+    distinct values are listed, and a column the CSV does not have says so."""
+    found = sorted({r.get(column) or "" for r in rows if all(r.get(k) == v for k, v in match.items())})
+    if not rows or column not in rows[0]:
+        return f"(no {column} in mpc.csv)"
+    return " / ".join(v or "(task default)" for v in found) or "(no such rows)"
+
+
+def mismatch_words(rows: list[dict]) -> str:
+    """The mismatched execution model, from mpc.csv's mismatched rows."""
+    if not rows or "stretch_scale" not in rows[0]:
+        return "a model whose settings this mpc.csv does not record (an older study)"
+    m = {"execution": "mismatched"}
+    return (f"a model with {_setting(rows, 'stretch_scale', **m)}x stretch, {_setting(rows, 'bend_scale', **m)}x "
+            f"bend stiffness, {_setting(rows, 'mass_scale', **m)}x mass and ground friction "
+            f"{_setting(rows, 'friction', **m)}")
+
+
 def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
     """Issue 12's study (``python -m experiments.sweep sweep=mpc``), from ``mpc.csv`` and
     ``coarse.csv`` in ``mpc_dir``: open loop against MPC on the nominal and the mismatched
@@ -446,11 +472,12 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
     mpc_csv, coarse_csv = mpc_dir / "mpc.csv", mpc_dir / "coarse.csv"
     if not mpc_csv.exists() and not coarse_csv.exists():
         return []
+    rows = read_csv(mpc_csv) if mpc_csv.exists() else []
     lines = ["## Closed loop under model mismatch, and planning on a coarse cloth", "",
              f"From `python -m experiments.sweep sweep=mpc` ({mpc_dir}); the CSVs are copied to docs/results/. "
-             "Plans are made on the task's model; *mismatched* executes them on a cloth with 0.7x stretch and bend "
-             "stiffness, 1.3x mass and ground friction 0.5 (the rope: the same scales). MPC replans every 5 "
-             "actions from the state reached, at equal total planning rollouts (experiments/mpc_study.py).", ""]
+             f"Plans are made on the task's model; *mismatched* executes them on {mismatch_words(rows)}. "
+             f"MPC replans every {_setting(rows, 'replan_every', arm='mpc')} actions from the state reached, "
+             "at equal total planning rollouts (experiments/mpc_study.py).", ""]
     for name in ("mpc.csv", "coarse.csv"):
         if (mpc_dir / name).exists():
             atomic_write_bytes(docs / "results" / name, (mpc_dir / name).read_bytes())
@@ -458,7 +485,6 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
         if (mpc_dir / "figures" / name).exists():
             atomic_write_bytes(docs / "figures" / name, (mpc_dir / "figures" / name).read_bytes())
     if mpc_csv.exists():
-        rows = read_csv(mpc_csv)
         lines += ["| task | execution | open loop (m) | MPC (m) | MPC vs open loop | Welch p | seeds |",
                   "|---|---|---|---|---|---|---|"]
         verdicts = []
@@ -469,7 +495,7 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
                     continue
                 d, lo, hi, p = welch_ci(a, b)
                 rel = d / np.mean(b) * 100
-                lines.append(f"| {t} | {e} | {_f(np.mean(b))} ± {_f(np.std(b))} | {_f(np.mean(a))} ± {_f(np.std(a))} | "
+                lines.append(f"| {t} | {e} | {_f(np.mean(b))} ± {_f(_sd(b))} | {_f(np.mean(a))} ± {_f(_sd(a))} | "
                              f"{'+' if rel > 0 else ''}{_g(rel)}% | {_g(p)} | {len(a)} |")
                 if e == "mismatched" and t.startswith("cloth"):
                     verdicts.append(f"- {t}: under mismatch MPC's mean executed cost is {_g(-rel)}% below open loop's "
@@ -477,7 +503,7 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
         lines += [""] + verdicts + [""]
         if (docs / "figures" / "mpc.png").exists():
             lines += [f"![mpc]({os.path.relpath(docs / 'figures' / 'mpc.png', out_parent)})", "",
-                      "Mean executed final cost (± one standard deviation over seeds) of open loop and MPC, on the "
+                      "Mean executed final cost (± one sample standard deviation over seeds) of open loop and MPC, on the "
                       "nominal and the mismatched model.", ""]
     if coarse_csv.exists():
         rows = read_csv(coarse_csv)

@@ -63,7 +63,10 @@ DEFAULTS = {
 EXECUTIONS = ("nominal", "mismatched")
 ARMS = ("open", "mpc")
 MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "planning_seconds", "wall_seconds", "rollouts",
-               "population", "elites", "iterations", "replan_every", "replans"]
+               "population", "elites", "iterations", "replan_every", "replans", "stretch_scale", "bend_scale",
+               "mass_scale", "friction"]
+"""The last four are the execution model's settings (results.json's ``execute``; friction
+empty where the task's own is kept), so that RESULTS.md states what was run."""
 COARSE_COLUMNS = ["task", "model", "coarse_dim", "planning_particles", "particles", "seed", "final_cost",
                   "planning_seconds", "wall_seconds", "rollouts"]
 
@@ -226,7 +229,9 @@ def run_cell(cell: Cell, out_dir: Path) -> tuple[dict, bool]:
 def _row(record: dict, columns: list[str]) -> dict:
     r = record["results"]
     replans = [s["replans"] for s in r["subgoals"]]
-    values = {**record, **r, "model": r["planner_model"], "replans": max(replans),
+    ex = r.get("execute", {})
+    values = {**record, **r, **{k: ex.get(k) for k in ("stretch_scale", "bend_scale", "mass_scale")},
+              "friction": ex.get("solver", {}).get("friction"), "model": r["planner_model"], "replans": max(replans),
               "coarse_dim": record["coarse_dim"] or int(round(math.sqrt(r["planning_particles"])))}
     return {c: values.get(c) for c in columns}
 

@@ -63,6 +63,10 @@ def test_tiny_study_runs_resumes_and_reports(tmp_path, monkeypatch, capsys):
         assert math.isfinite(float(r["final_cost"])) and float(r["planning_seconds"]) > 0
         assert int(r["rollouts"]) == 8 * 2                     # the tiny budget, MPC's too
         assert int(r["replans"]) == (2 if r["arm"] == "mpc" else 1)   # horizon 6, K = 5
+        # the execution model's settings, which RESULTS.md states from the CSV
+        mismatched = r["execution"] == "mismatched"
+        assert (r["stretch_scale"], r["bend_scale"], r["mass_scale"], r["friction"]) == (
+            ("0.7", "0.7", "1.3", "0.5") if mismatched else ("1.0", "1.0", "1.0", ""))
     cell = json.loads((out / "cells" / "mpc__cloth_side_fold__mismatched__mpc__seed0.json").read_text())
     assert cell["results"]["mismatch"] is True and cell["results"]["mode"] == "mpc"
     assert cell["results"]["execute"]["solver"] == {"friction": 0.5}

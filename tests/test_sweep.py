@@ -242,8 +242,10 @@ def test_mpc_section_computes_the_targets(tmp_path):
     costlier meets the coarse target, one 2x faster does not."""
     d = tmp_path / "mpc"
     d.mkdir()
-    head = "task,execution,arm,seed,final_cost,planning_seconds\n"
-    body = "".join(f"cloth_side_fold,{e},{a},{s},{c + 0.01 * s:.3f},1\n" for e, a, c in
+    head = "task,execution,arm,seed,final_cost,planning_seconds,replan_every,stretch_scale,bend_scale,mass_scale,friction\n"
+    setting = {("nominal", "open"): ",1.0,1.0,1.0,", ("nominal", "mpc"): "3,1.0,1.0,1.0,",
+               ("mismatched", "open"): ",0.6,0.8,1.2,0.4", ("mismatched", "mpc"): "3,0.6,0.8,1.2,0.4"}
+    body = "".join(f"cloth_side_fold,{e},{a},{s},{c + 0.01 * s:.3f},1,{setting[e, a]}\n" for e, a, c in
                    [("nominal", "open", 0.10), ("nominal", "mpc", 0.09), ("mismatched", "open", 0.20),
                     ("mismatched", "mpc", 0.12)] for s in range(3))
     (d / "mpc.csv").write_text(head + body)
@@ -252,10 +254,24 @@ def test_mpc_section_computes_the_targets(tmp_path):
                                   "cloth_side_fold,coarse,10,100,1600,0,0.110,10\n"
                                   "cloth_side_fold,coarse,25,625,1600,0,0.100,30\n")
     text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
-    assert "| cloth_side_fold | mismatched | 0.2100 ± 0.0082 | 0.1300 ± 0.0082 | -38.1% |" in text
+    # sample standard deviations (ddof 1) of 0.20, 0.21, 0.22, as the study's own table
+    assert "| cloth_side_fold | mismatched | 0.2100 ± 0.0100 | 0.1300 ± 0.0100 | -38.1% |" in text
+    # the settings are the CSV's, not the study's defaults
+    assert "0.6x stretch, 0.8x bend stiffness, 1.2x mass and ground friction 0.4" in text
+    assert "MPC replans every 3 actions" in text
     assert "MPC's mean executed cost is 38.1% below open loop's (target ≥ 30%): **met**" in text
     assert "| 10 x 10 | 100 | 0.1100 | 10.0 | 6.0x | +10% | 1 |" in text
     assert "**met at M = 10**" in text and (tmp_path / "docs" / "results" / "coarse.csv").exists()
+
+
+def test_mpc_section_says_when_the_csv_does_not_record_the_settings(tmp_path):
+    d = tmp_path / "mpc"
+    d.mkdir()
+    (d / "mpc.csv").write_text("task,execution,arm,seed,final_cost,planning_seconds,replan_every\n"
+                               "rope_fold,mismatched,mpc,0,0.1,1,4\nrope_fold,mismatched,open,0,0.2,1,\n")
+    text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
+    assert "settings this mpc.csv does not record" in text and "0.7x" not in text
+    assert "MPC replans every 4 actions" in text
 
 
 def test_verdict_words():
