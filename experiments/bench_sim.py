@@ -7,7 +7,8 @@ is doing: compare only ratios taken within one run. One function per figure:
 
 - :func:`cloth_fidelity`: ``cloth_carry_mean_strain``, ``cloth_carry_p99_strain`` (worst
   action boundary), ``cloth_carry_snap_back_m``, ``cloth_one_pick_fold_cost``: the corner
-  carry / one-pick diagonal fold of ``kp_warp.sim.fidelity`` on the 90 x 90 cloth.
+  carry / one-pick diagonal fold of ``kp_warp.sim.fidelity`` on the 90 x 90 cloth: 11
+  actions of 8 steps (lift, 7 at full speed, lower, release, one more).
 - :func:`rope_iteration`: one paper-size rope CEM iteration, 200 rollouts x 20 actions x 2
   sim steps, all cores; median of 3.
 - :func:`cloth_iteration`: one paper-size cloth CEM iteration, 100 x 100, self-collision
@@ -101,7 +102,7 @@ def cloth_fidelity(device, out, rows):
                  f"{r['carry_p99_strain']:.1%}", "target <= 2% / <= 25%"))
     rows.append(("  released corner moves", f"{1000 * r['carry_snap_back_m']:.1f} mm", "target <= 10 mm"))
     rows.append(("  one-pick diagonal fold cost", f"{r['one_pick_fold_cost']:.4f} m", "target <= 0.025 m"))
-    rows.append(("  one rollout (15 actions x 8 steps)", f"{r['rollout_s']:.2f} s", "one core"))
+    rows.append((f"  one rollout ({r['carry_actions']} actions x 8 steps)", f"{r['rollout_s']:.2f} s", "one core"))
 
 
 def rope_iteration(device, rng, quick, out, rows):

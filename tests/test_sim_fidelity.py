@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kp_warp.sim.fidelity import coulomb_stopping_distance, corner_carry, ground_slide
+from kp_warp.sim.fidelity import carry_actions, coulomb_stopping_distance, corner_carry, ground_slide
 from kp_warp.sim.model import build_cloth
 from kp_warp.sim.solver import cloth_solver_config
 
@@ -39,6 +39,7 @@ def check_carry(dim, side=None, known_misses=()):
     assert np.isfinite(r.states).all()
     # the corner went where the picker took it (it is kinematic while held)
     assert r.corner_error_m < 1e-4, r.corner_error_m
+    assert r.summary()["carry_actions"] == len(carry_actions(build_cloth(dim, dim, spacing), cloth_solver_config())[0])
     measured = dict(zip(TARGETS, (r.mean_strain.max(), r.p99_strain.max(), r.snap_back_m, r.fold_cost,
                                   r.fixed_drift_m)))
     misses = {k: v for k, v in measured.items() if v > TARGETS[k]}
@@ -124,3 +125,27 @@ def test_coulomb_stopping_distance_formula():
     assert coulomb_stopping_distance(2.0, 0.5, 0.0, 10.0) == pytest.approx(0.4)
     assert coulomb_stopping_distance(2.0, 0.5, 1e-4, 10.0) == pytest.approx(0.4, rel=1e-3)
     assert coulomb_stopping_distance(2.0, 0.5, 4.0, 10.0) < 0.4
+
+
+@pytest.mark.parametrize("dim, side, actions", [(90, None, 11), (100, None, 12), (40, PAPER_DIAGONAL_SIDE, 11)])
+def test_the_carry_takes_lift_travel_lower_release_and_wait(dim, side, actions, monkeypatch):
+    """The corner carry's action count: a lift, the diagonal's x (= z) travel at 0.01 m per
+    step over 8-step actions, a lowering, the release and one more action; what
+    experiments.bench_sim reports beside its rollout time (it used to say 15)."""
+    from types import SimpleNamespace
+
+    from experiments import bench_sim
+    from kp_warp.sim import fidelity
+
+    spacing = 0.00625 if side is None else side / (dim - 1)
+    model, cfg = build_cloth(dim, dim, spacing), cloth_solver_config(spacing)
+    acts, release, _ = carry_actions(model, cfg)
+    travel = (dim - 1) * spacing
+    assert len(acts) == 1 + int(np.ceil(travel / (0.01 * 8) - 1e-9)) + 1 + 2 == actions
+    assert release == actions - 2
+    fake = {"carry_mean_strain": 0.0, "carry_p99_strain": 0.0, "carry_snap_back_m": 0.0, "one_pick_fold_cost": 0.0,
+            "rollout_s": 1.0, "carry_actions": len(acts)}
+    monkeypatch.setattr(fidelity, "corner_carry", lambda *a, **k: SimpleNamespace(summary=lambda: fake))
+    rows = []
+    bench_sim.cloth_fidelity("cpu", {}, rows)
+    assert (f"  one rollout ({actions} actions x 8 steps)", "1.00 s", "one core") in rows
