@@ -110,32 +110,65 @@ def test_triangle_distances_against_trimesh():
     np.testing.assert_allclose(t.distance_all(p[:7]).min(axis=1), _brute_force(p[:7], tri), rtol=0, atol=1e-7)
 
 
+def _dense_to_goal(sq, faces, goal_tri, spacing):
+    """Brute-force reference for the simplified-to-goal distance: the largest trimesh
+    distance to the goal triangles over a lattice ``spacing`` apart on the simplified mesh
+    (the supremum is at most ``spacing / sqrt(2)`` above it)."""
+    pts = triangle_lattice(*(sq[faces[:, k]] for k in range(3)), spacing)[0]
+    return _brute_force(pts, goal_tri).max()
+
+
 @pytest.mark.parametrize("goal_fn", [cloth_side_fold_goal, cloth_reflective_fold_goal])
 def test_hausdorff_against_brute_force(goal_fn):
     """Both directions against trimesh's closest points: the goal's particles against every
-    simplified triangle, and the simplified lattice against every goal triangle (the
-    index-copy goals' 5 cm crease walls exercise the large-triangle index). Dense random
-    points on the model may exceed the lattice maximum by at most the lattice's covering
-    radius."""
-    import trimesh
-
+    simplified triangle, and a dense lattice on the simplified model (2 mm) against every
+    goal triangle (the index-copy goals' 5 cm crease walls exercise the large-triangle
+    index). The simplified-to-goal distance is at most ``tolerance`` below the dense
+    maximum and at most its covering radius above it."""
     n = 12
     g = goal_fn(n)
     f = grid_faces(n, n)
     h = HausdorffError(g.goal_q, f)
     goal_tri = g.goal_q[f]
     dec = QuadricDecimator(g.goal_q, f, max_faces=16)
+    dense_spacing = 0.002
     for count in (2, 4, 8, 16):
         snap = dec.at(count)
         sq = snap.positions(g.goal_q)
         gs = _brute_force(g.goal_q, sq[snap.faces]).max()
         assert h.goal_to_simplified(sq, snap.faces) == pytest.approx(gs, abs=1e-7)
-        pts = triangle_lattice(*(sq[snap.faces[:, k]] for k in range(3)), h.spacing)[0]
-        sg = _brute_force(pts, goal_tri).max()
-        assert h(sq, snap.faces, one_sided=True) == pytest.approx(sg, abs=1e-12)
+        sg = h(sq, snap.faces, one_sided=True)
+        dense = _dense_to_goal(sq, snap.faces, goal_tri, dense_spacing)
+        assert dense - h.tolerance - 1e-9 <= sg <= dense + dense_spacing / np.sqrt(2) + 1e-9, (count, sg, dense)
         assert h(sq, snap.faces) == pytest.approx(max(gs, sg), abs=1e-7)
-        dense = trimesh.sample.sample_surface(trimesh.Trimesh(sq, snap.faces, process=False), 3000, seed=0)[0]
-        assert _brute_force(dense, goal_tri).max() <= sg + h.spacing / np.sqrt(2) + 1e-12
+
+
+@pytest.mark.parametrize("pit", [(3, 4), (2, 5)])
+def test_simplified_to_goal_finds_the_far_point_between_particles(pit):
+    """A flat square model over a goal with one particle pressed 12.5 mm into a pit: the
+    model's farthest point from the goal lies above the pit, between the goal's particles.
+    The distance must be within ``tolerance`` (0.31 mm) of a dense brute-force reference.
+    The former lattice, two goal edges apart, read 2.5 and 1.1 mm here for a supremum of
+    4.1 mm, and could miss by up to 8.8 mm on the 100 x 100 cloth. With ``resolve``
+    (Alg. 1's threshold) a result at or below it shows the supremum to be within tolerance
+    of it."""
+    n = 8
+    rest = cloth_rest_positions(n, n)
+    f = grid_faces(n, n)
+    goal = rest.copy()
+    goal[pit[0] * n + pit[1], 1] -= 0.0125
+    h = HausdorffError(goal, f)
+    square = rest[[0, n - 1, n * n - 1, n * (n - 1)]]
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    dense_spacing = 0.0003
+    dense = _dense_to_goal(square, faces, goal[f], dense_spacing)
+    sg = h(square, faces, one_sided=True)
+    assert dense - h.tolerance <= sg <= dense + dense_spacing / np.sqrt(2) + 1e-9, (sg, dense)
+    assert dense > 0.004
+    for resolve in (0.002, 0.006):
+        r = h(square, faces, one_sided=True, resolve=resolve)
+        assert r <= dense + dense_spacing / np.sqrt(2) + 1e-9
+        assert (r > resolve and r >= dense - h.tolerance) or (r <= resolve and dense <= resolve + h.tolerance)
 
 
 def test_lattice_covers_its_triangle():

@@ -1,19 +1,25 @@
 """Hausdorff distance between a cloth goal mesh and its simplification (paper Eq. 4).
 
-Exact point-to-triangle distances, no random sampling, so the goal against itself reads 0
-and layers a few millimetres apart are resolved:
+Point-to-triangle distances, no random sampling, so the goal against itself reads 0 and
+layers a few millimetres apart are resolved:
 
-- goal -> simplified: every goal particle against every simplified triangle;
-- simplified -> goal: points on each simplified triangle (its vertices, points along its
-  sides and a lattice inside, as fine as the goal mesh's edges) against the goal mesh's
-  triangles. A KD-tree over the goal particles finds, for each point, its nearest
-  particle, whose triangles give a distance that is an upper bound (and usually the
-  answer); only points whose bound could raise the maximum are measured exactly, against
-  every goal triangle that can hold their nearest goal point.
+- goal -> simplified: every goal particle against every simplified triangle, exact (the
+  goal is taken as its particles in this direction);
+- simplified -> goal: the supremum over each simplified triangle of the distance to the
+  goal mesh, by branch and bound (:meth:`HausdorffError._triangle_to_goal`): the triangle
+  is cut into four, and again, only where a bound on a piece could still exceed the best
+  exact distance found. The result is a distance at a real point of the model, so never
+  above the supremum, and at most :data:`TOLERANCE` goal edges below it (0.31 mm on the
+  paper's 6.25 mm grid). A KD-tree over the goal particles finds, for each point, its
+  nearest particle, whose triangles give a distance that is an upper bound (and usually
+  the answer); exact distances are taken against every goal triangle that can hold the
+  nearest goal point.
 
-The first direction is exact at the particles. The second is exact at the lattice points,
-and the supremum over the simplified surface exceeds their maximum by at most the
-lattice's covering radius, ``spacing / sqrt(2)``.
+Alg. 1 needs the error only well enough to compare it with its threshold, so it passes
+the threshold as ``resolve``: below it the supremum is only shown to be within
+``resolve + tolerance``, which keeps a model lying on the goal (error 0) from being cut
+into pieces a tolerance wide. (The lattice this replaces, two goal edges apart, could read
+up to spacing / sqrt(2) low: 8.8 mm on 100 x 100, 20 mm on the 40 x 40 paper-size cloth.)
 
 Both directions are maxima over per-triangle pieces (every particle's distance to one
 simplified triangle; one simplified triangle's largest distance to the goal), cached by
@@ -25,11 +31,11 @@ from __future__ import annotations
 
 import numpy as np
 
-LATTICE_SPACING = 2.0
-"""Spacing of the points on the simplified triangles, in median goal-mesh edge lengths."""
-REFINE = 8
-"""Nearest goal index points whose triangles bound a lattice point's distance before it is
-measured against every goal triangle that can hold its nearest goal point."""
+TOLERANCE = 0.05
+"""How far below the true simplified-to-goal distance the measured one may read, in median
+goal-mesh edge lengths: 0.31 mm at the paper's 6.25 mm spacing, 0.71 mm on the 40 x 40
+paper-size cloth, a tenth or less of the half-layer-gap thresholds (about 4 mm) it is
+compared with."""
 
 
 class Triangles:
@@ -146,17 +152,35 @@ def triangle_lattice(a: np.ndarray, b: np.ndarray, c: np.ndarray, spacing: float
     return left + s[:, None] * (right - left), owner
 
 
+def _cover_radius(side: np.ndarray) -> np.ndarray:
+    """(T,) the farthest any point of a triangle lies from its nearest vertex, from its side
+    lengths (T, 3): the circumradius of an acute triangle, else half its longest side."""
+    a, b, c = np.sort(side, axis=1).T
+    s2 = 0.5 * (a + b + c)
+    area = np.sqrt(np.maximum(s2 * (s2 - a) * (s2 - b) * (s2 - c), 0.0))
+    acute = c * c < a * a + b * b
+    return np.where(acute, a * b * c / np.maximum(4.0 * area, 1e-300), 0.5 * c)
+
+
+def _split(pieces: np.ndarray) -> np.ndarray:
+    """Each triangle (T, 3, 3) cut at its side midpoints into four half as wide: (4T, 3, 3)."""
+    v0, v1, v2 = pieces[:, 0], pieces[:, 1], pieces[:, 2]
+    m01, m12, m20 = 0.5 * (v0 + v1), 0.5 * (v1 + v2), 0.5 * (v2 + v0)
+    return np.concatenate([np.stack(t, axis=1) for t in
+                           ((v0, m01, m20), (m01, v1, m12), (m20, m12, v2), (m01, m12, m20))])
+
+
 class HausdorffError:
     """Alg. 1 line 4 for cloth: distance between the goal mesh and a simplified mesh.
 
     Args:
         goal_q: (N, 3) goal positions, metres.
         faces: (F, 3) int goal-mesh triangles.
-        lattice_spacing: spacing of the points measured on the simplified triangles, in
-            median goal-mesh edge lengths.
+        tolerance: how far below the true simplified-to-goal distance the result may read,
+            in median goal-mesh edge lengths (:data:`TOLERANCE`).
     """
 
-    def __init__(self, goal_q: np.ndarray, faces: np.ndarray, lattice_spacing: float = LATTICE_SPACING):
+    def __init__(self, goal_q: np.ndarray, faces: np.ndarray, tolerance: float = TOLERANCE):
         from scipy.spatial import cKDTree
 
         self.goal_q = np.asarray(goal_q, dtype=np.float64)
@@ -164,7 +188,8 @@ class HausdorffError:
         self.goal_tris = Triangles(*(self.goal_q[self.faces[:, k]] for k in range(3)))
         sides = np.sqrt(self.goal_tris.side2)                        # (F, 3)
         edge = float(np.median(sides))
-        self.spacing = lattice_spacing * edge
+        self.tolerance = tolerance * edge
+        """Metres: the simplified-to-goal distance reads within this below the supremum."""
         # An index of points on the goal mesh, each listing triangles it lies on, such that
         # every goal point lies within rho of an index point that lists its triangle. Every
         # point of a triangle lies within its "reach" (circumradius, or longest side) of a
@@ -188,72 +213,113 @@ class HausdorffError:
         self.tree = cKDTree(np.concatenate([self.goal_q, extra]))
         self._tol = 1e-9 * float(np.max(np.ptp(self.goal_q, axis=0)))
         self._to_tri: dict[bytes, np.ndarray] = {}
-        self._from_tri: dict[bytes, float] = {}
+        self._from_tri: dict[bytes, tuple[float, float]] = {}
 
     @staticmethod
     def _key(tri: np.ndarray) -> bytes:
         return tri[np.lexsort(tri.T[::-1])].tobytes()
 
-    def _to_listed(self, points: np.ndarray, index: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _least(n: int, owner: np.ndarray, tri: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per point 0..n-1, the least of its (owner, tri, dist) pairs: (distance, triangle),
+        inf and -1 for a point without pairs."""
+        out, which = np.full(n, np.inf), np.full(n, -1, np.int64)
+        order = np.lexsort((dist, owner))
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
+        out[owner[first]], which[owner[first]] = dist[first], tri[first]
+        return out, which
+
+    def _to_listed(self, points: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(P,) least distance from each point to the goal triangles listed by its index
-        points ``index[p]`` (an upper bound on its distance to the goal mesh)."""
+        points ``index[p]`` (an upper bound on its distance to the goal mesh), and (P,) the
+        triangle that gives it."""
         tris = self._index_tris[index].reshape(len(points), -1)
         owner, slot = np.nonzero(tris >= 0)
-        out = np.full(len(points), np.inf)
-        np.minimum.at(out, owner, self.goal_tris.distance(points[owner], tris[owner, slot]))
-        return out
+        t = tris[owner, slot]
+        return self._least(len(points), owner, t, self.goal_tris.distance(points[owner], t))
 
-    def distance_to_goal(self, points: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
+    def distance_to_goal(self, points: np.ndarray, bound: np.ndarray | None = None,
+                         nearest: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Exact distance from each point to the goal mesh, metres.
 
         Args:
             points: (P, 3) metres.
             bound: (P,) an upper bound on each distance, metres.
+            nearest: also return (P,) the goal triangle nearest each point.
         """
         if bound is None:
-            bound = self._to_listed(points, self.tree.query(points)[1])
+            bound = self._to_listed(points, self.tree.query(points)[1])[0]
         balls = self.tree.query_ball_point(points, bound + self.rho + self._tol)
         owner = np.repeat(np.arange(len(points)), [len(b) for b in balls])
         tris = self._index_tris[np.concatenate([np.asarray(b, np.int64) for b in balls])]
         keep = tris >= 0
         nf = len(self.faces)
         pair = np.unique(np.repeat(owner, tris.shape[1])[keep.ravel()] * nf + tris[keep])
-        out = np.full(len(points), np.inf)
-        np.minimum.at(out, pair // nf, self.goal_tris.distance(points[pair // nf], pair % nf))
-        return out
+        d, tri = self._least(len(points), pair // nf, pair % nf, self.goal_tris.distance(points[pair // nf], pair % nf))
+        return (d, tri) if nearest else d
 
-    def _triangle_to_goal(self, tri: np.ndarray, floor: float) -> float:
-        """max(floor, max over one simplified triangle's lattice of the exact distance to
-        the goal), metres; cached per triangle, as the exact maximum or, where the lattice
-        provably lies within a floor of the goal, as that floor."""
+    def _triangle_to_goal(self, tri: np.ndarray, floor: float, resolve: float = 0.0) -> float:
+        """max(floor, the supremum over one simplified triangle of the distance to the goal
+        mesh), within :attr:`tolerance` below it, metres; a supremum below ``resolve`` is
+        only shown to be below ``resolve + tolerance`` (and a lower value returned).
+
+        Branch and bound over the triangle cut into four, and again, where needed. The
+        distance to the goal mesh, d, is 1-Lipschitz, and the distance to one goal triangle
+        g is convex, so over a piece T with vertices v_i:
+        sup_T d <= min(max_i d(v_i) + r(T), min_i (d(v_i) + max_j |v_j - v_i|),
+        min_i max_j dist(v_j, g_i)), with r(T) the farthest any point of T lies from its
+        nearest vertex (the circumradius, or half the longest side for a right or obtuse
+        T) and g_i a goal triangle at distance d(v_i) from v_i. Upper bounds on d(v_i) from
+        the nearest index points' triangles do in place of d(v_i). A piece whose bound is
+        within ``tolerance`` of the best exact distance found (or of the floor, or of
+        ``resolve``) is done;
+        the others get exact distances at their vertices and are cut. Each piece is half
+        as wide as its parent, so the loop ends once the pieces are about ``tolerance``
+        wide, and only near where the supremum is.
+
+        Cached per triangle as (the largest exact distance found, a bound on the supremum).
+        """
         key = self._key(tri)
-        known, exact = self._from_tri.get(key, (None, False))
-        if known is not None and (exact or known <= floor):
-            return max(floor, known)
-        pts = triangle_lattice(tri[None, 0], tri[None, 1], tri[None, 2], self.spacing)[0]
-        # Index points lie on the goal, so one within the floor of every lattice point
-        # bounds the triangle below the floor (a search bounded by it is quick).
-        near = self.tree.query(pts, distance_upper_bound=floor)[0] if floor > 0 else np.array([np.inf])
-        if np.all(np.isfinite(near)):
-            self._from_tri[key] = (float(near.max()), False)
-            return floor
-        index = self.tree.query(pts)[1]
-        # Upper bounds, tightened while a point stays in the running: the triangles listed
-        # at its nearest index point, then at the REFINE nearest ones, then the exact
-        # distance.
-        upper = self._to_listed(pts, index)
-        best, batch = -np.inf, 1
-        cand = np.argsort(-upper, kind="stable")
-        while len(cand):
-            now, cand = cand[:batch], cand[batch:]
-            upper[now] = np.minimum(upper[now], self._to_listed(pts[now], self.tree.query(pts[now], k=REFINE)[1]))
-            now = now[upper[now] > best + self._tol]
-            if len(now):
-                best = max(best, float(self.distance_to_goal(pts[now], upper[now]).max()))
-            cand = cand[upper[cand] > best + self._tol]
-            batch *= 4
-        self._from_tri[key] = (best, True)
-        return max(floor, best)
+        lower, upper = self._from_tri.get(key, (-np.inf, np.inf))
+        best = max(floor, lower)
+        if upper <= max(best, resolve) + self.tolerance:
+            return best
+        tol = self.tolerance + self._tol
+        pieces = tri[None].astype(np.float64)                            # (T, 3, 3)
+        found, bound_done = lower, -np.inf
+        while len(pieces):
+            verts, inverse = np.unique(pieces.reshape(-1, 3), axis=0, return_inverse=True)
+            ub, g = self._to_listed(verts, self.tree.query(verts)[1])
+            bound = self._piece_bound(pieces, ub[inverse.reshape(-1, 3)], g[inverse.reshape(-1, 3)])
+            done = bound <= max(best, resolve) + tol
+            bound_done = max(bound_done, float(bound[done].max(initial=-np.inf)))
+            pieces, inverse = pieces[~done], inverse.reshape(-1, 3)[~done]
+            if not len(pieces):
+                break
+            used = np.unique(inverse)
+            exact, g_exact = self.distance_to_goal(verts[used], ub[used], nearest=True)
+            d, g = ub.copy(), g.copy()
+            d[used], g[used] = exact, g_exact
+            found = max(found, float(exact.max()))
+            best = max(best, found)
+            bound = self._piece_bound(pieces, d[inverse], g[inverse])
+            done = bound <= max(best, resolve) + tol
+            bound_done = max(bound_done, float(bound[done].max(initial=-np.inf)))
+            pieces = _split(pieces[~done])
+        self._from_tri[key] = (found, min(upper, max(bound_done, found)))
+        return best
+
+    def _piece_bound(self, pieces: np.ndarray, d: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """(T,) upper bound on the distance to the goal over each piece (T, 3, 3), from
+        upper bounds ``d`` (T, 3) on its vertices' distances and goal triangles ``g``
+        (T, 3) within them (:meth:`_triangle_to_goal`)."""
+        side = np.linalg.norm(pieces[:, [1, 2, 0]] - pieces, axis=2)     # v0v1, v1v2, v2v0
+        reach = np.maximum(side, side[:, [2, 0, 1]])                     # farthest vertex from v_i
+        lipschitz = np.min(d + reach, axis=1)
+        pieces_all = np.repeat(pieces, 3, axis=0).reshape(-1, 3)         # every vertex against every g_i
+        convex = self.goal_tris.distance(pieces_all, np.repeat(g.reshape(-1), 3)).reshape(-1, 3, 3).max(axis=2)
+        convex = np.where(g >= 0, convex, np.inf).min(axis=1)
+        return np.minimum(np.minimum(lipschitz, d.max(axis=1) + _cover_radius(side)), convex)
 
     def goal_to_simplified(self, simplified_q: np.ndarray, simplified_faces: np.ndarray) -> float:
         """max over goal particles of the distance to the simplified mesh, metres (exact)."""
@@ -265,16 +331,22 @@ class HausdorffError:
             self._to_tri.update({keys[k]: cols[:, i] for i, k in enumerate(new)})
         return float(np.min([self._to_tri[key] for key in keys], axis=0).max())
 
-    def simplified_to_goal(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, floor: float = 0.0) -> float:
-        """max(floor, max over the simplified mesh's lattice points of the exact distance to
-        the goal mesh), metres. A triangle is measured only where it could exceed the
+    def simplified_to_goal(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, floor: float = 0.0,
+                           resolve: float = 0.0) -> float:
+        """max(floor, the supremum over the simplified mesh of the distance to the goal
+        mesh), metres: a distance measured at a point of the simplified mesh, so never above
+        the supremum, and at most :attr:`tolerance` below it where the supremum exceeds
+        ``resolve``. Below ``resolve`` it is only shown that the supremum is at most
+        ``resolve + tolerance`` (Alg. 1 passes its threshold: what it needs to know is
+        whether the error meets it). A triangle is measured only where it could exceed the
         floor, so the symmetric distance passes the goal-to-simplified one."""
         best = float(floor)
         for tri in np.asarray(simplified_q, np.float64)[simplified_faces]:
-            best = self._triangle_to_goal(tri, best)
+            best = self._triangle_to_goal(tri, best, resolve)
         return best
 
-    def __call__(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, one_sided: bool = False) -> float:
+    def __call__(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, one_sided: bool = False,
+                 resolve: float = 0.0) -> float:
         """Hausdorff distance, metres.
 
         Args:
@@ -283,7 +355,10 @@ class HausdorffError:
             one_sided: Eq. 4 as written, max over the simplified model of the distance to
                 the goal; otherwise the symmetric distance (also the goal to the
                 simplified model, which is what catches a missing layer).
+            resolve: the simplified-to-goal distance is resolved to within
+                :attr:`tolerance` above this, metres (:meth:`simplified_to_goal`); 0: everywhere.
         """
         if one_sided:
-            return self.simplified_to_goal(simplified_q, simplified_faces)
-        return self.simplified_to_goal(simplified_q, simplified_faces, self.goal_to_simplified(simplified_q, simplified_faces))
+            return self.simplified_to_goal(simplified_q, simplified_faces, resolve=resolve)
+        return self.simplified_to_goal(simplified_q, simplified_faces, self.goal_to_simplified(simplified_q, simplified_faces),
+                                       resolve)

@@ -152,8 +152,9 @@ def reduce_action_space(
             ``FLAT_CEILING`` x threshold); the model where the plateau began is chosen.
         geodesic_min_dist: least rest-mesh geodesic distance between key particles, metres.
         seed: seed of the decimation's tie-breaks between equal-cost collapses.
-        n_samples: rope only: N_E of Eq. 3 (default 40). The cloth error is exact and
-            samples nothing.
+        n_samples: rope only: N_E of Eq. 3 (default 40). The cloth error takes no samples:
+            it is the Hausdorff distance, read at most ``hausdorff.TOLERANCE`` goal edges
+            low above the threshold, and shown to be within it when it reads below.
         one_sided: cloth: use the one-sided Eq. 4 instead of the symmetric distance.
         simplifier: 'qem' (ours) or 'pymeshlab' (the authors' tool, if installed; each
             call runs in its own process).
@@ -170,7 +171,7 @@ def reduce_action_space(
     if max_elements < 2:
         raise ValueError(f"max_elements must be >= 2, got {max_elements}")
     if spec.faces is not None and n_samples is not None:
-        raise ValueError("n_samples is the rope's N_E; the cloth error is exact and samples nothing")
+        raise ValueError("n_samples is the rope's N_E; the cloth error is a Hausdorff distance and takes no samples")
     if spec.faces is None:
         res = _reduce_rope(spec.rest_q, spec.goal_q, threshold, max_elements, stop_on_flat, geodesic_min_dist, n_samples,
                            rope_polish)
@@ -236,7 +237,7 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, 
     chosen = 0
     for snap in snaps:  # Alg. 1 lines 1-6, over the distinct face counts the decimation hit
         counts.append(snap.face_count)
-        errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided))
+        errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided, resolve=thr))
         chosen, stop = _choose(errors, thr, stop_on_flat, CLOTH_FLAT_TOL * thr)
         if stop:
             break
