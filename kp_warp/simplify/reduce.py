@@ -29,10 +29,17 @@ the size at the 3 % threshold)."""
 FLAT_PATIENCE = 3
 """Consecutive flat steps that end the scan when ``stop_on_flat``."""
 KNEE_TOL = 0.2
-"""Relative tolerance of :func:`knee` on the lowest error of a scan."""
+"""Relative tolerance of :func:`knee` on the lowest error of a scan. Measured on the 21
+settled subgoal scans at 40, 60 and 90 / 100 a side (docs/simplify.md): 0.2 is the one
+value tried that chose as the final code does everywhere; 0.1 moves one scan (100 x 100
+underneath, 14 -> 28 triangles for 13 % less error) and 0.3 two (100 x 100 reflective,
+17 -> 6). The settled plateaus drift by 10-20 % of their level, and a tolerance inside
+that band takes where the plateau starts."""
 FLAT_CEILING = 1.5
 """A plateau only stops the scan below this multiple of the threshold, so an early plateau
-far above it (e.g. 7.6 % at 6-8 faces on the reflective fold) is not taken for the answer."""
+far above it (e.g. 7.6 % at 6-8 faces on the reflective fold) is not taken for the answer.
+On the 21 settled scans (docs/simplify.md) 1.25 and 1.5 choose alike; from 2 up, four scans
+stop on a plateau at 1.5-2x the threshold that a later model meets."""
 
 
 @dataclass

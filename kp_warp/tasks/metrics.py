@@ -194,13 +194,16 @@ class FoldDistance(TermsMetric):
         order_margin: metres the upper layer must lie above the lower before its order term
             reads 0: half the settled goals' layer gap (1.25 contact distances, 10 mm).
 
-    Why 3 and 5 mm (measured on goals settled by the default cloth solver, 40 x 40 to
-    100 x 100): the settled tuck's layers sit 1-2 cm off the index-copy partners, because
-    its creases take up cloth, so its own pair distances read 1-2 cm more than the
-    reflective goal's. With weight 1 and no margin, the reflective goal then scored
-    better on the underneath metric at 40 x 40 and 60 x 60 (0.031 against 0.044 and
-    0.039). With 3 and 5 mm, a layer in the wrong order (one gap below) costs 3 x 15 mm
-    per particle, and each goal scores best on its own metric by 1.4-2.2x.
+    Why 3 and 5 mm (docs/planners.md has the table): measured on the settled side,
+    reflective and underneath goals at 40, 60 and 100 a side (paper-size cloth), each
+    scored by each metric. Without the order term the 100 x 100 tuck scores worse on its
+    own metric than the reflective goal (0.85x). Any weight from 1 separates all three at
+    every grid; the separation grows with the weight (worst grid 1.31x at 1, 2.20x at 3,
+    3.06x at 5, margin 5 mm), so 3 is a trade: each goal at least 2.2x ahead on its own
+    metric, while a layer one gap out of order costs 3 x 15 mm per particle, a few times
+    the pair term of a good fold rather than swamping it. The margin is half the settled
+    layer gap, so a layer resting in order reads 0 with half a gap of slack for sag; the
+    separation peaks between 5 and 7.5 mm at every weight and grid.
     """
 
     pairs: list
