@@ -29,10 +29,17 @@ the size at the 3 % threshold)."""
 FLAT_PATIENCE = 3
 """Consecutive flat steps that end the scan when ``stop_on_flat``."""
 KNEE_TOL = 0.2
-"""Relative tolerance of :func:`knee` on the lowest error of a scan."""
+"""Relative tolerance of :func:`knee` on the lowest error of a scan. Measured on the 21
+settled subgoal scans at 40, 60 and 90 / 100 a side (docs/simplify.md): 0.2 is the one
+value tried that chose as the final code does everywhere; 0.1 moves one scan (100 x 100
+underneath, 14 -> 28 triangles for 13 % less error) and 0.3 two (100 x 100 reflective,
+17 -> 6). The settled plateaus drift by 10-20 % of their level, and a tolerance inside
+that band takes where the plateau starts."""
 FLAT_CEILING = 1.5
 """A plateau only stops the scan below this multiple of the threshold, so an early plateau
-far above it (e.g. 7.6 % at 6-8 faces on the reflective fold) is not taken for the answer."""
+far above it (e.g. 7.6 % at 6-8 faces on the reflective fold) is not taken for the answer.
+On the 21 settled scans (docs/simplify.md) 1.25 and 1.5 choose alike; from 2 up, four scans
+stop on a plateau at 1.5-2x the threshold that a later model meets."""
 
 
 @dataclass
@@ -152,8 +159,9 @@ def reduce_action_space(
             ``FLAT_CEILING`` x threshold); the model where the plateau began is chosen.
         geodesic_min_dist: least rest-mesh geodesic distance between key particles, metres.
         seed: seed of the decimation's tie-breaks between equal-cost collapses.
-        n_samples: rope only: N_E of Eq. 3 (default 40). The cloth error is exact and
-            samples nothing.
+        n_samples: rope only: N_E of Eq. 3 (default 40). The cloth error takes no samples:
+            it is the Hausdorff distance, read at most ``hausdorff.TOLERANCE`` goal edges
+            low above the threshold, and shown to be within it when it reads below.
         one_sided: cloth: use the one-sided Eq. 4 instead of the symmetric distance.
         simplifier: 'qem' (ours) or 'pymeshlab' (the authors' tool, if installed; each
             call runs in its own process).
@@ -170,7 +178,7 @@ def reduce_action_space(
     if max_elements < 2:
         raise ValueError(f"max_elements must be >= 2, got {max_elements}")
     if spec.faces is not None and n_samples is not None:
-        raise ValueError("n_samples is the rope's N_E; the cloth error is exact and samples nothing")
+        raise ValueError("n_samples is the rope's N_E; the cloth error is a Hausdorff distance and takes no samples")
     if spec.faces is None:
         res = _reduce_rope(spec.rest_q, spec.goal_q, threshold, max_elements, stop_on_flat, geodesic_min_dist, n_samples,
                            rope_polish)
@@ -236,7 +244,7 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, 
     chosen = 0
     for snap in snaps:  # Alg. 1 lines 1-6, over the distinct face counts the decimation hit
         counts.append(snap.face_count)
-        errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided))
+        errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided, resolve=thr))
         chosen, stop = _choose(errors, thr, stop_on_flat, CLOTH_FLAT_TOL * thr)
         if stop:
             break
