@@ -234,7 +234,23 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "wall_seconds": wall,
         "subgoals": subs,
         "config_hash": config_hash(cfg),
+        "commit": _commit(),
     }
+
+
+def _commit() -> str:
+    """The checkout's short commit, with "+dirty" for uncommitted changes ("" outside git)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return head + ("+dirty" if head and dirty else "")
 
 
 def write_outputs(out: Path, cfg: DictConfig, run: Run, wall: float, gif: bool) -> dict:
