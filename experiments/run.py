@@ -178,6 +178,12 @@ class Run:
     device: str
 
 
+def _code_version() -> str:
+    from experiments.sweep import code_version
+
+    return code_version()
+
+
 def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
     """The run's results.json content."""
     task, spec, result, mismatch = run.task, run.spec, run.result, run.mismatch
@@ -234,23 +240,9 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "wall_seconds": wall,
         "subgoals": subs,
         "config_hash": config_hash(cfg),
-        "commit": _commit(),
+        "commit": _code_version(),
     }
 
-
-def _commit() -> str:
-    """The checkout's short commit, with "+dirty" for uncommitted changes ("" outside git)."""
-    import subprocess
-
-    root = Path(__file__).resolve().parents[1]
-    try:
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                              timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ""
-    return head + ("+dirty" if head and dirty else "")
 
 
 def write_outputs(out: Path, cfg: DictConfig, run: Run, wall: float, gif: bool) -> dict:
