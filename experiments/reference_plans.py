@@ -70,7 +70,7 @@ def replay(record: dict) -> dict:
     """
     from experiments.run import build_task, read_custom_goal
     from kp_warp.sim.actions import over_all_particles
-    from kp_warp.tasks.metrics import layer_order_fraction
+    from kp_warp.tasks.metrics import final_layer_order
 
     cfg = _config(record)
     r = record["results"]
@@ -88,7 +88,7 @@ def replay(record: dict) -> dict:
     if abs(cost - r["final_cost"]) > 1e-6:
         raise ValueError(f"{record['source']}: replayed cost {cost:.6f} m differs from the recorded "
                          f"{r['final_cost']:.6f} m")
-    order = layer_order_fraction(states[-1], metric.pairs) if hasattr(metric, "pairs") else None
+    order = final_layer_order(metric, states[-1])
     return {"task": task, "states": states, "actions": acts, "picks": np.asarray(r["pick_particles"]),
             "cost": cost, "layer_order": order}
 
