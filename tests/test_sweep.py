@@ -313,7 +313,8 @@ def test_sweep_preset_composes_with_equal_budgets():
                 budget.add((kind, c.population, c.elites, c.iterations))
                 if kind == "cloth":
                     assert cfg.task.dim == 40
-        assert budget == {("rope", 200, 20, 30), ("cloth", 20, 3, 4)}
+                budget.add((kind, c.sampler))
+        assert budget == {("rope", 200, 20, 30), ("cloth", 100, 10, 10), ("rope", "paper"), ("cloth", "icem")}
 
 
 # --- resuming a multirun --------------------------------------------------------------

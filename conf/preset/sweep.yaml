@@ -1,20 +1,24 @@
 # @package _global_
-# Sweep scale: the full 6 tasks x 4 planners x 10 seeds in about an hour on 2 CPU cores
-# (python -m experiments.sweep, n_jobs=2, workers=1 per run).
-# Rope: the paper's own budget (41 particles, 200 samples, 20 elites, 30 iterations).
+# Laptop scale at the paper's cloth size, with a planner that folds.
+# Rope: the paper's own budget and sampler (41 particles, 200 samples, 20 elites, 30
+# iterations): every CEM planner straightens and folds it there.
 # Cloth: the paper's cloth (0.556 m diagonal task, 0.619 m the others) on a 40 x 40 grid
-# instead of 90 x 90 / 100 x 100: 14-16 mm spacing, with the masses, bending and spring
-# solve of that resolution (make_task; docs/sim.md "Coarser cloths"). At 40 x 40 these
-# meet every fidelity bound but two: mean strain 2.5% against 2%, and the fixed half moves
-# 5.04 mm against 5 mm (a known failure in tests/test_sim_fidelity.py). A 15-action cloth rollout
-# then takes about 0.5 s on one core, so the CEM budget is small: 20 samples x 4
-# iterations per subgoal, the same for every CEM planner of a task.
+# instead of 90 x 90 / 100 x 100: 14-16 mm spacing, with the masses, bending, spring solve
+# and contact distance of that resolution (make_task; docs/sim.md "Coarser cloths" and
+# "Layers on coarse grids"). At 40 x 40 these meet every fidelity bound but the mean
+# strain, 2.4% against 2% (a known failure in tests/test_sim_fidelity.py), and the folded
+# layers lie on, not in, the layers below (tests/test_sim_folds.py).
+# The cloth is planned with iCEM's sampler (coloured noise + elite memory; docs/planners.md)
+# at 100 samples x 10 iterations per subgoal, 10 elites: 1000 rollouts, a few minutes per
+# subgoal on 2 cores. The paper's sampler folded no diagonal cloth at this budget
+# (RESULTS.md, docs/results/sampler.md): `+planner.budget.cloth.sampler=paper` brings it back.
+# A full 240-run sweep at this budget takes many hours: docs/sweep.md says how to cut it.
 preset_name: sweep
 task:
   dim: 40          # cloth side in particles (ignored by rope tasks); the side in metres is kept
 planner:
   budget:
     rope: {population: 200, elites: 20, iterations: 30}
-    cloth: {population: 20, elites: 3, iterations: 4}
+    cloth: {population: 100, elites: 10, iterations: 10, sampler: icem}
   cem:
     iterations: ${planner.budget.${task.kind}.iterations}
