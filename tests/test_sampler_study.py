@@ -41,6 +41,13 @@ def test_tiny_study_writes_csv_and_resumes(tmp_path, capsys):
     stamp = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()}
     assert S.main(args) == 0
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "cells").iterdir()} == stamp
+    # a report read back from the cells alone, with a budget that would not match them
+    (tmp_path / "sampler.csv").unlink()
+    assert S.main([f"dir={tmp_path}", "report_only=true", "population=50"]) == 0
+    back = list(csv.DictReader(open(tmp_path / "sampler.csv")))
+    assert sorted(back, key=lambda r: r["sampler"]) == sorted(rows, key=lambda r: r["sampler"])
+    # the report gives the budget the cells were run at, not the command line's
+    assert "4 samples x 2 iterations per subgoal, 2 elites" in (tmp_path / "sampler.md").read_text()
 
 
 def test_bad_study_options_are_refused(tmp_path, capsys):
