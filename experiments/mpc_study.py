@@ -251,6 +251,25 @@ def run_cells(cells: list[Cell], out_dir: Path, desc: str) -> tuple[list[dict], 
     return records, failed
 
 
+def compose_and_run(make_cells, opts: dict, passthrough: list[str], out_dir: Path, desc: str):
+    """A study's cells made by ``make_cells(opts, passthrough)`` inside Hydra's config
+    directory, then run (:func:`run_cells`).
+
+    Returns:
+        (cells, records, failed), or None after printing the error of a bad option or
+        override (before any run).
+    """
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF), version_base=None):
+        try:
+            cells = make_cells(opts, passthrough)
+        except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
+            print(f"error: {e}", file=sys.stderr)
+            return None
+        return (cells, *run_cells(cells, out_dir, desc))
+
+
 def _row(record: dict, columns: list[str]) -> dict:
     r = record["results"]
     replans = [s["replans"] for s in r["subgoals"]]
@@ -358,19 +377,14 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hydra import initialize_config_dir
-
     from experiments.sweep import _bool
 
     opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
     out_dir = Path(opts["dir"]).resolve()
-    with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        try:
-            cells = make_cells(opts, passthrough)
-        except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-        records, failed = run_cells(cells, out_dir, "mpc study")
+    done = compose_and_run(make_cells, opts, passthrough, out_dir, "mpc study")
+    if done is None:
+        return 2
+    cells, records, failed = done
     mpc_rows = [_row(r, MPC_COLUMNS) for r in records if r["study"] == "mpc"]
     coarse_rows = [_row(r, COARSE_COLUMNS) for r in records if r["study"] == "coarse"]
     write_csv(out_dir / "mpc.csv", mpc_rows, MPC_COLUMNS)

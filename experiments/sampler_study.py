@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.mpc_study import CONF, Cell, _compose, _fmt, run_cells, write_csv
+from experiments.mpc_study import Cell, _compose, _fmt, compose_and_run, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
@@ -182,8 +182,6 @@ def plot_sampler(rows: list[dict], path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hydra import initialize_config_dir
-
     from experiments.sweep import _bool, split_options
 
     opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
@@ -195,13 +193,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: no sampler cells under {out_dir / 'cells'}", file=sys.stderr)
             return 2
     else:
-        with initialize_config_dir(config_dir=str(CONF), version_base=None):
-            try:
-                cells = make_cells(opts, passthrough)
-            except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
-                print(f"error: {e}", file=sys.stderr)
-                return 2
-            records, failed = run_cells(cells, out_dir, "sampler study")
+        done = compose_and_run(make_cells, opts, passthrough, out_dir, "sampler study")
+        if done is None:
+            return 2
+        cells, records, failed = done
     rows = [row(r) for r in records]
     write_csv(out_dir / "sampler.csv", rows, COLUMNS)
     if rows and _bool(opts["plot"]):
