@@ -178,10 +178,18 @@ class Run:
     device: str
 
 
-def _code_version() -> str:
-    from experiments.sweep import code_version
+_CODE_VERSION: list[str] = []
 
-    return code_version()
+
+def _code_version() -> str:
+    """The commit of the code this process imported: read once, at its first plan
+    (:func:`plan_run`), so that a long study records the code it ran, not the HEAD that
+    the checkout had moved to by the time a run ended."""
+    if not _CODE_VERSION:
+        from experiments.sweep import code_version
+
+        _CODE_VERSION.append(code_version())
+    return _CODE_VERSION[0]
 
 
 def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
@@ -339,6 +347,7 @@ def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
     """
     from kp_warp.pipeline import check_planning_model, coarse_map, estimate_seconds, planned_rollouts, run_pipeline
 
+    _code_version()                   # the commit of the code imported, before any run moves HEAD on
     device = resolve_device(str(cfg.device))
     spec = planner_spec(cfg)          # bad planner settings fail before any simulation
     mismatch = mismatch_spec(cfg)     # and so do bad execution settings

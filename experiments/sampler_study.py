@@ -151,9 +151,10 @@ def write_report(path: Path, rows: list[dict], records: list[dict], opts: dict) 
     return atomic_write_bytes(path, "\n".join(lines).encode())
 
 
-def plot_sampler(rows: list[dict], path: Path) -> Path:
+def plot_sampler(rows: list[dict], path: Path, logx: bool = False) -> Path:
     """Best plan cost against rollouts, one panel per task and planner, both samplers on
-    the same axes (each seed a line), with the fold threshold."""
+    the same axes (each seed a line), with the fold threshold; ``logx`` for budgets that
+    differ by orders of magnitude (rows read back from several studies' CSVs)."""
     from experiments.aggregate import floats
     from experiments.plot import _plt, _save
 
@@ -171,6 +172,8 @@ def plot_sampler(rows: list[dict], path: Path) -> Path:
         size = next(r["object_size_m"] for r in rows if r["task"] == task)
         ax.axhline(FOLD_FRACTION * size, color="gray", ls="--", lw=1, label="5% of the side")
         ax.set_yscale("log")
+        if logx:
+            ax.set_xscale("log")
         ax.set_xlabel("rollouts")
         ax.set_ylabel("best plan cost (m)")
         ax.set_title(f"{task} / {planner}", fontsize=10)
