@@ -395,6 +395,11 @@ def main(argv: list[str] | None = None) -> int:
         if coarse_rows:
             plot_coarse(coarse_rows, out_dir / "figures" / "coarse.png")
     print(markdown_tables(mpc_rows, coarse_rows))
+    return finish(records, cells, failed, out_dir)
+
+
+def finish(records: list, cells: list, failed: list[tuple[str, str]], out_dir: Path) -> int:
+    """Print how many cells finished and each failure; the study's exit code (1 if any failed)."""
     print(f"\n{len(records)}/{len(cells)} runs finished in {out_dir}", flush=True)
     for name, err in failed:
         print(f"  failed: {name}: {err}", flush=True)

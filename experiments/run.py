@@ -7,6 +7,7 @@ Panda joint trajectory (see ``experiments.panda``). Every file is written atomic
 
 from __future__ import annotations
 
+import functools
 import logging
 import sys
 import time
@@ -178,18 +179,14 @@ class Run:
     device: str
 
 
-_CODE_VERSION: list[str] = []
-
-
+@functools.lru_cache(maxsize=1)
 def _code_version() -> str:
     """The commit of the code this process imported: read once, at its first plan
     (:func:`plan_run`), so that a long study records the code it ran, not the HEAD that
     the checkout had moved to by the time a run ended."""
-    if not _CODE_VERSION:
-        from experiments.sweep import code_version
+    from experiments.sweep import code_version
 
-        _CODE_VERSION.append(code_version())
-    return _CODE_VERSION[0]
+    return code_version()
 
 
 def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.mpc_study import Cell, _compose, _fmt, compose_and_run, write_csv
+from experiments.mpc_study import Cell, _compose, _fmt, compose_and_run, finish, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
@@ -207,10 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     if rows:
         print(markdown_table(rows))
         write_report(out_dir / "sampler.md", rows, records, opts)
-    print(f"\n{len(records)}/{len(cells)} runs finished in {out_dir}", flush=True)
-    for name, err in failed:
-        print(f"  failed: {name}: {err}", flush=True)
-    return 0 if not failed else 1
+    return finish(records, cells, failed, out_dir)
 
 
 if __name__ == "__main__":
