@@ -16,9 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import shutil
-import subprocess
 import time
 from collections import Counter
 from pathlib import Path
@@ -26,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from experiments.aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
+from experiments.common import REPO, cpu_name, git
 from experiments.plot import planner_label, planners_of, tasks_of
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER_ELEMENTS = {
     "rope_straighten": (2, "key particles"),
     "rope_fold": (4, "key particles"),
@@ -102,23 +99,6 @@ def diff_text(a: np.ndarray, b: np.ndarray) -> str:
     return f"mean difference {_f(d)} m ({'+' if rel > 0 else ''}{_g(rel)}%), 95% CI [{_f(lo)}, {_f(hi)}] m, Welch p = {_g(p)}"
 
 
-def _git(*args) -> str:
-    try:
-        return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ""
-
-
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def _mode(values):
     c = Counter(values)
     return c.most_common(1)[0][0] if c else None
@@ -175,7 +155,7 @@ def _key_table(rows, scale: str) -> tuple[list[str], list[str]]:
 
 def key_section(rows, paper_rows=None) -> tuple[list[str], list[str]]:
     """Key-particle counts of the sweep's runs (last subgoal) and, if given, of the
-    simplification-only run at the paper's scale (``experiments.simplify_sweep``)."""
+    simplification-only run at the paper's scale (``experiments.studies.simplify_paper``)."""
     out = ["## Key particles (paper Sec. IV-C.1, Fig. 4)", "",
            "The paper reports the simplified model's size: key particles for the rope, triangles for the "
            "cloth. Ours is N_S (rope: corners = key particles; cloth: triangles) and the key particles kept "
@@ -190,7 +170,7 @@ def key_section(rows, paper_rows=None) -> tuple[list[str], list[str]]:
             name = rs[-1]["subgoal"]
             final += [r for r in rs if r["subgoal"] == name]
         lines, dis = _key_table(final, "paper scale")
-        out += ["### At the paper's scale (simplification only, `experiments.simplify_sweep`)", ""] + lines
+        out += ["### At the paper's scale (simplification only, `experiments.studies.simplify_paper`)", ""] + lines
         disagreements += dis
     lines, dis = _key_table(rows, "sweep scale")
     out += ["### In the sweep (its goals, at the sweep's scale)", ""] + lines
@@ -317,7 +297,7 @@ def timing_section(rows, sweep_log: dict, paper_rows=None) -> list[str]:
     jobs = _counts([i.get("n_jobs") for i in inv]) if inv else "unknown"
     cpus = _counts([i.get("cpu_count") for i in inv]) if inv else str(os.cpu_count())
     out = ["## Timings", "",
-           f"Machine: {_counts([i.get('cpu_name') for i in inv if i.get('cpu_name')]) or _cpu_name()}, {cpus} cores (shared with other work while the sweep ran), {jobs} runs "
+           f"Machine: {_counts([i.get('cpu_name') for i in inv if i.get('cpu_name')]) or cpu_name()}, {cpus} cores (shared with other work while the sweep ran), {jobs} runs "
            "in parallel, each on one rollout thread (`workers=1`) when more than one ran at a time. "
            "The paper: Xeon E5-2650 with a GTX 1070, 8 rollout processes.", "",
            "| quantity | paper | ours (measured) | ours at the paper's scale (extrapolated) |",
@@ -387,12 +367,12 @@ FIGURE_CAPTIONS = {
 
 
 def grad_section(docs: Path) -> list[str]:
-    """cem_grad against cem_simple, from ``docs/results/bench_grad_*.json`` (experiments.bench_grad)."""
+    """cem_grad against cem_simple, from ``docs/results/bench_grad_*.json`` (experiments.bench.grad)."""
     files = sorted((docs / "results").glob("bench_grad_*.json"))
     if not files:
         return []
     lines = ["## Gradient-refined CEM (`cem_grad`) against CEM(Simple)", "",
-             "From `python -m experiments.bench_grad` (the JSON files in docs/results). Same population and "
+             "From `python -m experiments.bench.grad` (the JSON files in docs/results). Same population and "
              "iterations for both; each gradient step counts as 3 rollouts (taped forward + backward counted as 2), "
              "each re-scored refined sample as 1. Target: `cem_grad` reaches `cem_simple`'s final cost within half "
              "of `cem_simple`'s rollout budget.", "",
@@ -441,7 +421,7 @@ def _by(rows, **match) -> np.ndarray:
 
 
 def _sd(x) -> float:
-    """Sample standard deviation (ddof 1, as experiments/mpc_study.py's table and figure);
+    """Sample standard deviation (ddof 1, as experiments/studies/mpc.py's table and figure);
     0 for one value."""
     x = np.asarray(x, dtype=float)
     return float(x.std(ddof=1)) if len(x) > 1 else 0.0
@@ -467,7 +447,7 @@ def mismatch_words(rows: list[dict]) -> str:
 
 
 def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
-    """Issue 12's study (``python -m experiments.sweep sweep=mpc``), from ``mpc.csv`` and
+    """Issue 12's study (``python -m experiments.studies.mpc``), from ``mpc.csv`` and
     ``coarse.csv`` in ``mpc_dir``: open loop against MPC on the nominal and the mismatched
     model, and the executed cost and planning time against the coarse cloth's side."""
     from kp_warp.io import atomic_write_bytes
@@ -477,10 +457,10 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
         return []
     rows = read_csv(mpc_csv) if mpc_csv.exists() else []
     lines = ["## Closed loop under model mismatch, and planning on a coarse cloth", "",
-             f"From `python -m experiments.sweep sweep=mpc` ({mpc_dir}); the CSVs are copied to docs/results/. "
+             f"From `python -m experiments.studies.mpc` ({mpc_dir}); the CSVs are copied to docs/results/. "
              f"Plans are made on the task's model; *mismatched* executes them on {mismatch_words(rows)}. "
              f"MPC replans every {_setting(rows, 'replan_every', arm='mpc')} actions from the state reached, "
-             "at equal total planning rollouts (experiments/mpc_study.py).", ""]
+             "at equal total planning rollouts (experiments/studies/mpc.py).", ""]
     for name in ("mpc.csv", "coarse.csv"):
         if (mpc_dir / name).exists():
             atomic_write_bytes(docs / "results" / name, (mpc_dir / name).read_bytes())
@@ -565,7 +545,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
              f"{time.strftime('%Y-%m-%d %H:%M %Z')} from {len(rows)} finished runs "
              f"({len(all_rows) - len(rows)} failed or unfinished); the runs used the code at commit "
              f"{_counts(['`' + str(i.get('code', 'unknown')) + '`' for i in sweep_log.get('invocations', [])]) or 'unknown'}, "
-             f"this page was generated at `{_git('rev-parse', '--short', 'HEAD')}`. "
+             f"this page was generated at `{git('rev-parse', '--short', 'HEAD')}`. "
              f"Every number and verdict below is computed from the sweep table [{csv_copy.name}]({rel(csv_copy)}); "
              "nothing here is written by hand. Paper numbers are from Sec. IV-C.", "",
              f"Seeds: {len(seeds)} ({seeds[0]}–{seeds[-1]}). Tasks: {', '.join(tasks_of(rows))}.", ""]
@@ -573,7 +553,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
         # the one hand-written paragraph, marked as such: what the table cannot know about itself
         lines += [f"> **Note, written by hand at generation:** {note}", ""]
     lines += ["Reproduce with `python -m experiments.sweep sweep=NAME` (resumable), "
-              "`python -m experiments.simplify_sweep sweeps/NAME/simplify_paper.csv` and "
+              "`python -m experiments.studies.simplify_paper sweeps/NAME/simplify_paper.csv` and "
               "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
     lines += scale_section(rows) + summary_section(rows) + success_section(rows)
     key_lines, key_dis = key_section(rows, paper_rows)
@@ -610,7 +590,7 @@ def main(argv=None) -> None:
     ap.add_argument("--docs", default=None, help="where figures/ and results/ copies go (default docs/)")
     ap.add_argument("--note", default=None, help="a hand-written paragraph shown, marked as such, under the header "
                                                  "(e.g. that the runs predate a simulator change)")
-    ap.add_argument("--mpc", default=None, help="the sweep=mpc study's directory (mpc.csv, coarse.csv, figures/)")
+    ap.add_argument("--mpc", default=None, help="the MPC study's directory (python -m experiments.studies.mpc) (mpc.csv, coarse.csv, figures/)")
     a = ap.parse_args(argv)
     print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note, mpc_dir=a.mpc)}")
 

@@ -184,7 +184,7 @@ def _code_version() -> str:
     """The commit of the code this process imported: read once, at its first plan
     (:func:`plan_run`), so that a long study records the code it ran, not the HEAD that
     the checkout had moved to by the time a run ended."""
-    from experiments.sweep import code_version
+    from experiments.common import code_version
 
     return code_version()
 

@@ -4,8 +4,8 @@
                                 [preset=sweep] [n_jobs=2] [launcher=joblib|slurm|basic]
                                 [dir=sweeps/NAME] [plot=true] [dry_run=false] [HYDRA_OVERRIDE ...]
 
-``sweep=mpc`` runs :mod:`experiments.mpc_study` instead (open loop vs MPC, nominal vs
-mismatched execution, and planning on coarse cloths), with that module's options.
+The open-loop vs MPC study (nominal and mismatched execution, planning on coarse cloths) is
+its own command, ``python -m experiments.studies.mpc``.
 
 This is a thin driver over a plain Hydra multirun; ``dry_run=true`` prints the exact
 command, which can also be typed by hand. What it adds:
@@ -47,62 +47,15 @@ import sys
 import time
 from pathlib import Path
 
-TASKS = ["rope_straighten", "rope_fold", "cloth_diagonal_fold", "cloth_side_fold", "cloth_reflective_fold",
-         "cloth_underneath_fold"]
-PLANNERS = ["cem_simple", "cem_original", "cem_random", "scripted"]
-"""``planners=all``: the paper's four. Any planner config in conf/planner/ may be named."""
-PLANNER_CONFIGS = sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "conf" / "planner").glob("*.yaml"))
+from experiments.common import (PLANNER_CONFIGS, PLANNERS, REPO, TASKS, code_version, cpu_name, names, parse_bool,
+                                seed_list, split_options)
+
 DEFAULTS = {
     "sweep": "default", "tasks": "all", "planners": "all", "seeds": "10", "preset": "sweep", "n_jobs": "2",
     "launcher": "joblib", "dir": None, "cpus": "4", "gif": "false", "plot": "true", "dry_run": "false",
     "entry": "experiments.sweep_job",
 }
 """The driver's own keys; ``cpus`` is the cores per Slurm job, ``entry`` the Hydra app."""
-
-
-def _bool(s: str) -> bool:
-    if str(s).lower() in ("1", "true", "yes", "on"):
-        return True
-    if str(s).lower() in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"expected true or false, got {s!r}")
-
-
-def _names(value: str, allowed: list[str], what: str, known: list[str] | None = None) -> list[str]:
-    """``all`` -> ``allowed``; else a comma list, each in ``known`` (default ``allowed``)."""
-    names = allowed if value == "all" else [v for v in value.strip("[]").split(",") if v]
-    bad = [n for n in names if n not in (known or allowed)]
-    if bad or not names:
-        raise ValueError(f"unknown {what} {bad or value!r}; expected 'all' or a comma list of {known or allowed}")
-    return names
-
-
-def seed_list(value: str) -> list[int]:
-    """``"10"`` means seeds 0..9; ``"3,5"`` or ``"[3,5]"`` means exactly those."""
-    v = str(value).strip("[]")
-    try:
-        seeds = [int(s) for s in v.split(",") if s] if "," in v else list(range(int(v)))
-    except ValueError:
-        raise ValueError(f"seeds must be a count (10) or a comma list (0,3,7), got {value!r}") from None
-    if not seeds:
-        raise ValueError("seeds is empty")
-    return seeds
-
-
-def split_options(argv: list[str], defaults: dict, doc: str) -> tuple[dict, list[str]]:
-    """``key=value`` arguments whose key is in ``defaults`` (over the defaults), and the rest
-    (Hydra overrides to pass through); ``-h`` / ``--help`` prints ``doc`` and exits."""
-    opts, passthrough = dict(defaults), []
-    for a in argv:
-        key, eq, value = a.partition("=")
-        if eq and key in defaults:
-            opts[key] = value
-        elif a in ("-h", "--help"):
-            print(doc)
-            raise SystemExit(0)
-        else:
-            passthrough.append(a)
-    return opts, passthrough
 
 
 def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
@@ -115,8 +68,8 @@ def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
 
 def multirun_command(opts: dict, passthrough: list[str]) -> list[str]:
     """The Hydra multirun command line of the sweep."""
-    tasks = _names(opts["tasks"], TASKS, "tasks")
-    planners = _names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS)
+    tasks = names(opts["tasks"], TASKS, "tasks")
+    planners = names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS)
     seeds = seed_list(opts["seeds"])
     n_jobs = int(opts["n_jobs"])
     if n_jobs < 1:
@@ -156,26 +109,12 @@ def _log_invocation(sweep_dir: Path, record: dict) -> None:
     atomic_write_json(path, log)
 
 
-def code_version() -> str:
-    """The git commit of the code the runs import (with ``+dirty`` for local changes), if known."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                             timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    return (sha + ("+dirty" if dirty else "")) if sha else "unknown"
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if "sweep=mpc" in argv:
-        # the open-loop vs MPC / coarse-planning study is its own driver (one process, runs in turn)
-        from experiments.mpc_study import main as mpc_study
-
-        return mpc_study([a for a in argv if a != "sweep=mpc"])
+        print("error: the open-loop vs MPC study is its own command now: python -m experiments.studies.mpc "
+              "(same options)", file=sys.stderr)
+        return 2
     opts, passthrough = parse_args(argv)
     try:
         cmd = multirun_command(opts, passthrough)
@@ -184,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sweep_dir = Path(opts["dir"]).resolve()
     print("$ " + shlex.join(cmd), flush=True)
-    if _bool(opts["dry_run"]):
+    if parse_bool(opts["dry_run"]):
         return 0
     sweep_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
@@ -199,27 +138,25 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         rc = 130
     wall = time.perf_counter() - t0
-    from experiments.make_results import _cpu_name
-
     _log_invocation(sweep_dir, {"command": cmd, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z",
                                                                           time.localtime(started)),
                                 "wall_seconds": wall, "returncode": rc, "n_jobs": int(opts["n_jobs"]),
                                 "launcher": opts["launcher"], "cpu_count": os.cpu_count(),
-                                "cpu_name": _cpu_name(),
-                                "code": code, "code_dir": str(Path(__file__).resolve().parents[1])})
+                                "cpu_name": cpu_name(),
+                                "code": code, "code_dir": str(REPO)})
     from experiments.aggregate import aggregate, ok_rows, read_csv
 
     csv_path = aggregate(sweep_dir)
     rows = read_csv(csv_path)
     n_ok = len(ok_rows(rows))
-    expected = (len(_names(opts["tasks"], TASKS, "tasks")) * len(_names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS))
+    expected = (len(names(opts["tasks"], TASKS, "tasks")) * len(names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS))
                 * len(seed_list(opts["seeds"])))
     print(f"sweep {sweep_dir}: {n_ok}/{expected} runs finished in this dir, multirun exit {rc}, "
           f"{wall:.0f} s this invocation; table {csv_path}", flush=True)
     for r in rows:
         if r["status"] != "ok":
             print(f"  {r['status']}: {r['run_dir']} {r['error']}", flush=True)
-    if _bool(opts["plot"]) and n_ok:
+    if parse_bool(opts["plot"]) and n_ok:
         from experiments.plot import plot_sweep
 
         for p in plot_sweep(sweep_dir, csv_path):

@@ -1,4 +1,4 @@
-"""experiments.mpc_study: the equal-rollout budget rule, the sweep=mpc dispatch, and the
+"""experiments.studies.mpc: the equal-rollout budget rule, the old sweep=mpc entry refused, and the
 whole study at a tiny size (its cells, resume, CSVs, figures and table)."""
 
 import csv
@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from experiments import mpc_study as S
+from experiments.studies import mpc as S
 
 
 @pytest.mark.parametrize("pop, elites, iters, horizon, k", [
@@ -31,13 +31,12 @@ def test_mpc_budget_refuses_nonsense():
         S.mpc_budget(10, 2, 3, 15, 0)
 
 
-def test_sweep_mpc_dispatches_to_the_study(monkeypatch):
+def test_sweep_mpc_names_the_study_command(capsys):
+    """The study is its own command now; the old ``sweep=mpc`` is refused with its name."""
     from experiments import sweep
 
-    seen = []
-    monkeypatch.setattr(S, "main", lambda argv: seen.append(argv) or 0)
-    assert sweep.main(["sweep=mpc", "preset=tiny", "seeds=2"]) == 0
-    assert seen == [["preset=tiny", "seeds=2"]]
+    assert sweep.main(["sweep=mpc", "preset=tiny", "seeds=2"]) == 2
+    assert "python -m experiments.studies.mpc" in capsys.readouterr().err
 
 
 def _rows(path):

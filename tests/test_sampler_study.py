@@ -1,4 +1,4 @@
-"""experiments.sampler_study: rollouts to fold from a known history, and a tiny study
+"""experiments.studies.sampler: rollouts to fold from a known history, and a tiny study
 that writes its CSV, figure and table and resumes without rerunning."""
 
 import csv
@@ -6,7 +6,7 @@ import csv
 import numpy as np
 import pytest
 
-from experiments import sampler_study as S
+from experiments.studies import sampler as S
 
 
 def _results(costs, size=0.5, population=10, before=0):

@@ -13,6 +13,7 @@ import pytest
 import warp as wp
 
 from kp_warp.sim.fidelity import carry_actions, coulomb_stopping_distance, corner_carry, ground_slide
+from kp_warp.tasks import diagonal_fold_scoring
 from kp_warp.sim.model import build_cloth
 from kp_warp.sim.solver import cloth_solver_config
 
@@ -35,7 +36,8 @@ def check_carry(dim, side=None, known_misses=()):
     ``make_task`` builds, against :data:`TARGETS`. A target in ``known_misses`` that the grid
     misses makes the test an xfail that names the measured figure; any other miss fails it."""
     spacing = 0.00625 if side is None else side / (dim - 1)
-    r = corner_carry(build_cloth(dim, dim, spacing), cloth_solver_config(spacing))
+    cloth = build_cloth(dim, dim, spacing)
+    r = corner_carry(cloth, cloth_solver_config(spacing), *diagonal_fold_scoring(cloth))
     assert np.isfinite(r.states).all()
     # the corner went where the picker took it (it is kinematic while held)
     assert r.corner_error_m < 1e-4, r.corner_error_m
@@ -82,7 +84,8 @@ def test_coarse_cloth_without_its_solve_overshoots():
     cloth of the same size converge, the flap is pulled taut and overshoots where it is put
     down (measured: released corner 38 mm, one-pick fold 0.057 m, mean strain 0.75%)."""
     spacing = PAPER_DIAGONAL_SIDE / 39
-    r = corner_carry(build_cloth(40, 40, spacing), cloth_solver_config())
+    cloth = build_cloth(40, 40, spacing)
+    r = corner_carry(cloth, cloth_solver_config(), *diagonal_fold_scoring(cloth))
     assert r.snap_back_m > 0.02 and r.fold_cost > 0.04, (r.snap_back_m, r.fold_cost)
     assert r.mean_strain.max() < 0.012, r.mean_strain
 
@@ -133,10 +136,10 @@ def test_coulomb_stopping_distance_formula():
 def test_the_carry_takes_lift_travel_lower_release_and_wait(dim, side, actions, monkeypatch):
     """The corner carry's action count: a lift, the diagonal's x (= z) travel at 0.01 m per
     step over 8-step actions, a lowering, the release and one more action; what
-    experiments.bench_sim reports beside its rollout time (it used to say 15)."""
+    experiments.bench.sim reports beside its rollout time (it used to say 15)."""
     from types import SimpleNamespace
 
-    from experiments import bench_sim
+    from experiments.bench import sim as bench_sim
     from kp_warp.sim import fidelity
 
     spacing = 0.00625 if side is None else side / (dim - 1)

@@ -102,9 +102,11 @@ def test_one_pick_fold_layers_stay_apart():
     of the fixed half nearest it in x-z (``partner="nearest"``: the flap ends off its index
     partners). Measured 0.999 (index partners 0.992); at 8 mm it read 0.70."""
     from kp_warp.sim.fidelity import corner_carry
+    from kp_warp.tasks import diagonal_fold_scoring
 
     spacing = 89 * 0.00625 / 39
-    r = corner_carry(build_cloth(40, 40, spacing), cloth_solver_config(spacing))
+    cloth = build_cloth(40, 40, spacing)
+    r = corner_carry(cloth, cloth_solver_config(spacing), *diagonal_fold_scoring(cloth))
     pairs = G.cloth_diagonal_fold_goal(40, spacing).pairs
     assert np.isfinite(r.states).all()
     fraction = layer_order_fraction(r.states[-1], pairs, partner="nearest")

@@ -1,6 +1,6 @@
 """Physical-fidelity scenarios for the cloth: what a user sees the cloth do under the
 task's own actions. The tests (``tests/test_sim_fidelity.py``) assert on them and
-``experiments.bench_sim`` reports them next to the timings, with the same settings.
+``experiments.bench.sim`` reports them next to the timings, with the same settings.
 
 - :func:`corner_carry`: pick a corner, lift it, carry it at full picker speed to the
   opposite corner, lower it, release. Edge strain at every action boundary and how far the
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -102,17 +103,24 @@ class CarryResult:
                 "carry_actions": int(len(self.states) - 1)}
 
 
-def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lift: float = 0.05,
-                 workers: int = 1, simulator=None) -> CarryResult:
+def corner_carry(model: Model, config: SolverConfig, fold_metric: Callable[[np.ndarray], np.ndarray],
+                 fixed: np.ndarray, action_repeat: int = 8, lift: float = 0.05, workers: int = 1,
+                 simulator=None) -> CarryResult:
     """Run the corner carry (the one-pick diagonal fold) on a square grid cloth.
 
-    ``simulator``: anything with ``BatchedSimulator``'s ``rollout(start_q, actions,
-    candidates, record)`` and ``close()`` (e.g. another engine, for a comparison at equal
-    fidelity); None builds a ``BatchedSimulator`` of ``model`` and ``config``.
-    """
-    from kp_warp.tasks.goals import cloth_diagonal_fold_goal
-    from kp_warp.tasks.metrics import FoldDistance
+    The scenario is physics only; what it is scored by comes in, so that the simulator
+    does not import the tasks above it (``kp_warp.tasks.diagonal_fold_scoring(model)``
+    gives the diagonal fold's).
 
+    Args:
+        model, config: the cloth (square grid) and its solver settings.
+        fold_metric: (B, N, 3) positions, metres -> (B,) fold cost, metres.
+        fixed: (F,) int, the particles of the fold's fixed half.
+        simulator: anything with ``BatchedSimulator``'s ``rollout(start_q, actions,
+            candidates, record)`` and ``close()`` (e.g. another engine, for a comparison
+            at equal fidelity); None builds a ``BatchedSimulator`` of ``model`` and
+            ``config``.
+    """
     rows, cols = model.grid_shape
     if rows != cols:
         raise ValueError(f"the corner carry needs a square cloth, got {rows} x {cols}")
@@ -125,8 +133,7 @@ def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lif
     sim.close()
     states = res.states[0].astype(np.float64)
     strain = edge_strain(model, states)
-    goal = cloth_diagonal_fold_goal(rows, float(model.grid_springs.rest_length[0]))
-    metric = FoldDistance(goal.pairs, goal.fixed, start[goal.fixed])
+    fixed = np.asarray(fixed, dtype=np.int64)
     final = states[-1]
     above = start[opposite] + [0.0, config.collision_distance, 0.0]
     return CarryResult(
@@ -135,8 +142,8 @@ def corner_carry(model: Model, config: SolverConfig, action_repeat: int = 8, lif
         max_strain=strain.max(axis=1),
         snap_back_m=float(np.linalg.norm(states[release + 1, 0] - states[release, 0])),
         corner_error_m=float(np.linalg.norm(states[release, 0] - above)),
-        fold_cost=float(metric(final[None])[0]),
-        fixed_drift_m=float(np.linalg.norm(final[goal.fixed] - start[goal.fixed], axis=1).mean()),
+        fold_cost=float(np.asarray(fold_metric(final[None]))[0]),
+        fixed_drift_m=float(np.linalg.norm(final[fixed] - start[fixed], axis=1).mean()),
         seconds=seconds,
         states=states,
     )

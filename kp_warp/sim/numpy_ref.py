@@ -1,4 +1,4 @@
-"""The solver's sim step in NumPy: the honest baseline of ``experiments.bench_sim`` and an
+"""The solver's sim step in NumPy: the honest baseline of ``experiments.bench.sim`` and an
 independent implementation that the tests hold the Warp kernels to.
 
 Same algorithm and counts as :class:`kp_warp.sim.solver.Solver` on a :func:`build_cloth`

@@ -214,6 +214,22 @@ def settled(key: dict, model: Model, solver: SolverConfig, q: np.ndarray, steps:
     return out
 
 
+def diagonal_fold_scoring(model: Model) -> tuple[FoldDistance, np.ndarray]:
+    """What the corner carry (:func:`kp_warp.sim.fidelity.corner_carry`) on a square grid
+    cloth is scored by: the diagonal fold's metric from the flat rest state, and the
+    fold's fixed half.
+
+    Returns:
+        (the metric, (B, N, 3) -> (B,) metres; (F,) int, the fixed particles).
+    """
+    rows, cols = model.grid_shape
+    if rows != cols:
+        raise ValueError(f"the diagonal fold needs a square cloth, got {rows} x {cols}")
+    goal = G.cloth_diagonal_fold_goal(rows, float(model.grid_springs.rest_length[0]))
+    rest = model.rest_q_np
+    return FoldDistance(goal.pairs, goal.fixed, rest[goal.fixed]), np.asarray(goal.fixed)
+
+
 def stack_layers(goal_q: np.ndarray, layer_offset: float, collision_distance: float) -> np.ndarray:
     """Index-copy goal with its layers brought down to 1.25 contact distances apart.
 

@@ -1,8 +1,7 @@
 """Open loop against MPC, on the nominal and on a mismatched model, and planning on coarse
-cloths (issue 12): ``python -m experiments.sweep sweep=mpc`` or
-``python -m experiments.mpc_study``.
+cloths (issue 12): ``python -m experiments.studies.mpc``.
 
-    python -m experiments.mpc_study [preset=sweep] [dir=sweeps/mpc] [seeds=5|0,3,7]
+    python -m experiments.studies.mpc [preset=sweep] [dir=sweeps/mpc] [seeds=5|0,3,7]
         [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
         [stretch=0.7] [bend=0.7] [mass=1.3] [friction=0.5]
         [coarse_task=cloth_side_fold] [coarse_dims=15,25,40] [coarse_fine_dim=null] [coarse=true]
@@ -40,18 +39,16 @@ Any argument that is not one of the keys above is a Hydra override for every run
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
 import sys
-import time
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
+from experiments.common import TASKS as ALL_TASKS
+from experiments.common import int_list, names, parse_bool, seed_list, split_options
+from experiments.studies.cells import Cell, compose, compose_and_run, finish, fmt, stats, write_csv
+
 TASKS = ["rope_fold", "cloth_diagonal_fold", "cloth_side_fold"]
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
@@ -69,34 +66,6 @@ MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "planning_secon
 empty where the task's own is kept), so that RESULTS.md states what was run."""
 COARSE_COLUMNS = ["task", "model", "coarse_dim", "planning_particles", "particles", "seed", "final_cost",
                   "planning_seconds", "wall_seconds", "rollouts"]
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One run of the study.
-
-    Attributes:
-        study: "mpc" or "coarse".
-        task: task name.
-        execution: "nominal" or "mismatched".
-        arm: "open" or "mpc" (study "mpc"); "full" or "coarse" (study "coarse").
-        seed: planner seed.
-        coarse_dim: M for the coarse arm, else None.
-        overrides: the Hydra overrides that make its config.
-    """
-
-    study: str
-    task: str
-    execution: str
-    arm: str
-    seed: int
-    coarse_dim: int | None = None
-    overrides: tuple = field(default=(), compare=False)
-
-    @property
-    def name(self) -> str:
-        arm = self.arm if self.coarse_dim is None else f"{self.arm}{self.coarse_dim}"
-        return f"{self.study}__{self.task}__{self.execution}__{arm}__seed{self.seed}"
 
 
 def mpc_budget(population: int, elites: int, iterations: int, horizon: int, replan_every: int) -> dict:
@@ -120,19 +89,7 @@ def mpc_budget(population: int, elites: int, iterations: int, horizon: int, repl
 def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
     """The study's options (``key=value`` for a key of :data:`DEFAULTS`) and the Hydra
     overrides passed to every run (everything else)."""
-    from experiments.sweep import split_options
-
     return split_options(argv, DEFAULTS, __doc__)
-
-
-def _int_list(value: str, what: str) -> list[int]:
-    try:
-        out = [int(v) for v in str(value).strip("[]").split(",") if v]
-    except ValueError:
-        raise ValueError(f"{what} must be a comma list of integers, got {value!r}") from None
-    if not out:
-        raise ValueError(f"{what} is empty")
-    return out
 
 
 def _positive(opts: dict, key: str) -> float:
@@ -145,22 +102,13 @@ def _positive(opts: dict, key: str) -> float:
     return v
 
 
-def _compose(overrides: list[str]):
-    from hydra import compose
-
-    return compose(config_name="config", overrides=list(overrides))
-
-
 def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
     """Every cell of the study, seed-major (a study stopped early has whole seeds).
     Must run inside ``hydra.initialize_config_dir`` (it composes the configs to read the
     budgets and the cloth size)."""
-    from experiments.sweep import TASKS as ALL_TASKS
-    from experiments.sweep import _bool, _names, seed_list
-
     seeds = seed_list(opts["seeds"])
-    tasks = _names(opts["tasks"], TASKS, "tasks", ALL_TASKS)
-    k = _int_list(opts["replan_every"], "replan_every")[0]
+    tasks = names(opts["tasks"], TASKS, "tasks", ALL_TASKS)
+    k = int_list(opts["replan_every"], "replan_every")[0]
     if k < 1:
         raise ValueError(f"replan_every must be >= 1, got {k}")
     mismatch = [f"execute.stretch_scale={_positive(opts, 'stretch')}", f"execute.bend_scale={_positive(opts, 'bend')}",
@@ -169,7 +117,7 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
     base = [f"preset={opts['preset']}", f"planner={opts['planner']}", "gif=false", "progress=false", *passthrough]
     arms: list[tuple] = []
     for task in tasks:
-        cfg = _compose([*base, f"task={task}"])
+        cfg = compose([*base, f"task={task}"])
         cem = cfg.planner.cem
         budget = mpc_budget(int(cem.population), int(cem.elites), int(cem.iterations), int(cfg.task.horizon), k)
         mpc = ["planner.mode=mpc", f"planner.replan_every={k}", f"planner.cem.population={budget['population']}",
@@ -178,15 +126,15 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
             for arm in ARMS:
                 extra = (mismatch if execution == "mismatched" else []) + (mpc if arm == "mpc" else [])
                 arms.append(("mpc", task, execution, arm, None, [*base, f"task={task}", *extra]))
-    if _bool(opts["coarse"]):
+    if parse_bool(opts["coarse"]):
         task = opts["coarse_task"]
-        _names(task, TASKS, "coarse_task", ALL_TASKS)
+        names(task, TASKS, "coarse_task", ALL_TASKS)
         if not task.startswith("cloth_"):
             raise ValueError(f"coarse_task must be a cloth task, got {task!r}")
         fine = [*base, f"task={task}"] + ([f"task.dim={int(opts['coarse_fine_dim'])}"]
                                           if opts["coarse_fine_dim"] not in (None, "", "null") else [])
-        side = int(_compose(fine).task.dim)
-        dims = _int_list(opts["coarse_dims"], "coarse_dims")
+        side = int(compose(fine).task.dim)
+        dims = int_list(opts["coarse_dims"], "coarse_dims")
         skipped = [m for m in dims if not 4 <= m < side]
         if skipped:
             print(f"coarse curve: skipping M = {skipped} (needs 4 <= M < the fine cloth's {side})", file=sys.stderr)
@@ -198,78 +146,6 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
             for seed in seeds for study, task, execution, arm, m, ov in arms]
 
 
-def run_cell(cell: Cell, out_dir: Path) -> tuple[dict, bool]:
-    """Run one cell, or read it back if its file holds this config's finished run.
-
-    Returns:
-        (the cell's record, whether it ran now).
-    """
-    from experiments import run as R
-    from kp_warp.io import atomic_write_json
-
-    cfg = _compose(list(cell.overrides))
-    h = R.config_hash(cfg)
-    path = out_dir / "cells" / f"{cell.name}.json"
-    if path.exists():
-        try:
-            done = json.loads(path.read_text())
-            if done.get("config_hash") == h:
-                return done, False
-        except (OSError, ValueError):
-            pass
-    t0 = time.perf_counter()
-    run = R.plan_run(cfg)
-    results = R.results_record(cfg, run, time.perf_counter() - t0)
-    record = {**{k: v for k, v in asdict(cell).items() if k != "overrides"}, "overrides": list(cell.overrides),
-              "config_hash": h, "results": results}
-    atomic_write_json(path, record)
-    return record, True
-
-
-def run_cells(cells: list[Cell], out_dir: Path, desc: str) -> tuple[list[dict], list[tuple[str, str]]]:
-    """Run (or read back) every cell under a progress bar; a failed cell is noted and the
-    others go on. Must run inside ``hydra.initialize_config_dir``.
-
-    Returns:
-        (the finished cells' records, (name, error) of each failed one).
-    """
-    from tqdm import tqdm
-
-    records, failed = [], []
-    bar = tqdm(cells, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True)
-    for cell in bar:
-        bar.set_postfix_str(cell.name)
-        try:
-            record, _ = run_cell(cell, out_dir)
-        except KeyboardInterrupt:
-            raise
-        except Exception as e:  # noqa: BLE001 - one failed cell must not stop the others
-            failed.append((cell.name, f"{type(e).__name__}: {e}"))
-            continue
-        records.append(record)
-    bar.close()
-    return records, failed
-
-
-def compose_and_run(make_cells, opts: dict, passthrough: list[str], out_dir: Path, desc: str):
-    """A study's cells made by ``make_cells(opts, passthrough)`` inside Hydra's config
-    directory, then run (:func:`run_cells`).
-
-    Returns:
-        (cells, records, failed), or None after printing the error of a bad option or
-        override (before any run).
-    """
-    from hydra import initialize_config_dir
-
-    with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        try:
-            cells = make_cells(opts, passthrough)
-        except Exception as e:  # noqa: BLE001 - a bad option or override, before any run
-            print(f"error: {e}", file=sys.stderr)
-            return None
-        return (cells, *run_cells(cells, out_dir, desc))
-
-
 def _row(record: dict, columns: list[str]) -> dict:
     r = record["results"]
     replans = [s["replans"] for s in r["subgoals"]]
@@ -278,30 +154,6 @@ def _row(record: dict, columns: list[str]) -> dict:
               "friction": ex.get("solver", {}).get("friction"), "model": r["planner_model"], "replans": max(replans),
               "coarse_dim": record["coarse_dim"] or int(round(math.sqrt(r["planning_particles"])))}
     return {c: values.get(c) for c in columns}
-
-
-def write_csv(path: Path, rows: list[dict], columns: list[str]) -> Path:
-    from kp_warp.io import atomic_write_bytes
-
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
-    w.writeheader()
-    w.writerows(rows)
-    return atomic_write_bytes(path, buf.getvalue().encode())
-
-
-def _stats(values) -> tuple[float, float, int]:
-    """Mean, sample standard deviation (0 for one value) and count of the finite values."""
-    x = np.asarray([float(v) for v in values], dtype=float)
-    x = x[np.isfinite(x)]
-    if len(x) == 0:
-        return math.nan, math.nan, 0
-    return float(x.mean()), float(x.std(ddof=1)) if len(x) > 1 else 0.0, len(x)
-
-
-def _fmt(values, digits: int = 4) -> str:
-    m, s, n = _stats(values)
-    return "n/a" if n == 0 else f"{m:.{digits}f} ± {s:.{digits}f} ({n})"
 
 
 def markdown_tables(mpc_rows: list[dict], coarse_rows: list[dict]) -> str:
@@ -316,14 +168,14 @@ def markdown_tables(mpc_rows: list[dict], coarse_rows: list[dict]) -> str:
                 cells = [[r["final_cost"] for r in mpc_rows if (r["task"], r["execution"], r["arm"]) == (task, ex, a)]
                          for a in ARMS]
                 if any(cells):
-                    lines.append(f"| {task} | {ex} | {_fmt(cells[0])} | {_fmt(cells[1])} |")
+                    lines.append(f"| {task} | {ex} | {fmt(cells[0])} | {fmt(cells[1])} |")
     if coarse_rows:
         lines += ["", f"Planning on M x M, executing on the full cloth ({coarse_rows[0]['task']}, nominal model).", "",
                   "| M | model | executed cost, m | planning seconds |", "|---|---|---|---|"]
         for (m, model) in sorted({(int(r["coarse_dim"]), r["model"]) for r in coarse_rows}):
             sel = [r for r in coarse_rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]
-            lines.append(f"| {m} | {model} | {_fmt([r['final_cost'] for r in sel])} | "
-                         f"{_fmt([r['planning_seconds'] for r in sel], 2)} |")
+            lines.append(f"| {m} | {model} | {fmt([r['final_cost'] for r in sel])} | "
+                         f"{fmt([r['planning_seconds'] for r in sel], 2)} |")
     return "\n".join(lines)
 
 
@@ -337,10 +189,10 @@ def plot_mpc(rows: list[dict], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(max(5.0, 2.4 * len(tasks)), 3.6))
     width = 0.2
     for j, (ex, arm) in enumerate((e, a) for e in EXECUTIONS for a in ARMS):
-        stats = [_stats([r["final_cost"] for r in rows if (r["task"], r["execution"], r["arm"]) == (t, ex, arm)])
+        bars = [stats([r["final_cost"] for r in rows if (r["task"], r["execution"], r["arm"]) == (t, ex, arm)])
                  for t in tasks]
         x = np.arange(len(tasks)) + (j - 1.5) * width
-        ax.bar(x, [s[0] for s in stats], width, yerr=[s[1] for s in stats], capsize=3,
+        ax.bar(x, [s[0] for s in bars], width, yerr=[s[1] for s in bars], capsize=3,
                color="tab:blue" if arm == "open" else "tab:orange", hatch="//" if ex == "mismatched" else None,
                edgecolor="black", linewidth=0.5, label=f"{'open loop' if arm == 'open' else 'MPC'}, {ex}")
     ax.set_xticks(np.arange(len(tasks)), tasks)
@@ -362,7 +214,7 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
     for ax, key, label in ((axes[0], "final_cost", "executed cost (m)"),
                            (axes[1], "planning_seconds", "planning seconds")):
         for model, marker in (("coarse", "o"), ("full", "s")):
-            pts = [(m, _stats([r[key] for r in rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]))
+            pts = [(m, stats([r[key] for r in rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]))
                    for m, mo in groups if mo == model]
             if pts:
                 ax.errorbar([p[0] for p in pts], [p[1][0] for p in pts], yerr=[p[1][1] for p in pts], marker=marker,
@@ -377,8 +229,6 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.sweep import _bool
-
     opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
     out_dir = Path(opts["dir"]).resolve()
     done = compose_and_run(make_cells, opts, passthrough, out_dir, "mpc study")
@@ -389,21 +239,13 @@ def main(argv: list[str] | None = None) -> int:
     coarse_rows = [_row(r, COARSE_COLUMNS) for r in records if r["study"] == "coarse"]
     write_csv(out_dir / "mpc.csv", mpc_rows, MPC_COLUMNS)
     write_csv(out_dir / "coarse.csv", coarse_rows, COARSE_COLUMNS)
-    if _bool(opts["plot"]):
+    if parse_bool(opts["plot"]):
         if mpc_rows:
             plot_mpc(mpc_rows, out_dir / "figures" / "mpc.png")
         if coarse_rows:
             plot_coarse(coarse_rows, out_dir / "figures" / "coarse.png")
     print(markdown_tables(mpc_rows, coarse_rows))
     return finish(records, cells, failed, out_dir)
-
-
-def finish(records: list, cells: list, failed: list[tuple[str, str]], out_dir: Path) -> int:
-    """Print how many cells finished and each failure; the study's exit code (1 if any failed)."""
-    print(f"\n{len(records)}/{len(cells)} runs finished in {out_dir}", flush=True)
-    for name, err in failed:
-        print(f"  failed: {name}: {err}", flush=True)
-    return 0 if not failed else 1
 
 
 if __name__ == "__main__":

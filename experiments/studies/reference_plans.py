@@ -1,6 +1,6 @@
-"""The best plan found for each task, by any run: ``python -m experiments.reference_plans DIR [DIR ...]``.
+"""The best plan found for each task, by any run: ``python -m experiments.studies.reference_plans DIR [DIR ...]``.
 
-    python -m experiments.reference_plans sweeps/sampler outputs [--out docs/reference] [--preset sweep]
+    python -m experiments.studies.reference_plans sweeps/sampler outputs [--out docs/reference] [--preset sweep]
 
 It reads every finished run under the directories (``results.json`` of an
 ``experiments.run`` directory with its ``.hydra``/``config.yaml``, or a study cell
@@ -51,14 +51,15 @@ def find_records(dirs: list[Path]) -> list[dict]:
 def _config(record: dict):
     from omegaconf import OmegaConf
 
-    from experiments.mpc_study import CONF, _compose
+    from experiments.common import CONF
+    from experiments.studies.cells import compose
 
     if "config_path" in record:
         return OmegaConf.load(record["config_path"])
     from hydra import initialize_config_dir
 
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        return _compose(record["overrides"])
+        return compose(record["overrides"])
 
 
 def replay(record: dict) -> dict:

@@ -1,4 +1,4 @@
-"""Newton at equal fidelity: ``python -m experiments.bench_newton [quick=true] [sweep=true]``.
+"""Newton at equal fidelity: ``python -m experiments.bench.newton [quick=true] [sweep=true]``.
 
 Needs NVIDIA Newton 1.8 (``pip install -e '.[bench]'``), imported only when the script runs.
 Prints a table, then one line of JSON (the last line).
@@ -116,6 +116,7 @@ from kp_warp.sim.actions import decode_actions
 from kp_warp.sim.model import build_cloth
 from kp_warp.sim.rollout import DT
 from kp_warp.sim.solver import cloth_solver_config
+from kp_warp.tasks import diagonal_fold_scoring
 
 ROWS = 90
 SPACING = 0.00625
@@ -189,7 +190,7 @@ def import_newton():
     try:
         import newton
     except ImportError as e:
-        raise SystemExit(f"experiments.bench_newton needs NVIDIA Newton ({e}): pip install -e '.[bench]'") from e
+        raise SystemExit(f"experiments.bench.newton needs NVIDIA Newton ({e}): pip install -e '.[bench]'") from e
     return newton
 
 
@@ -337,12 +338,15 @@ def newton_carry(solver: str, settings: dict) -> dict:
     """``fidelity.corner_carry`` on the 90 x 90 cloth, stepped by Newton: its summary."""
     cloth = build_cloth(ROWS, ROWS)
     sim = NewtonSim(solver, settings, 8, cloth)
-    return fidelity.corner_carry(cloth, cloth_solver_config(self_collision=False), simulator=sim).summary()
+    return fidelity.corner_carry(cloth, cloth_solver_config(self_collision=False), *diagonal_fold_scoring(cloth),
+                                 simulator=sim).summary()
 
 
 def kpwarp_carry(self_collision: bool) -> dict:
     """kp-warp's own corner carry, one worker: its summary."""
-    return fidelity.corner_carry(build_cloth(ROWS, ROWS), cloth_solver_config(self_collision=self_collision)).summary()
+    cloth = build_cloth(ROWS, ROWS)
+    return fidelity.corner_carry(cloth, cloth_solver_config(self_collision=self_collision),
+                                 *diagonal_fold_scoring(cloth)).summary()
 
 
 def passes(r: dict) -> dict:
@@ -359,7 +363,7 @@ def parse_args(argv):
     for a in argv:
         k, _, v = a.partition("=")
         if k not in opts or not v:
-            raise SystemExit(f"usage: python -m experiments.bench_newton [quick=true] [sweep=true]; got {a!r}")
+            raise SystemExit(f"usage: python -m experiments.bench.newton [quick=true] [sweep=true]; got {a!r}")
         opts[k] = v
     return tuple(opts[k].lower() in ("1", "true", "yes") for k in ("quick", "sweep"))
 

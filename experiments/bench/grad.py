@@ -1,6 +1,6 @@
 """CEM(Simple) against gradient-refined CEM (``cem_grad``) at equal settings.
 
-    python -m experiments.bench_grad [--seeds 3] [--tasks rope_fold cloth_side_fold] [--dim 30]
+    python -m experiments.bench.grad [--seeds 3] [--tasks rope_fold cloth_side_fold] [--dim 30]
 
 For each task and seed both planners run with the same population and iterations (the
 rope 200 x 30; cloth: 40 x 40 at the paper's size, 64 x 15 unless given). Reported per task:

@@ -1,4 +1,4 @@
-"""Simulator benchmark: ``python -m experiments.bench_sim [device=cpu|cuda] [quick=true] [full=true]``.
+"""Simulator benchmark: ``python -m experiments.bench.sim [device=cpu|cuda] [quick=true] [full=true]``.
 
 Prints a table, then one line of JSON (the last line). Every figure is taken with the
 default settings (``cloth_solver_config()``, ``rope_solver_config()``), the ones that pass
@@ -25,14 +25,13 @@ is doing: compare only ratios taken within one run. One function per figure:
 - :func:`start_times`: ``cold_start_s`` / ``warm_start_s``, a subprocess with an empty /
   warm kernel cache, from ``import warp`` to the first finished rope rollout.
 
-``newton_speedup`` is null here: ``python -m experiments.bench_newton`` (the ``bench``
+``newton_speedup`` is null here: ``python -m experiments.bench.newton`` (the ``bench``
 extra) measures it against Newton configured for the same corner carry (docs/sim.md); the
 earlier hanging-cloth proxy was dropped.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import subprocess
 import sys
@@ -41,26 +40,19 @@ import time
 
 import numpy as np
 
+from experiments.bench.timing import emit, print_table, timed
+
 
 def parse_args(argv):
     opts = {"device": "cpu", "quick": "false", "full": "false"}
     for a in argv:
         k, _, v = a.partition("=")
         if k not in opts or not v:
-            raise SystemExit("usage: python -m experiments.bench_sim [device=cpu|cuda] [quick=true] [full=true]; "
+            raise SystemExit("usage: python -m experiments.bench.sim [device=cpu|cuda] [quick=true] [full=true]; "
                              f"got {a!r}")
         opts[k] = v
     yes = ("1", "true", "yes")
     return opts["device"], opts["quick"].lower() in yes, opts["full"].lower() in yes
-
-
-def timed(fn, reps):
-    times = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times)), times
 
 
 COLD_SCRIPT = r"""
@@ -93,8 +85,10 @@ def cloth_fidelity(device, out, rows):
     from kp_warp.sim.fidelity import corner_carry
     from kp_warp.sim.model import build_cloth
     from kp_warp.sim.solver import cloth_solver_config
+    from kp_warp.tasks import diagonal_fold_scoring
 
-    r = corner_carry(build_cloth(90, 90, device=device), cloth_solver_config()).summary()
+    cloth = build_cloth(90, 90, device=device)
+    r = corner_carry(cloth, cloth_solver_config(), *diagonal_fold_scoring(cloth)).summary()
     out.update({"cloth_carry_mean_strain": r["carry_mean_strain"], "cloth_carry_p99_strain": r["carry_p99_strain"],
                 "cloth_carry_snap_back_m": r["carry_snap_back_m"], "cloth_one_pick_fold_cost": r["one_pick_fold_cost"],
                 "cloth_carry_rollout_s": r["rollout_s"]})
@@ -262,17 +256,14 @@ def main(argv=None):
         two_core_speedup(cloth, start, rng, quick, out, rows)
     numpy_speedup(cloth, device, rng, quick, out, rows)
     out["newton_speedup"] = None
-    out["newton_solver"] = "measured by python -m experiments.bench_newton"
+    out["newton_solver"] = "measured by python -m experiments.bench.newton"
     out["cold_start_s"], out["warm_start_s"] = start_times(device)
     rows.append(("cold start (empty cache) -> first rope rollout", f"{out['cold_start_s']:.1f} s", "target <= 10 s"))
     rows.append(("warm start -> first rope rollout", f"{out['warm_start_s']:.1f} s", "target <= 2 s"))
 
-    width = max(len(r[0]) for r in rows)
-    print(f"\nkp-warp simulator benchmark, device={device}, quick={quick}, load average {out['load_average']}")
-    for name, value, note in rows:
-        print(f"  {name:<{width}}  {value:>24}  {note}")
-    print(json.dumps(out))
-    return out
+    print_table(f"kp-warp simulator benchmark, device={device}, quick={quick}, load average {out['load_average']}",
+                rows)
+    return emit(out)
 
 
 if __name__ == "__main__":

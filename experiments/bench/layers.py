@@ -1,4 +1,4 @@
-"""Layer order of folded cloths: ``python -m experiments.bench_layers [dim=40] [size=paper|spacing]
+"""Layer order of folded cloths: ``python -m experiments.bench.layers [dim=40] [size=paper|spacing]
 [distance=default|thickness|cell:H|scaled:K|METRES]
 [exclusion=default|x:K|METRES] [solver.FIELD=VALUE ...] [goals=side,diagonal,reflective,underneath]
 [carry=true]``.
@@ -112,12 +112,14 @@ def settled_goal(name: str, dim: int, size: str, opts: dict) -> dict:
 def carry(dim: int, size: str, opts: dict) -> dict:
     from kp_warp.sim.fidelity import corner_carry
     from kp_warp.sim.model import build_cloth
+    from kp_warp.tasks import diagonal_fold_scoring
     from kp_warp.tasks.goals import cloth_diagonal_fold_goal
     from kp_warp.tasks.metrics import layer_order_fraction
 
     spacing = spacing_of("diagonal", dim, size)
     cfg = config(spacing, opts)
-    r = corner_carry(build_cloth(dim, dim, spacing), cfg)
+    cloth = build_cloth(dim, dim, spacing)
+    r = corner_carry(cloth, cfg, *diagonal_fold_scoring(cloth))
     pairs = cloth_diagonal_fold_goal(dim, spacing).pairs
     final = r.states[-1]
     out = {"carry": dim, "spacing_m": round(spacing, 5), "distance_m": cfg.collision_distance,
@@ -128,7 +130,7 @@ def carry(dim: int, size: str, opts: dict) -> dict:
 
 
 def main(argv=None):
-    from experiments.sweep import split_options
+    from experiments.common import split_options
 
     opts, rest = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
     opts["solver"] = solver_overrides(rest)

@@ -1,6 +1,6 @@
 """Timings of Alg. 1 on the six task goals; ends with one line of JSON.
 
-    python -m experiments.bench_simplify [--repeats 3] [--settled]
+    python -m experiments.bench.simplify [--repeats 3] [--settled]
 
 ``rope_s`` / ``cloth_s``: the mean over the rope / cloth tasks of one full Alg. 1 run on
 the index-copy goals (best of ``--repeats``); ``rope_fold_per_call_s``: the mean of 5
@@ -14,10 +14,11 @@ error curve up to 32 triangles (``settled``).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 
 import numpy as np
+
+from experiments.bench.timing import emit
 
 PAPER_N_S = {"diagonal": 4, "side": 6, "reflective": 12, "underneath": 16}
 
@@ -116,7 +117,7 @@ def main() -> None:
         out["pymeshlab_speedup"] = float(np.sum(ml_t) / np.sum(list(out["ours_full_curve_s"].values())))
     if args.settled:
         out["settled"] = settled_report(args.repeats)
-    print(json.dumps(out))
+    emit(out)
 
 
 if __name__ == "__main__":

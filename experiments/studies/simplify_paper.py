@@ -1,4 +1,4 @@
-"""Simplification alone at a given scale: ``python -m experiments.simplify_sweep OUT_CSV [--dim paper|N] [--seeds 3]``.
+"""Simplification alone at a given scale: ``python -m experiments.studies.simplify_paper OUT_CSV [--dim paper|N] [--seeds 3]``.
 
 Simplification needs no planning, so it can run at the paper's scale (90 x 90 and
 100 x 100 cloths) even where planning at that scale cannot: for each task and each of its
@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from experiments.aggregate import _ints, _join
-from experiments.sweep import TASKS
+from experiments.common import TASKS
 
 COLUMNS = ["task", "subgoal", "particles", "seed", "n_elements", "n_key_particles", "key_particles",
            "simplify_seconds", "error_history", "element_counts"]

@@ -1,6 +1,6 @@
 """IK throughput on the waypoints of synthetic cloth folds, in waypoints per second.
 
-    python -m experiments.bench_ik [--repeats 3] [--device cpu] [--chunks 32 128 512]
+    python -m experiments.bench.ik [--repeats 3] [--device cpu] [--chunks 32 128 512]
         [--threads 1 2]
 
 Each measurement solves every densified waypoint of a fold (chunked, each chunk seeded
@@ -11,11 +11,10 @@ Prints a table, then one JSON line with all rows.
 from __future__ import annotations
 
 import argparse
-import json
-import platform
-import time
 
 import numpy as np
+
+from experiments.bench.timing import emit, timed
 
 
 def _waypoints(fold: str, step_m: float):
@@ -56,16 +55,12 @@ def main() -> None:
         for chunk in args.chunks:
             for threads in args.threads:
                 params = IKParams(chunk_size=chunk, device=args.device, torch_threads=threads)
-                times = []
-                for _ in range(args.repeats):
-                    if args.device.startswith("cuda"):
-                        torch.cuda.synchronize()
-                    t0 = time.perf_counter()
-                    q, pe, _ = solve_sequence(chain, wp.pos, wp.rot, Q_READY, Q_READY, params)
-                    if args.device.startswith("cuda"):
-                        torch.cuda.synchronize()
-                    times.append(time.perf_counter() - t0)
+                solved = []
+                _, times = timed(lambda: solved.append(solve_sequence(chain, wp.pos, wp.rot, Q_READY, Q_READY,
+                                                                      params)),
+                                 args.repeats, torch.cuda.synchronize if args.device.startswith("cuda") else None)
                 best = min(times)
+                pe = solved[-1][1]
                 row = {"fold": fold, "waypoints": len(wp), "chunk_size": chunk,
                        "torch_threads": threads, "best_s": best,
                        "waypoints_per_s": len(wp) / best, "max_pos_error_m": float(pe.max())}
@@ -74,13 +69,12 @@ def main() -> None:
                       f"{row['waypoints_per_s']:>9.0f} {pe.max() * 1e3:>10.4f}")
     default = [r for r in rows if r["chunk_size"] == IKParams().chunk_size
                and r["torch_threads"] == IKParams().torch_threads]
-    print(json.dumps({
-        "bench": "ik", "device": args.device, "machine": platform.processor() or platform.machine(),
-        "torch": torch.__version__,
+    emit({
+        "bench": "ik", "device": args.device, "torch": torch.__version__,
         "default_waypoints_per_s": (min(r["waypoints_per_s"] for r in default)
                                     if default else None),
         "rows": rows,
-    }))
+    })
 
 
 if __name__ == "__main__":
