@@ -13,6 +13,7 @@ coarse cloth of the same size (``PlannerSpec.model="coarse"``,
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -213,54 +214,85 @@ def estimate_seconds(task: Task, spec: PlannerSpec, workers: int | None = None,
     return total, per_iteration
 
 
-def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: int, spec: PlannerSpec,
-                     seed: int, progress=None, refine=None, exec_sim=None, exec_candidates: np.ndarray | None = None,
-                     restrict: Callable[[np.ndarray], np.ndarray] | None = None,
-                     exec_metric=None, start_qd: np.ndarray | None = None) -> tuple[PlanResult, RolloutResult]:
-    """Closed-loop CEM for one subgoal: plan over the remaining horizon, execute the first
+@dataclass(frozen=True)
+class Scene:
+    """One side of a subgoal, planning or execution: what is simulated, which particles may
+    be picked, and how a state is scored.
+
+    Planning and execution are two scenes. They are the same scene as the paper runs it;
+    a mismatched execution model changes ``sim``; a coarse planning cloth changes all four
+    fields of the planning scene (:func:`run_pipeline` builds them).
+
+    Attributes:
+        sim: a ``BatchedSimulator`` (anything with its ``rollout`` and ``close``).
+        candidates: (C,) int, the particles a plan's pick slots mean on this scene's object.
+        metric: (B, N, 3) positions, metres -> (B,) cost, metres.
+        observe: executed (N_exec, 3) positions or velocities -> this scene's (N, 3); the
+            identity where the scene simulates the executed object itself, the
+            restriction to the coarse cloth where it does not.
+    """
+
+    sim: object
+    candidates: np.ndarray
+    metric: Callable
+    observe: Callable[[np.ndarray], np.ndarray] = field(default=lambda q: q)
+
+
+def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horizon: int, spec: PlannerSpec,
+                     seed: int, start_qd: np.ndarray | None = None, progress=None,
+                     make_refine: Callable | None = None) -> tuple[PlanResult, RolloutResult]:
+    """CEM for one subgoal (paper Sec. III-D), open loop or closed loop.
+
+    Open loop (``spec.mode="open_loop"``, the paper): one plan over the horizon, made on
+    ``planning`` from the observed start, executed whole on ``execution``.
+
+    MPC (``spec.mode="mpc"``): plan over the remaining horizon, execute the first
     K = ``spec.replan_every`` actions, observe the state reached, replan from it, each
-    replan warm-started from the previous sampling mean shifted by K. The key particles
-    (``cand``) stay those of the subgoal.
-
-    With K >= horizon this is one plan executed whole: the open-loop run, bit for bit.
-
-    Plans are made on ``sim`` and executed on ``exec_sim`` (default ``sim``): each replan
-    starts from the state reached on the execution model. ``sim``, ``cand`` and ``metric``
-    are the planning model's; where it is another object (a coarse cloth), ``restrict``
-    maps an executed state (N, 3) to its planning start, ``exec_candidates`` are the
-    particles ``cand``'s pick slots mean on the execution model, and ``exec_metric``
-    scores the executed state.
+    replan warm-started from the previous sampling mean (and, with
+    ``spec.cem.keep_elites`` > 0, its elites) shifted by K. The candidates stay the
+    subgoal's. With K >= horizon this is the open-loop run, bit for bit.
 
     The state passed from chunk to chunk is positions and velocities: a run split into
-    chunks executes as the same run whole (tested). With ``spec.cem.keep_elites`` > 0
-    each replan also carries the last plan's elites, shifted by the K actions executed.
+    chunks executes as the same run whole (tested).
 
     Args:
-        start: (N, 3) executed start, metres.
-        start_qd: (N, 3) its velocities, m/s (None: at rest).
+        planning, execution: the two scenes; ``planning.candidates[i]`` and
+            ``execution.candidates[i]`` are the same pick slot.
+        start: (N, 3) executed start, metres; ``start_qd`` its velocities, m/s (None: at rest).
+        horizon: T, actions.
+        spec: the planner (a CEM one).
+        seed: CEM seed of the first plan (replan r uses ``seed + 7 r``).
+        progress: ``callback(iteration, best_cost)`` of the first plan.
+        make_refine: ``f(planning_start_q, planning_start_qd) -> refine`` hook for
+            ``cem_plan`` (cem_grad), built for every plan from that plan's own start.
 
     Returns:
-        A :class:`PlanResult` of the executed actions over ``exec_candidates`` (its cost is
-        the executed final state's ``exec_metric``, its ``rollouts`` the planning rollouts
-        of every replan; ``extra["replans"]``), and the executed trajectory.
+        The :class:`PlanResult` over ``execution.candidates`` (open loop: the plan itself,
+        its cost the planning model's prediction; MPC: the executed actions, the executed final state's
+        ``execution.metric`` as cost, the planning rollouts of every replan,
+        ``extra["replans"]``; cem_grad: ``extra["refine_history"]`` of every plan), and the
+        executed trajectory (a :class:`RolloutResult` of
+        one instance).
     """
-    exec_sim = sim if exec_sim is None else exec_sim
-    exec_cand = np.asarray(cand if exec_candidates is None else exec_candidates)
-    restrict = restrict or (lambda q: q)
-    exec_metric = metric if exec_metric is None else exec_metric
-    k_exec = int(spec.replan_every)
-    state, mean, kept, done, r = np.asarray(start, dtype=np.float64), None, None, 0, 0
+    mpc = spec.mode == "mpc"
+    k_exec = int(spec.replan_every) if mpc else horizon
+    state = np.asarray(start, dtype=np.float64)
     state_qd = np.zeros_like(state) if start_qd is None else np.asarray(start_qd, dtype=np.float64)
+    mean, kept, done, r = None, None, 0, 0
     actions, states, picks, deltas = [], [np.asarray(start, np.float32)[None]], [], []
-    history, seconds, rollouts = [], [], 0
-    finite = True
+    history, seconds, rollouts, finite, plan, refined = [], [], 0, True, None, []
     while done < horizon:
-        moving = {} if r == 0 and start_qd is None else {"start_qd": restrict(state_qd)}
-        plan = cem_plan(sim, restrict(state), cand, metric, horizon - done, spec.cem, seed=seed + 7 * r,
-                        progress=progress if r == 0 else None, refine=refine, init_mean=mean,
-                        init_elites=kept, **moving)
-        k = min(k_exec, horizon - done)
-        ex = exec_sim.rollout(state, plan.actions[None, :k], exec_cand, record=True, start_qd=state_qd)
+        moving = {} if r == 0 and start_qd is None else {"start_qd": planning.observe(state_qd)}
+        p_start = planning.observe(state)
+        refine = None if make_refine is None else make_refine(p_start, moving.get("start_qd"))
+        plan = cem_plan(planning.sim, p_start, planning.candidates, planning.metric, horizon - done, spec.cem,
+                        seed=seed + 7 * r, progress=progress if r == 0 else None, refine=refine,
+                        init_mean=mean, init_elites=kept, **moving)
+        if refine is not None:
+            refined += refine.history
+        k = min(k_exec, horizon - done) if mpc else (plan.steps or horizon)
+        ex = execution.sim.rollout(state, plan.actions[None, :k], execution.candidates, record=True,
+                                   start_qd=state_qd)
         finite &= bool(ex.finite[0])
         actions.append(plan.actions[:k])
         states.append(ex.states[0, 1:])
@@ -270,17 +302,29 @@ def mpc_plan_execute(sim, start: np.ndarray, cand: np.ndarray, metric, horizon: 
         seconds += plan.iteration_seconds
         rollouts += plan.rollouts
         state, state_qd = ex.final_q[0].astype(np.float64), ex.final_qd[0].astype(np.float64)
-        mean = plan.extra["mean"][k:]
-        kept = plan.extra["elites"][:, k:] if len(plan.extra["elites"]) and k < horizon - done else None
-        done += k
+        done += k if mpc else horizon
+        if mpc:
+            mean = plan.extra["mean"][k:]
+            kept = plan.extra["elites"][:, k:] if len(plan.extra["elites"]) and done < horizon else None
         r += 1
-    acts = np.concatenate(actions)
-    final = state[None].astype(np.float32)
-    cost = float(exec_metric(final)[0]) if finite else float("inf")
-    result = PlanResult(acts, exec_cand, cost, history, seconds, rollouts, horizon, {"replans": r})
-    return result, RolloutResult(final, np.array([finite]), np.concatenate(states)[None], None,
-                                 np.concatenate(picks)[None], np.concatenate(deltas)[None],
-                                 state_qd[None].astype(np.float32))
+    trajectory = RolloutResult(state[None].astype(np.float32), np.array([finite]), np.concatenate(states)[None],
+                               None, np.concatenate(picks)[None], np.concatenate(deltas)[None],
+                               state_qd[None].astype(np.float32))
+    refine_extra = {} if make_refine is None else {"refine_history": refined}
+    if not mpc:
+        return replace(plan, candidates=np.asarray(execution.candidates), extra={**plan.extra, **refine_extra}), \
+            trajectory
+    cost = float(execution.metric(trajectory.final_q)[0]) if finite else float("inf")
+    extra = {"replans": r, **refine_extra}
+    result = PlanResult(np.concatenate(actions), np.asarray(execution.candidates), cost, history, seconds, rollouts,
+                        horizon, extra)
+    return result, trajectory
+
+
+def _refiner_at(make_refiner, task, sim, candidates, metric, settings, start_q, start_qd):
+    """cem_grad's refiner for one plan, from that plan's start (``plan_and_execute``'s
+    ``make_refine``)."""
+    return make_refiner(task, sim, start_q, candidates, metric, settings, start_qd=start_qd)
 
 
 def check_planning_model(spec: PlannerSpec, kind: str, name: str, grid_shape: tuple | None = None) -> None:
@@ -390,7 +434,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                 f"planning over {len(cand)} candidates")
             metric = sg.make_metric(start)
             # what the planner sees: the task's own object, or the coarse cloth
-            p_sg, p_start, p_cand, p_metric, x_cand = sg, start, cand, metric, cand
+            p_cand, p_metric, x_cand = cand, metric, cand
             if cmap is not None:
                 p_sg, p_start = plan_task.subgoals[k], cmap.restrict(start)
                 p_cand = np.arange(cmap.coarse_count) if spec.candidates == "all" else cmap.coarse_particles(cand)
@@ -399,37 +443,28 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                     f"{p_cand.tolist()}, executed as fine particles {x_cand.tolist()}")
             if spec.name == "scripted":
                 plan = scripted_plan(sim, start, sg.goal_q, key, metric, task.horizon, start_qd=start_qd)
+                ex = ex_sim.rollout(start, plan.actions[None, :plan.steps or task.horizon], plan.candidates,
+                                    record=True, start_qd=start_qd)
             else:
                 cb, close = (None, lambda: None)
                 if progress_factory is not None:
                     cb, close = progress_factory(sg.name, spec.cem.iterations)
-                refine = None
+                make_refine = None
                 if spec.refine is not None:
                     from kp_warp.planners.grad import make_refiner
 
-                    refine = make_refiner(plan_task, plan_sim, p_start, p_cand, p_sg, spec.refine)
+                    make_refine = functools.partial(_refiner_at, make_refiner, plan_task, plan_sim, p_cand, p_metric,
+                                                    spec.refine)
+                planning = Scene(plan_sim, p_cand, p_metric, (lambda q: q) if cmap is None else cmap.restrict)
                 try:
-                    if spec.mode == "mpc":
-                        plan, ex = mpc_plan_execute(
-                            plan_sim, start, p_cand, p_metric, task.horizon, spec, seed + 1000 * k, cb, refine,
-                            exec_sim=ex_sim, exec_candidates=x_cand,
-                            restrict=None if cmap is None else cmap.restrict, exec_metric=metric,
-                            start_qd=start_qd)
-                    else:
-                        p_qd = None if start_qd is None or cmap is None else cmap.restrict(start_qd)
-                        plan = cem_plan(plan_sim, p_start, p_cand, p_metric, task.horizon, spec.cem,
-                                        seed=seed + 1000 * k, progress=cb, refine=refine,
-                                        start_qd=start_qd if cmap is None else p_qd)
+                    plan, ex = plan_and_execute(planning, Scene(ex_sim, x_cand, metric), start, task.horizon, spec,
+                                                seed + 1000 * k, start_qd=start_qd, progress=cb,
+                                                make_refine=make_refine)
                 finally:
                     close()
-                if refine is not None:
-                    plan.extra["refine_history"] = refine.history
                 if cmap is not None:
-                    plan = replace(plan, candidates=x_cand, extra={**plan.extra, "coarse_candidates": p_cand})
-            steps = plan.steps or task.horizon
-            actions = plan.actions[:steps]
-            if spec.mode != "mpc":
-                ex = ex_sim.rollout(start, actions[None], plan.candidates, record=True, start_qd=start_qd)
+                    plan = replace(plan, extra={**plan.extra, "coarse_candidates": p_cand})
+            actions = plan.actions[:ex.pick.shape[1]]
             if not ex.finite[0]:
                 raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")
             final_cost = float(metric(ex.final_q)[0])

@@ -250,13 +250,14 @@ class RecordingSim:
 
 
 def test_mpc_replans_from_the_state_reached_on_the_execution_model(rope_task):
-    from kp_warp.pipeline import mpc_plan_execute
+    from kp_warp.pipeline import Scene, plan_and_execute
 
     task, spec = rope_task, _spec(2)
     sg = task.subgoals[0]
     metric, cand = sg.make_metric(task.start_q), np.array([0, 20, 40])
     plan_sim, ex_sim = RecordingSim(task.simulator(1)), _exec_sim(task, MISMATCH)
-    plan, ex = mpc_plan_execute(plan_sim, task.start_q, cand, metric, task.horizon, spec, 0, exec_sim=ex_sim)
+    plan, ex = plan_and_execute(Scene(plan_sim, cand, metric), Scene(ex_sim, cand, metric), task.start_q,
+                                task.horizon, spec, 0)
     # each chunk of two actions ran on the mismatched model from where the last one ended,
     # its velocities included
     qd = None
@@ -275,3 +276,31 @@ def test_mpc_replans_from_the_state_reached_on_the_execution_model(rope_task):
     assert plan.cost == pytest.approx(float(metric(ex.final_q)[0]))
     plan_sim.close()
     ex_sim.close()
+
+
+def test_each_mpc_replan_refines_from_its_own_start(rope_task):
+    """cem_grad in MPC: the refiner of replan r starts from the state executed after r K
+    actions, with its velocities (it used to keep the subgoal's first start)."""
+    from kp_warp.pipeline import Scene, plan_and_execute
+
+    task, spec = rope_task, _spec(2)
+    metric, cand = task.subgoals[0].make_metric(task.start_q), np.array([0, 20, 40])
+    starts = []
+
+    def make_refine(q, qd):
+        starts.append((np.array(q), None if qd is None else np.array(qd)))
+
+        def refine(elites, costs):
+            return elites, costs, 0
+        refine.history = [len(starts)]
+        return refine
+
+    scene = Scene(task.simulator(1), cand, metric)
+    plan, ex = plan_and_execute(scene, scene, task.start_q, task.horizon, spec, 0, make_refine=make_refine)
+    assert len(starts) == 3
+    for r, (q, qd) in enumerate(starts):
+        np.testing.assert_array_equal(q.astype(np.float32), ex.states[0, 2 * r])
+        assert (qd is None) == (r == 0)
+    assert np.abs(starts[1][1]).max() > 0                    # the rope is moving at the first replan
+    assert plan.extra["refine_history"] == [1, 2, 3]         # one refiner per replan, all kept
+    scene.sim.close()

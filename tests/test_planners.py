@@ -126,7 +126,8 @@ def test_refined_sample_with_nonfinite_gradient_costs_inf(monkeypatch, poison):
 
     monkeypatch.setattr(sim_grad, "rollout_grad", poisoned)
     cand = np.array([0, 5, 10])
-    refine = make_refiner(task, sim, task.start_q, cand, task.subgoals[0], {"elites": 3, "steps": 3})
+    refine = make_refiner(task, sim, task.start_q, cand, task.subgoals[0].make_metric(task.start_q),
+                          {"elites": 3, "steps": 3})
     elites = np.random.default_rng(0).uniform(-1, 1, (3, 3, 4))
     elites[:, :, 0] = -1.0                        # every action holds candidate 0
     before = finite_costs(task.subgoals[0].make_metric(task.start_q)(sim.rollout(task.start_q, elites, cand).final_q))
@@ -201,9 +202,9 @@ def test_mpc_settings_are_checked():
 
 
 def test_tape_gap_summarises_the_refinements():
-    """experiments.bench_grad's account of the tape's missing self-collision, on a made-up
+    """experiments.bench.grad's account of the tape's missing self-collision, on a made-up
     refinement history: the mean |tape - full| on the same elites, and both gains."""
-    from experiments.bench_grad import tape_gap
+    from experiments.bench.grad import tape_gap
 
     hist = [{"full_cost_before": [0.30, 0.20], "tape_loss_before": [0.28, 0.21],
              "tape_loss_last_step": [0.20, 0.15], "full_cost_after": [0.25, float("inf")]},

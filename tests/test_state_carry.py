@@ -41,7 +41,7 @@ def test_chunked_cloth_rollout_equals_the_whole_one():
 def test_mpc_chunks_execute_as_one_rollout():
     """The executed MPC trajectory (three replans of two actions) is the rollout of its
     six executed actions in one go."""
-    from kp_warp.pipeline import PlannerSpec, mpc_plan_execute
+    from kp_warp.pipeline import PlannerSpec, Scene, plan_and_execute
     from kp_warp.planners import CEMConfig
     from kp_warp.tasks import make_task
 
@@ -50,7 +50,8 @@ def test_mpc_chunks_execute_as_one_rollout():
                        mode="mpc", replan_every=2)
     sg, cand = task.subgoals[0], np.array([0, 20, 40])
     sim = task.simulator(1)
-    plan, ex = mpc_plan_execute(sim, task.start_q, cand, sg.make_metric(task.start_q), 6, spec, 0)
+    scene = Scene(sim, cand, sg.make_metric(task.start_q))
+    plan, ex = plan_and_execute(scene, scene, task.start_q, 6, spec, 0)
     whole = sim.rollout(task.start_q, plan.actions[None], cand, record=True)
     np.testing.assert_array_equal(ex.states[0], whole.states[0])
     np.testing.assert_array_equal(ex.final_qd[0], whole.final_qd[0])

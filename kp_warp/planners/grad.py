@@ -49,14 +49,27 @@ ROLLOUTS_PER_GRADIENT_STEP = 3
 """A taped forward rollout (1) plus its backward pass (counted as 2)."""
 
 
-def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, subgoal, settings: dict):
-    """A ``refine(elite_actions, elite_costs) -> (actions, costs, rollouts)`` hook for ``cem_plan``."""
+def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, metric, settings: dict,
+                 start_qd: np.ndarray | None = None):
+    """A ``refine(elite_actions, elite_costs) -> (actions, costs, rollouts)`` hook for the
+    ``cem_plan`` that starts from ``start_q``.
+
+    Args:
+        task, sim: the planning task and its simulator.
+        start_q: (N, 3) the plan's start, metres (in MPC, each replan's own start).
+        candidates: (C,) int, the plan's candidate particles.
+        metric: the subgoal's metric (``Subgoal.make_metric`` of the subgoal's start), with
+            ``terms``.
+        settings: :class:`RefineConfig` fields.
+        start_qd: (N, 3) the start's velocities, m/s, or None at rest. The taped rollout
+            (``rollout_grad``) starts at rest whatever they are; the refined samples are
+            re-scored on the full model from the moving start.
+    """
     import warp as wp
 
     from kp_warp.sim.grad import rollout_grad
 
     cfg = RefineConfig(**settings)
-    metric = subgoal.make_metric(start_q)
     terms = metric.terms(task.model.particle_count)
     n = task.model.particle_count
 
@@ -81,11 +94,11 @@ def make_refiner(task, sim, start_q: np.ndarray, candidates: np.ndarray, subgoal
             v[live] = cfg.beta2 * v[live] + (1 - cfg.beta2) * g[live] ** 2
             step = cfg.lr * (m[live] / (1 - cfg.beta1 ** k)) / (np.sqrt(v[live] / (1 - cfg.beta2 ** k)) + cfg.eps)
             a[live, :, 1:] = np.clip(a[live, :, 1:] - step, -1.0, 1.0)
-        res = sim.rollout(start_q, a, candidates)
+        res = sim.rollout(start_q, a, candidates, start_qd=start_qd)
         costs = finite_costs(metric(res.final_q), res.finite & ~dropped)
         # what the tape's simpler model (no self-collision) makes of the same actions: its
         # loss at the elites as CEM scored them (full model), and the full model's cost of
-        # the refined samples, for experiments.bench_grad
+        # the refined samples, for experiments.bench.grad
         refine.history.append({"full_cost_before": np.asarray(elite_costs[: cfg.elites], np.float64).tolist(),
                                "tape_loss_before": tape_losses[0].tolist(),
                                "tape_loss_last_step": tape_losses[-1].tolist(),
