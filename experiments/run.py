@@ -120,15 +120,6 @@ def mismatch_spec(cfg: DictConfig):
     return instantiate(OmegaConf.to_container(cfg.execute, resolve=True), _convert_="all")
 
 
-def build_coarse_task(cfg: DictConfig, device: str, dim: int):
-    """The run's task on a ``dim`` x ``dim`` cloth (``planner.model=coarse``): the same task
-    config with ``task.dim`` replaced, so its overrides (solver, settling) carry over.
-    ``make_task`` keeps the cloth's physical size at any dim."""
-    coarse = cfg.copy()
-    OmegaConf.update(coarse, "task.dim", int(dim), force_add=True)
-    return build_task(coarse, device)
-
-
 def execution_simulator(cfg: DictConfig, task, mismatch):
     """The simulator plans are executed on: None without a mismatch (the planning one),
     else a ``BatchedSimulator`` of :func:`kp_warp.sim.mismatch.execution_model`."""
@@ -342,7 +333,8 @@ def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
         custom: :func:`read_custom_goal`'s result for ``task=custom``, read if None.
         progress: a tqdm bar per CEM iteration.
     """
-    from kp_warp.pipeline import check_planning_model, coarse_map, estimate_seconds, planned_rollouts, run_pipeline
+    from kp_warp.pipeline import (check_planning_model, coarse_map, estimate_seconds, make_coarse_task,
+                                  planned_rollouts, run_pipeline)
 
     _code_version()                   # the commit of the code imported, before any run moves HEAD on
     device = resolve_device(str(cfg.device))
@@ -353,7 +345,7 @@ def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
     check_planning_model(spec, task.kind, task.name, task.model.grid_shape)
     coarse = None
     if spec.model == "coarse":
-        coarse = build_coarse_task(cfg, device, spec.coarse_dim)
+        coarse = make_coarse_task(task, spec.coarse_dim)
         coarse_map(task, spec, coarse)    # a coarse cloth of another size fails here, before the estimate
     log.info("task %s (%s, %d particles), planner %s, seed %d, device %s", task.name, task.kind,
              task.model.particle_count, spec.name, cfg.seed, device)

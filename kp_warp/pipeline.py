@@ -350,15 +350,26 @@ def check_planning_model(spec: PlannerSpec, kind: str, name: str, grid_shape: tu
                          f"{grid_shape[0]} x {grid_shape[1]} cloth; use a smaller M or planner.model=full")
 
 
-def make_coarse_task(task: Task, dim: int, solver: dict | None = None, settle_steps: int = 100) -> Task:
-    """``task`` on a ``dim`` x ``dim`` cloth: ``make_task`` of the same name, horizon,
-    action repeat and device. ``make_task`` keeps the cloth's physical size at any
-    ``dim`` (spacing side / (dim - 1)) with that resolution's solver settings, to which
-    ``solver`` adds overrides."""
+def make_coarse_task(task: Task, dim: int, solver: dict | None = None, settle_steps: int | None = None) -> Task:
+    """``task`` on a ``dim`` x ``dim`` cloth: ``make_task`` with the arguments ``task`` was
+    built with (``task.info["build"]``: its solver overrides, settle steps, goal cache),
+    the same horizon, action repeat, device and physical size. ``make_task`` gives the
+    coarse cloth its resolution's solver settings, and the task's overrides go on top of
+    them, so a fine task with friction 0.3 plans on a coarse cloth with friction 0.3.
+
+    Args:
+        solver: overrides on top of the task's own (None: the task's alone).
+        settle_steps: None: the task's.
+    """
     from kp_warp.tasks import make_task
 
-    return make_task(task.name, dim=int(dim), horizon=task.horizon, action_repeat=task.action_repeat,
-                     solver=solver, settle_steps=settle_steps, device=task.model.device, side=task.object_size_m)
+    build = dict(task.info.get("build", {}))
+    overrides = {**build.pop("solver", {}), **(solver or {})}
+    if settle_steps is not None:
+        build["settle_steps"] = settle_steps
+    return make_task(task.name, **{**build, "dim": int(dim), "horizon": task.horizon,
+                                   "action_repeat": task.action_repeat, "solver": overrides or None,
+                                   "device": task.model.device, "side": task.object_size_m})
 
 
 def coarse_map(task: Task, spec: PlannerSpec, coarse_task: Task) -> CoarseMap:
@@ -376,7 +387,7 @@ def coarse_map(task: Task, spec: PlannerSpec, coarse_task: Task) -> CoarseMap:
     if found != want:
         raise ValueError(f"the coarse task must be {task.name} on a {m} x {m} cloth with the task's horizon and "
                          f"action repeat; (name, grid, horizon, action_repeat, subgoals) = {found}, expected {want}")
-    return CoarseMap.between(task.rest_q, coarse_task.rest_q)
+    return CoarseMap.between(task.rest_q, coarse_task.rest_q, task.faces)
 
 
 def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | None = None,

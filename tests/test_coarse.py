@@ -54,9 +54,10 @@ def test_key_particles_map_to_their_nearest_coarse_particles_deduped_in_order():
     np.testing.assert_array_equal(unique_in_order([3, 1, 3, 2, 1]), [3, 1, 2])
 
 
-def test_coarse_picks_map_back_in_order_and_states_restrict_to_the_nearest_fine_particles():
+def test_coarse_picks_map_back_in_order_and_states_restrict_by_interpolation():
     qf, qc = _rest(90), _rest(25)
-    m = CoarseMap.between(qf, qc)
+    faces = build_cloth(90, 90, spacing=SIDE / 89).faces()
+    m = CoarseMap.between(qf, qc, faces)
     picks = np.array([624, 0, 312, 0])
     near = [int(np.argmin(np.linalg.norm(qf - qc[j], axis=1))) for j in picks]
     np.testing.assert_array_equal(m.fine_particles(picks), near)          # slots keep their order
@@ -64,10 +65,31 @@ def test_coarse_picks_map_back_in_order_and_states_restrict_to_the_nearest_fine_
     r = m.restrict(q)
     assert r.shape == (2, len(qc), 3)
     for j in (0, 1, 300, 624):
-        jn = int(np.argmin(np.linalg.norm(qf - qc[j], axis=1)))
-        np.testing.assert_array_equal(r[:, j], q[:, jn])
-    # the fine rest shape restricts to (about) the coarse one: the same cloth
-    assert np.abs(m.restrict(qf) - qc).max() <= 0.5 * np.sqrt(2) * SIDE / 89 + 1e-12
+        # reference: the weights solved from the rest positions of the three fine particles
+        v = m.restrict_vertices[j]
+        w = np.linalg.lstsq(np.c_[qf[v][:, [0, 2]], np.ones(3)].T, np.r_[qc[j, [0, 2]], 1.0], rcond=None)[0]
+        np.testing.assert_allclose(r[:, j], np.einsum("k,bkd->bd", w, q[:, v]), atol=1e-12)
+    # an affine motion of the fine cloth is the same motion of the coarse one
+    a = np.array([[0.9, 0.2, 0.0], [-0.1, 1.1, 0.3], [0.05, 0.0, 1.2]])
+    np.testing.assert_allclose(m.restrict(qf @ a.T + [0.1, 0.2, -0.3]), qc @ a.T + [0.1, 0.2, -0.3], atol=1e-12)
+
+
+def _edge_strain(q, dim):
+    from kp_warp.sim.fidelity import edge_strain
+
+    return edge_strain(build_cloth(dim, dim, spacing=SIDE / (dim - 1)), q[None])[0]
+
+
+@pytest.mark.parametrize("coarse", [25, 15, 10])
+def test_the_flat_fine_cloth_restricts_to_the_coarse_cloth_at_rest(coarse):
+    """Issue 19: nearest-particle snapping strained the coarse start (-38% to +23% at 40 to
+    25); the interpolated restriction of the flat 40 x 40 cloth is the coarse rest shape."""
+    qf, qc = _rest(40), _rest(coarse)
+    m = CoarseMap.between(qf, qc, build_cloth(40, 40, spacing=SIDE / 39).faces())
+    assert np.abs(_edge_strain(m.restrict(qf), coarse)).max() < 0.01
+    np.testing.assert_allclose(m.restrict(qf), qc, atol=1e-9)
+    snapped = CoarseMap.between(qf, qc)                   # no faces: the old nearest snapping
+    assert np.abs(_edge_strain(snapped.restrict(qf), coarse)).max() > 0.05
 
 
 def test_a_coarse_cloth_of_another_size_is_refused():
@@ -129,7 +151,7 @@ def test_coarse_plan_runs_end_to_end_and_is_executed_on_the_fine_cloth(side_fold
     monkeypatch.setattr(task, "simulator", lambda workers=None: RecordingSimulator(make_fine(workers), calls, "fine"))
     monkeypatch.setattr(coarse, "simulator", lambda workers=None: RecordingSimulator(make_coarse(workers), calls, "coarse"))
     r = run_pipeline(task, spec, seed=1, workers=1, coarse_task=coarse)
-    cmap = CoarseMap.between(task.rest_q, coarse.rest_q)
+    cmap = CoarseMap.between(task.rest_q, coarse.rest_q, task.faces)
     sg = r.subgoals[0]
     assert np.isfinite(r.final_cost)
     assert r.states.shape == (task.horizon + 1, 144, 3) and r.actions.shape == (task.horizon, 4)
@@ -161,7 +183,7 @@ def test_coarse_plan_runs_end_to_end_and_is_executed_on_the_fine_cloth(side_fold
             np.testing.assert_array_equal(ex.start_q.astype(np.float32), reached)
             assert ex.steps == min(2, 3 - 2 * k) and len(plans) >= 2
             for p in plans:
-                np.testing.assert_array_equal(p.start_q.astype(np.float32), cmap.restrict(reached))
+                np.testing.assert_allclose(p.start_q, cmap.restrict(reached.astype(np.float64)), rtol=0, atol=1e-6)
                 assert p.steps == 3 - 2 * k
         first = sim.rollout(task.start_q, sg.plan.actions[None, :2], sg.candidates, record=True)
         rest = sim.rollout(r.states[2], sg.plan.actions[None, 2:], sg.candidates, record=True,
@@ -185,3 +207,22 @@ def test_a_coarse_task_that_is_not_the_task_is_refused(side_fold, same_size_coar
         run_pipeline(side_fold, _coarse_spec(), workers=1, coarse_task=other)
     with pytest.raises(ValueError, match="coarse task must be"):
         run_pipeline(side_fold, _coarse_spec(), workers=1, coarse_task=same_size_coarse_task(side_fold, 5))
+
+
+def test_the_coarse_task_keeps_the_tasks_overrides():
+    """Issue 19: make_coarse_task dropped the task's solver overrides and settle steps (a
+    fine task with friction 0.3 and damping 1.0 planned on a coarse one with 0.75 and 4.0)."""
+    from kp_warp.pipeline import make_coarse_task
+    from kp_warp.tasks import make_task
+
+    overrides = {"friction": 0.3, "damping": 1.0}
+    task = make_task("cloth_side_fold", dim=12, settle_steps=7, horizon=3, solver=overrides)
+    coarse = make_coarse_task(task, 6)
+    assert (coarse.solver.friction, coarse.solver.damping) == (0.3, 1.0)
+    # everything else is the 6 x 6 cloth's own at the same physical size, settled the same way
+    ref = make_task("cloth_side_fold", dim=6, settle_steps=7, horizon=3, solver=overrides, side=task.object_size_m)
+    assert coarse.solver == ref.solver and coarse.model.grid_shape == (6, 6)
+    np.testing.assert_array_equal(coarse.subgoals[0].goal_q, ref.subgoals[0].goal_q)
+    assert coarse.object_size_m == pytest.approx(task.object_size_m)
+    # explicit arguments go on top of the task's
+    assert make_coarse_task(task, 6, solver={"friction": 0.5}).solver.damping == 1.0

@@ -10,9 +10,14 @@ all by nearest particle at rest (3-D rest positions, metres):
   plan's actions (normalised deltas, pick slots over its candidate list) are kept as they
   are; only the candidate list is mapped, so slot i picks the fine particle nearest coarse
   candidate i;
-- fine -> coarse state (restriction): coarse particle j takes the position of the fine
-  particle nearest it at rest. Each subgoal's, and each MPC replan's, coarse planning
-  starts from the executed fine state restricted this way.
+- fine -> coarse state (restriction): coarse particle j takes the fine state interpolated
+  at its rest position, barycentrically over the fine rest triangle it lies on (the fine
+  cloth's faces; without faces, the fine particle nearest it). The flat fine cloth then
+  restricts to the flat coarse cloth at rest exactly, and any affine motion of the fine
+  cloth to the same motion of the coarse one; nearest-particle snapping started each coarse
+  plan with edge strains of -38% to +23% (40 to 25), a spring-back the fine cloth does not
+  have (issue 19). Each subgoal's, and each MPC replan's, coarse planning starts from the
+  executed fine state (positions and velocities) restricted this way.
 
 Array code only (NumPy, SciPy's KD-tree); no simulation.
 """
@@ -52,6 +57,46 @@ def unique_in_order(idx: np.ndarray) -> np.ndarray:
     return idx[np.sort(first)]
 
 
+def barycentric_on_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, candidates: int = 8
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """Where each point lies on a triangle mesh that is flat around it (a cloth at rest):
+    the triangle that holds it and its barycentric weights there.
+
+    Each point is projected onto the planes of the ``candidates`` triangles whose centroids
+    are nearest it; the triangle kept is the one it lies most inside (the largest smallest
+    weight, >= 0 inside). A point just off the mesh (a boundary within rounding) gets its
+    weights clipped to >= 0 and renormalised.
+
+    Args:
+        vertices: (N, 3) mesh vertices, metres.
+        faces: (F, 3) int triangles.
+        points: (M, 3) query points, metres.
+
+    Returns:
+        ((M, 3) int vertex indices, (M, 3) weights >= 0 summing to 1).
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    k = min(candidates, len(f))
+    _, tri = cKDTree(v[f].mean(axis=1)).query(p, k=k)
+    tri = tri.reshape(len(p), k)
+    a, b, c = (v[f[tri, i]] for i in range(3))                       # (M, k, 3) each
+    e0, e1, d = b - a, c - a, p[:, None, :] - a
+    d00, d01, d11 = (e0 * e0).sum(-1), (e0 * e1).sum(-1), (e1 * e1).sum(-1)
+    d20, d21 = (d * e0).sum(-1), (d * e1).sum(-1)
+    den = d00 * d11 - d01 * d01
+    wb = (d11 * d20 - d01 * d21) / den
+    wc = (d00 * d21 - d01 * d20) / den
+    w = np.stack([1.0 - wb - wc, wb, wc], axis=-1)                   # (M, k, 3)
+    best = np.argmax(w.min(axis=-1), axis=1)
+    rows = np.arange(len(p))
+    weights = np.clip(w[rows, best], 0.0, None)
+    return f[tri[rows, best]], weights / weights.sum(axis=1, keepdims=True)
+
+
 @dataclass(frozen=True)
 class CoarseMap:
     """Particle correspondences between a fine cloth and a coarse cloth of the same size.
@@ -59,18 +104,26 @@ class CoarseMap:
     Attributes:
         coarse_of_fine: (N,) int, the coarse particle nearest each fine particle at rest.
         fine_of_coarse: (M,) int, the fine particle nearest each coarse particle at rest.
+        restrict_vertices: (M, 3) int, the fine particles whose states make coarse
+            particle j's (:meth:`restrict`).
+        restrict_weights: (M, 3) their barycentric weights, each row summing to 1.
     """
 
     coarse_of_fine: np.ndarray
     fine_of_coarse: np.ndarray
+    restrict_vertices: np.ndarray
+    restrict_weights: np.ndarray
 
     @classmethod
-    def between(cls, fine_rest: np.ndarray, coarse_rest: np.ndarray, tol: float = 1e-6) -> "CoarseMap":
+    def between(cls, fine_rest: np.ndarray, coarse_rest: np.ndarray, fine_faces: np.ndarray | None = None,
+                tol: float = 1e-6) -> "CoarseMap":
         """The map between two rest shapes that cover the same extent.
 
         Args:
             fine_rest: (N, 3) the fine cloth at rest, metres.
             coarse_rest: (M, 3) the coarse cloth at rest, metres.
+            fine_faces: (F, 3) int, the fine rest mesh's triangles: the restriction
+                interpolates over them. None: it snaps to the nearest fine particle.
             tol: how far (metres, plus the same fraction of the size) the two bounding
                 boxes may differ.
 
@@ -87,7 +140,13 @@ class CoarseMap:
             raise ValueError(f"the coarse cloth spans {np.round(hi_c - lo_c, 4).tolist()} m at rest, the fine one "
                              f"{np.round(hi_f - lo_f, 4).tolist()} m: planner.model=coarse needs a coarse cloth "
                              f"of the same physical size")
-        return cls(nearest_particles(fine, coarse), nearest_particles(coarse, fine))
+        near = nearest_particles(coarse, fine)
+        if fine_faces is None:
+            verts = np.repeat(near[:, None], 3, axis=1)
+            weights = np.tile([1.0, 0.0, 0.0], (len(coarse), 1))
+        else:
+            verts, weights = barycentric_on_mesh(fine, np.asarray(fine_faces, dtype=np.int64), coarse)
+        return cls(nearest_particles(fine, coarse), near, verts, weights)
 
     @property
     def coarse_count(self) -> int:
@@ -104,6 +163,8 @@ class CoarseMap:
         return self.fine_of_coarse[np.asarray(coarse_idx, dtype=np.int64)]
 
     def restrict(self, fine_q: np.ndarray) -> np.ndarray:
-        """Fine positions (..., N, 3) -> coarse positions (..., M, 3), metres: each coarse
-        particle at the fine particle nearest it at rest."""
-        return np.asarray(fine_q)[..., self.fine_of_coarse, :]
+        """Fine positions or velocities (..., N, 3) -> coarse ones (..., M, 3): each coarse
+        particle's is the fine state interpolated at its rest position (linear, so an
+        affine motion of the fine cloth restricts to the same motion)."""
+        q = np.asarray(fine_q)
+        return np.einsum("...mkd,mk->...md", q[..., self.restrict_vertices, :], self.restrict_weights)

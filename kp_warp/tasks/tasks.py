@@ -68,6 +68,9 @@ class Task:
         start_q: (N, 3) metres.
         subgoals: the goals in order; the last is the task's goal.
         faces: (F, 3) rest-mesh triangles for a cloth, None for a rope.
+        info: what built it: ``make_task``'s ``{"dim", "spacing_m", "rope_metric"}`` where
+            they apply, and ``"build"``, the arguments that build the same task on another
+            grid (solver overrides, settle steps, ...).
     """
 
     name: str
@@ -314,6 +317,9 @@ def make_task(
     """
     if name not in TASK_NAMES:
         raise ValueError(f"unknown task {name!r}; expected one of {list(TASK_NAMES)} or 'custom'")
+    # what the same task on another grid is built with (kp_warp.pipeline.make_coarse_task)
+    build = {"settle_steps": settle_steps, "rope_metric": rope_metric, "start_seed": start_seed,
+             "solver": dict(solver or {}), "use_cache": use_cache}
     if kind is not None and kind != name.split("_")[0]:
         raise ValueError(f"task {name!r} is a {name.split('_')[0]} task, but kind={kind!r}")
     kind = name.split("_")[0]
@@ -350,7 +356,7 @@ def make_task(
             metric = MeanParticleDistance if rope_metric == "index" else BipartiteDistance
             sub = [Subgoal("fold", goal, lambda s0, g=goal: metric(g))]
         return Task(name, "rope", model, cfg, action_repeat or 2, horizon or 20, start, sub, None,
-                    {"rope_metric": rope_metric})
+                    {"rope_metric": rope_metric, "build": build})
     model = bound_picker(build_cloth(dim, dim, spacing, device=device))
     start = model.rest_q_np.copy()
     subgoals = []
@@ -359,7 +365,7 @@ def make_task(
                          stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), settle_steps)
         subgoals.append(Subgoal(fg.name, goal, lambda s0, fg=fg: FoldDistance(fg.pairs, fg.fixed, s0[fg.fixed])))
     return Task(name, "cloth", model, cfg, action_repeat or 8, horizon or 15, start, subgoals,
-                model.faces(), {"dim": dim, "spacing_m": spacing})
+                model.faces(), {"dim": dim, "spacing_m": spacing, "build": build})
 
 
 def mesh_springs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
