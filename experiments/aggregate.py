@@ -21,10 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION
+
 COLUMNS = [
     "task", "planner", "seed", "status", "preset", "kind", "device", "particles", "object_size_m", "population",
     "elites", "iterations", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
     "n_candidates", "n_elements", "final_cost", "plan_cost", "layer_order", "subgoal_final_costs", "rollouts",
+    "rollouts_to_fold",
     "wall_seconds", "mean_iteration_seconds", "simplify_seconds", "cost_history", "error_history",
     "element_counts", "error", "config_hash", "run_dir",
 ]
@@ -32,7 +35,9 @@ COLUMNS = [
 ``unfinished`` (a started Hydra job with neither). Costs are metres (the task metric),
 ``layer_order`` the final state's :func:`kp_warp.tasks.metrics.final_layer_order` (empty
 for a rope, or a run that predates it),
-times seconds; ``cost_history`` is the best cost after each CEM iteration of the last
+``rollouts_to_fold`` the rollouts after which the best plan first cost at most 5% of the
+object's size (:func:`rollouts_to_fold`; empty where it never did, or for the scripted
+policy), times seconds; ``cost_history`` is the best cost after each CEM iteration of the last
 subgoal, ``error_history`` the simplification error of each model Alg. 1 tried for the
 last subgoal, at the N_S listed in ``element_counts`` (empty where the run did not record
 them)."""
@@ -85,6 +90,34 @@ def _get(d: dict, dotted: str):
     return d
 
 
+def rollout_curve(results: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(rollouts, best plan cost) after each CEM iteration of the last subgoal, the
+    rollouts counted from the run's start (earlier subgoals included)."""
+    subs = results["subgoals"]
+    before = sum(s["rollouts"] for s in subs[:-1])
+    last = subs[-1]
+    hist = last.get("rollout_history") or list(np.cumsum([results["population"]] * len(last["cost_history"])))
+    return before + np.asarray(hist, dtype=float), np.asarray(last["cost_history"], dtype=float)
+
+
+def rollouts_to_fold(results: dict, fraction: float = SUCCESS_COST_FRACTION) -> float | None:
+    """The first rollout count at which the best plan's cost is at most ``fraction`` of the
+    object's size; None where it never is."""
+    x, cost = rollout_curve(results)
+    hit = np.flatnonzero(cost <= fraction * results["object_size_m"])
+    return float(x[hit[0]]) if len(hit) else None
+
+
+def _fold_at(results: dict) -> float | None:
+    """:func:`rollouts_to_fold` of a CEM run's results.json (None for the scripted policy or
+    a run without a cost history)."""
+    subs = results.get("subgoals") or []
+    if results.get("planner") == "scripted" or not subs or not subs[-1].get("cost_history") \
+            or not results.get("object_size_m"):
+        return None
+    return rollouts_to_fold(results)
+
+
 def run_row(run_dir: Path, sweep_dir: Path) -> dict:
     """The CSV row of one run directory."""
     cfg = _config(run_dir)
@@ -121,6 +154,7 @@ def run_row(run_dir: Path, sweep_dir: Path) -> dict:
         final_cost=_num(r["final_cost"], ".8g"), plan_cost=_num(last.get("plan_cost"), ".8g"),
         layer_order=_num(r.get("layer_order"), ".4f"),
         subgoal_final_costs=_join([s.get("final_cost") for s in subs], ".8g"), rollouts=r.get("rollouts", ""),
+        rollouts_to_fold=_num(_fold_at(r)),
         wall_seconds=_num(r.get("wall_seconds"), ".4f"),
         mean_iteration_seconds=_num(float(np.mean(its)) if its else None, ".5g"),
         simplify_seconds=_join([s.get("simplify_seconds") for s in subs], ".5g"),

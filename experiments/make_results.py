@@ -231,6 +231,29 @@ def success_section(rows) -> list[str]:
             k, n, pct = success(rows, t, p)
             cells.append(f"{k}/{n} ({_g(pct)}%)" if n else "–")
         out.append(f"| {t} | {', '.join(_f(x, 3) for x in sorted(sizes)) or 'n/a'} | " + " | ".join(cells) + " |")
+    return out + [""] + rollouts_to_fold_section(rows)
+
+
+def rollouts_to_fold_section(rows) -> list[str]:
+    """Per task and CEM planner: after how many rollouts the best plan first cost at most
+    5% of the object's size (median over the seeds that got there, and how many did)."""
+    ps = [p for p in planners_of(rows) if p != "scripted"]
+    if not ps or not any("rollouts_to_fold" in r for r in rows):   # a CSV from before the column
+        return []
+    out = ["### Rollouts to fold", "",
+           "Rollouts (earlier subgoals' included) after which the best plan of the last subgoal first cost at "
+           "most 5% of the object's size: the median over the seeds that got there, and how many of the seeds "
+           "did; the budget in brackets. A plan's cost is the planning model's, before execution.", "",
+           "| task | " + " | ".join(planner_label(p) for p in ps) + " |", "|---|" + "---|" * len(ps)]
+    for t in tasks_of(rows):
+        cells = []
+        for p in ps:
+            sel = [r for r in rows if r["task"] == t and r["planner"] == p]
+            hits = [float(r["rollouts_to_fold"]) for r in sel if r.get("rollouts_to_fold") not in (None, "")]
+            budget = max((int(float(r["rollouts"])) for r in sel if r.get("rollouts")), default=0)
+            cells.append("–" if not sel else f"{int(np.median(hits)) if hits else 'none'} ({len(hits)}/{len(sel)}; "
+                                             f"of {budget})")
+        out.append(f"| {t} | " + " | ".join(cells) + " |")
     return out + [""]
 
 

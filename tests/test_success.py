@@ -44,3 +44,24 @@ def test_results_success_table_counts_layer_order():
     # without a layer order is judged on its cost
     assert (wins, n) == (2, 4)
     assert pct == pytest.approx(np.mean([0.02, 0.02, 0.05, 0.01]) / 0.6 * 100)
+
+
+def test_rollouts_to_fold_table_and_column():
+    """The sweep table's rollouts_to_fold (issue 17): the first crossing of 5% of the size
+    in the last subgoal's best-cost history, earlier subgoals' rollouts counted; and the
+    RESULTS.md table's median over the seeds that got there."""
+    from experiments.aggregate import _fold_at
+    from experiments.make_results import rollouts_to_fold_section
+
+    sub = {"rollouts": 300, "cost_history": [0.3, 0.02, 0.01], "rollout_history": [100, 200, 300]}
+    res = {"planner": "cem_simple", "object_size_m": 0.5, "population": 100, "subgoals": [{"rollouts": 300}, sub]}
+    assert _fold_at(res) == 300 + 200                       # 0.02 m is 4% of 0.5 m
+    assert _fold_at({**res, "planner": "scripted"}) is None
+    assert _fold_at({**res, "subgoals": [dict(sub, cost_history=[0.3, 0.03, 0.026])]}) is None
+    row = dict(task="cloth_diagonal_fold", planner="cem_simple", rollouts="1001")
+    rows = [dict(row, rollouts_to_fold="600"), dict(row, rollouts_to_fold="800"), dict(row, rollouts_to_fold=""),
+            dict(row, planner="scripted", rollouts="2", rollouts_to_fold="")]
+    table = "\n".join(rollouts_to_fold_section(rows))
+    assert "| cloth_diagonal_fold | 700 (2/3; of 1001) |" in table
+    assert "Scripted" not in table and rollouts_to_fold_section([{k: v for k, v in rows[0].items()
+                                                                  if k != "rollouts_to_fold"}]) == []

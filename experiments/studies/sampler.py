@@ -21,7 +21,7 @@ markdown table.
 A run has *folded* when its final cost is at most 5% of the object's size and at least 90%
 of each folded layer lies on the layer below (:func:`kp_warp.tasks.metrics.fold_success`).
 *Rollouts to fold* is the rollout count at which the best plan's cost first falls to 5% of
-the object's size (:data:`FOLD_FRACTION`), counting the earlier subgoals' rollouts; empty
+the object's size (:data:`kp_warp.tasks.metrics.SUCCESS_COST_FRACTION`), counting the earlier subgoals' rollouts; empty
 where it never does (the layer order is known only for the executed plan).
 ``report_only=true`` runs nothing: it writes the CSV, figure and report from every cell
 file under ``DIR/cells``, whatever code or config made them (a finished study read back
@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.aggregate import rollout_curve, rollouts_to_fold
 from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list, split_options
 from experiments.studies.cells import Cell, compose, compose_and_run, finish, fmt, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
@@ -47,30 +48,10 @@ DEFAULTS = {
     "iterations": "10", "plot": "true", "report_only": "false",
 }
 """The study's own keys and their defaults."""
-FOLD_FRACTION = SUCCESS_COST_FRACTION
-"""A plan has folded when its cost is at most this fraction of the object's size."""
 COLUMNS = ["task", "planner", "sampler", "seed", "final_cost", "final_fraction", "layer_order", "folded",
            "rollouts_to_fold",
            "rollouts", "population", "elites", "iterations", "planning_seconds", "wall_seconds", "n_key_particles",
            "object_size_m", "cost_history", "rollout_history"]
-
-
-def rollout_curve(results: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(rollouts, best plan cost) after each CEM iteration of the last subgoal, the
-    rollouts counted from the run's start (earlier subgoals included)."""
-    subs = results["subgoals"]
-    before = sum(s["rollouts"] for s in subs[:-1])
-    last = subs[-1]
-    hist = last.get("rollout_history") or list(np.cumsum([results["population"]] * len(last["cost_history"])))
-    return before + np.asarray(hist, dtype=float), np.asarray(last["cost_history"], dtype=float)
-
-
-def rollouts_to_fold(results: dict, fraction: float = FOLD_FRACTION) -> float | None:
-    """The first rollout count at which the best plan's cost is at most ``fraction`` of the
-    object's size; None where it never is."""
-    x, cost = rollout_curve(results)
-    hit = np.flatnonzero(cost <= fraction * results["object_size_m"])
-    return float(x[hit[0]]) if len(hit) else None
 
 
 def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
@@ -168,7 +149,7 @@ def plot_sampler(rows: list[dict], path: Path, logx: bool = False) -> Path:
                         label=f"{'paper (white noise)' if sampler == 'paper' else 'iCEM (1/f^2.5 + elite memory)'}"
                         if k == 0 else None)
         size = next(r["object_size_m"] for r in rows if r["task"] == task)
-        ax.axhline(FOLD_FRACTION * size, color="gray", ls="--", lw=1, label="5% of the side")
+        ax.axhline(SUCCESS_COST_FRACTION * size, color="gray", ls="--", lw=1, label="5% of the side")
         ax.set_yscale("log")
         if logx:
             ax.set_xscale("log")
