@@ -13,13 +13,16 @@ import numpy as np
 from experiments.common import cpu_name
 
 
-def timed(fn: Callable[[], object], repeats: int = 1, sync: Callable[[], object] | None = None
-          ) -> tuple[float, list[float]]:
+def timed(fn: Callable[[], object], repeats: int = 1, sync: Callable[[], object] | None = None,
+          clock: Callable[[], float] = time.perf_counter) -> tuple[float, list[float]]:
     """Call ``fn`` ``repeats`` times; ``sync`` (e.g. ``torch.cuda.synchronize``) runs
     before the clock starts and after ``fn`` returns, so that queued GPU work is counted.
+    ``clock`` is wall time by default; ``time.thread_time`` counts only the calling
+    thread's CPU time (a Warp CPU launch runs on it), which on a shared machine leaves out
+    the time slices other processes took.
 
     Returns:
-        (the median wall time, every wall time), seconds.
+        (the median time, every time), seconds.
     """
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
@@ -27,11 +30,11 @@ def timed(fn: Callable[[], object], repeats: int = 1, sync: Callable[[], object]
     for _ in range(repeats):
         if sync is not None:
             sync()
-        t = time.perf_counter()
+        t = clock()
         fn()
         if sync is not None:
             sync()
-        times.append(time.perf_counter() - t)
+        times.append(clock() - t)
     return float(np.median(times)), times
 
 
