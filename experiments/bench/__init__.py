@@ -1,6 +1,7 @@
 """Benchmarks: each prints its figures, then one line of JSON (the last line).
 
     python -m experiments.bench.sim        the cloth and rope steps, CEM iterations, cores, start-up
+    python -m experiments.bench.roofline   the cloth step's flops and bytes against one core's peaks
     python -m experiments.bench.simplify   Alg. 1 on the six goals (and pymeshlab, if installed)
     python -m experiments.bench.layers     layer order of the settled goals and the one-pick fold per grid
     python -m experiments.bench.grad       CEM against CEM + gradient refinement
