@@ -371,7 +371,8 @@ def instructions_per_particle_iteration(kernel, model, config) -> float | None:
             return None
         counts = []
         for reps in (1, 2):
-            args = [g.rows, g.cols, config.iterations, g.rest_length[0], *g.stiffness, g.compliance[2], 1.0 / (h * h), reps]
+            args = [g.rows, g.cols, config.iterations, g.rest_length[0], *g.stiffness, g.compliance[2],
+                    1.0 / (h * h), reps]
             run = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/cg.out", str(exe),
                                   *[str(x) for x in args]], capture_output=True, text=True)
             found = re.search(r"refs:\s+([\d,]+)", run.stderr)
@@ -507,12 +508,14 @@ def main(argv=None):
     sub = counts["substep"]
     rows = [(name, f"{r['launches']:.3g}", f"{r['flops']:.0f} flops ({r['sqrt']:.1f} sqrt, {r['div']:.1f} div), "
              f"{r['bytes']:.0f} B (touched {r['touched']:.0f} B)") for name, r in counts["kernels"].items()]
-    rows.append(("per particle-substep", "", f"{sub['flops']:.0f} flops ({sub['sqrt']:.1f} sqrt, {sub['div']:.1f} div), "
+    rows.append(("per particle-substep", "",
+                 f"{sub['flops']:.0f} flops ({sub['sqrt']:.1f} sqrt, {sub['div']:.1f} div), "
                  f"{sub['bytes']:.0f} B (touched {sub['touched']:.0f} B): {sub['flops'] / sub['bytes']:.1f} flop/B"))
     print_table(f"Counts per particle per launch, {dim} x {dim}, {config.substeps} substeps x {config.iterations} "
                 f"iterations, {contact_passes(config)} contact passes per step ({FLOP_RULE})", rows)
 
-    rows = [(k, f"{v:.4g}", "") for k, v in (peaks or {}).items()] + [(k, f"{v / 1e9:.1f} GB/s", "") for k, v in bandwidth.items()]
+    rows = [(k, f"{v:.4g}", "") for k, v in (peaks or {}).items()]
+    rows += [(k, f"{v / 1e9:.1f} GB/s", "") for k, v in bandwidth.items()]
     print_table("Peaks of one core (per CPU second)" + ("" if peaks else ": no cc, flop peaks skipped"), rows)
 
     achieved = {}
@@ -526,7 +529,8 @@ def main(argv=None):
             # the unfused springs do the fused kernel's arithmetic; their bytes are not counted
             r = counts["kernels"].get(k, dict(counts["kernels"]["solve_grid_springs_fused"], bytes=float("nan")))
             share = r["launches"] * med / (b * n) / per_ps if k in counts["kernels"] else None
-            achieved[b]["kernels"][k] = {"ns_per_particle": 1e9 * med / (b * n), "best_ns_per_particle": 1e9 * best / (b * n),
+            achieved[b]["kernels"][k] = {"ns_per_particle": 1e9 * med / (b * n),
+                                         "best_ns_per_particle": 1e9 * best / (b * n),
                                          "flops_per_s": r["flops"] * b * n / med,
                                          "bytes_per_s": r["bytes"] * b * n / med if k in counts["kernels"] else None,
                                          "share_of_step": share}
@@ -534,7 +538,8 @@ def main(argv=None):
                          f"best {1e9 * best / (b * n):.1f}; {r['flops'] * b * n / med / 1e9:.2f} GFLOP/s"
                          + (f", {r['bytes'] * b * n / med / 1e9:.2f} GB/s, {share:.0%} of the step" if share else "")))
         rows.append((f"B={b} step (sum of launches)", f"{1e-6 / per_ps:.2f} M particle-substeps/s",
-                     f"best {1e-6 / best_ps:.2f}; {sub['flops'] / per_ps / 1e9:.2f} GFLOP/s, {sub['bytes'] / per_ps / 1e9:.2f} GB/s"))
+                     f"best {1e-6 / best_ps:.2f}; {sub['flops'] / per_ps / 1e9:.2f} GFLOP/s, "
+                     f"{sub['bytes'] / per_ps / 1e9:.2f} GB/s"))
     step_ps = step[0] / (min(batches) * n * config.substeps)
     rows.append((f"B={min(batches)} whole Solver.step", f"{1e-6 / step_ps:.2f} M particle-substeps/s",
                  f"best {min(batches) * n * config.substeps / step[1] / 1e6:.2f}"))
@@ -573,7 +578,8 @@ def main(argv=None):
         out["variants"] = table
         base = table["shipped"]["s_per_launch"]
         print_table("Fused spring kernel compiled other ways (B = 1, alternated)", [
-            (name, f"{base / v['s_per_launch']:.2f}x", f"best {table['shipped']['best_s_per_launch'] / v['best_s_per_launch']:.2f}x"
+            (name, f"{base / v['s_per_launch']:.2f}x",
+             f"best {table['shipped']['best_s_per_launch'] / v['best_s_per_launch']:.2f}x"
              f"; {'bit-identical' if v['bit_identical'] else 'differs by %.1e m' % v['max_abs_diff_m']}"
              + ("" if v["instructions_per_particle_iteration"] is None
                 else f"; {v['instructions_per_particle_iteration']:.0f} instructions per particle-iteration"))
