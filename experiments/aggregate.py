@@ -29,7 +29,7 @@ COLUMNS = [
     "n_candidates", "n_elements", "final_cost", "plan_cost", "layer_order", "subgoal_final_costs", "rollouts",
     "rollouts_to_fold",
     "wall_seconds", "mean_iteration_seconds", "simplify_seconds", "cost_history", "error_history",
-    "element_counts", "error", "config_hash", "run_dir",
+    "element_counts", "error", "config_hash", "commit", "run_dir",
 ]
 """CSV columns, in order. ``status`` is ``ok`` (results.json), ``failed`` (failed.json) or
 ``unfinished`` (a started Hydra job with neither). Costs are metres (the task metric),
@@ -40,7 +40,8 @@ object's size (:func:`rollouts_to_fold`; empty where it never did, or for the sc
 policy), times seconds; ``cost_history`` is the best cost after each CEM iteration of the last
 subgoal, ``error_history`` the simplification error of each model Alg. 1 tried for the
 last subgoal, at the N_S listed in ``element_counts`` (empty where the run did not record
-them)."""
+them); ``commit`` the code version the run imported (results.json's, read at its first
+plan)."""
 
 
 def _num(x, fmt: str = ".6g") -> str:
@@ -161,7 +162,7 @@ def run_row(run_dir: Path, sweep_dir: Path) -> dict:
         cost_history=_join(r.get("cost_history", []), ".8g"),
         error_history=_join(last.get("error_history", []), ".6g"),
         element_counts=_ints(last.get("element_counts", [])),
-        config_hash=r.get("config_hash", ""),
+        config_hash=r.get("config_hash", ""), commit=r.get("commit", ""),
     )
     return row
 
