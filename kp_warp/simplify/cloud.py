@@ -1,0 +1,505 @@
+"""Goals from a camera's point cloud: fit the object's rest mesh to an unordered cloud.
+
+Stage: goal -> key particles, before Alg. 1. A goal file may hold ``goal_points`` (M, 3), an
+unordered cloud in metres such as a depth camera above the table gives, in place of
+``goal_q``. Alg. 1 needs an indexed goal (where particle i must go), so
+:func:`fit_cloud` turns the cloud into one: a configuration of the rest mesh whose top
+surface matches the cloud, with the mesh's edge lengths kept.
+
+A camera above a folded cloth sees only the upper layer, so the layer beneath must come
+out of the fit. It comes from a fold prior: the cloth folded once along a straight line
+(the flat cloth is a candidate too), the line chosen by how well the candidate's visible
+surface matches the cloud (a two-sided Chamfer distance). A non-rigid refinement then
+moves every particle: Chamfer on the visible surface, edge lengths, bending, the ground and
+layer separation (:func:`refine`). The hidden layer moves only as the edges drag it.
+
+Conventions (``kp_warp.geometry``): metres, y up, the cloth flat in x-z.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MIN_CLOUD_POINTS = 100
+"""Fewest cloud points a fit accepts: below this a cloud does not cover the paper's 40 x 40
+cloth at one point per 4 x 4 cells."""
+
+MAX_EXTENT_RATIO = 1.5
+"""A cloud wider (largest x-z extent) than this times the rest mesh's diagonal cannot be
+the object: a cloth without stretch spans at most its diagonal."""
+
+MIN_EXTENT_RATIO = 0.1
+"""A cloud narrower than this times the rest mesh's smallest side is refused: folded in
+half three times a square still spans 1/8 of its side, and a cloud in the wrong units
+(centimetres, millimetres read as metres) is 100-1000x off."""
+
+
+# ---------------------------------------------------------------------------------------
+# What a camera above the table sees
+# ---------------------------------------------------------------------------------------
+
+
+def height_map(q: np.ndarray, faces: np.ndarray, pixel: float, origin: np.ndarray | None = None,
+               shape: tuple[int, int] | None = None):
+    """Orthographic depth image from above: the highest mesh surface over each pixel.
+
+    Args:
+        q: (N, 3) particle positions, metres.
+        faces: (F, 3) int triangles.
+        pixel: pixel side, metres.
+        origin: (2,) x-z of pixel (0, 0)'s corner; None: the mesh's x-z minimum.
+        shape: (W, H) pixels along x and z; None: enough to cover the mesh.
+
+    Returns:
+        (heights, origin): heights (W, H) float64 metres, -inf where no surface is.
+    """
+    q = np.asarray(q, np.float64)
+    xz = q[:, [0, 2]]
+    if origin is None:
+        origin = xz.min(axis=0) - pixel
+    if shape is None:
+        shape = tuple(int(v) for v in np.ceil((xz.max(axis=0) + pixel - origin) / pixel) + 1)
+    heights = np.full(shape, -np.inf)
+    tri = (xz[faces] - origin) / pixel          # (F, 3, 2) in pixel units
+    ty = q[faces, 1]                            # (F, 3)
+    lo = np.floor(tri.min(axis=1)).astype(np.int64)
+    span = int(np.ceil((tri.max(axis=1) - lo).max())) + 1
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    ok = np.abs(det) > 1e-12
+    a, b, c, det, lo, ty = a[ok], b[ok], c[ok], det[ok], lo[ok], ty[ok]
+    for du in range(span):
+        for dv in range(span):
+            px = lo + np.array([du, dv])
+            p = px + 0.5                         # pixel centre
+            w1 = ((p[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (p[:, 1] - a[:, 1])) / det
+            w2 = ((b[:, 0] - a[:, 0]) * (p[:, 1] - a[:, 1]) - (p[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])) / det
+            w0 = 1.0 - w1 - w2
+            inside = (w0 >= -1e-9) & (w1 >= -1e-9) & (w2 >= -1e-9)
+            inside &= (px[:, 0] >= 0) & (px[:, 0] < shape[0]) & (px[:, 1] >= 0) & (px[:, 1] < shape[1])
+            if not inside.any():
+                continue
+            y = w0 * ty[:, 0] + w1 * ty[:, 1] + w2 * ty[:, 2]
+            np.maximum.at(heights, (px[inside, 0], px[inside, 1]), y[inside])
+    return heights, np.asarray(origin, np.float64)
+
+
+def top_view_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 1500, noise: float = 0.002,
+                   seed: int = 0, pixel: float = 0.002) -> np.ndarray:
+    """The point cloud a depth camera straight above the table sees of a configuration.
+
+    Renders :func:`height_map` at ``pixel`` metres, picks ``n_points`` covered pixels at
+    random (each once while there are enough), places each at a uniform spot in its pixel at
+    the surface height there, and adds isotropic Gaussian noise of ``noise`` metres.
+
+    Returns:
+        (n_points, 3) float64, metres, in no particular order.
+    """
+    rng = np.random.default_rng(seed)
+    heights, origin = height_map(q, faces, pixel)
+    cells = np.argwhere(np.isfinite(heights))
+    pick = rng.choice(len(cells), n_points, replace=n_points > len(cells))
+    ij = cells[pick]
+    xz = origin + (ij + rng.uniform(0.0, 1.0, (n_points, 2))) * pixel
+    pts = np.stack([xz[:, 0], heights[ij[:, 0], ij[:, 1]], xz[:, 1]], axis=1)
+    return pts + rng.normal(0.0, noise, pts.shape)
+
+
+# ---------------------------------------------------------------------------------------
+# Checking a cloud
+# ---------------------------------------------------------------------------------------
+
+
+def validate_cloud(points, rest_q: np.ndarray) -> np.ndarray:
+    """Check a goal cloud against the object it should show; raises ValueError naming the
+    problem: not (M, 3), empty, non-numeric, NaN or inf, fewer than
+    :data:`MIN_CLOUD_POINTS` points, or far larger or smaller than the object.
+
+    Returns:
+        (M, 3) float64, metres.
+    """
+    a = np.asarray(points)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"goal_points must have shape (M, 3), got {a.shape}")
+    if len(a) == 0:
+        raise ValueError("goal_points is empty: the cloud has no points")
+    if not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"goal_points must be numeric, got dtype {a.dtype}")
+    a = a.astype(np.float64)
+    bad = ~np.all(np.isfinite(a), axis=1)
+    if bad.any():
+        raise ValueError(f"goal_points contains NaN or inf ({int(bad.sum())} of {len(a)} points)")
+    if len(a) < MIN_CLOUD_POINTS:
+        raise ValueError(f"goal_points has {len(a)} points, too few to fit (at least {MIN_CLOUD_POINTS})")
+    rest_xz = np.ptp(rest_q[:, [0, 2]], axis=0)
+    diag, side = float(np.linalg.norm(rest_xz)), float(rest_xz.max())
+    extent = float(np.ptp(a[:, [0, 2]], axis=0).max())
+    if extent > MAX_EXTENT_RATIO * diag:
+        raise ValueError(f"goal_points spans {extent:.3g} m in x-z, far larger than the object "
+                         f"(rest diagonal {diag:.3g} m); are its units metres?")
+    if extent < MIN_EXTENT_RATIO * side:
+        raise ValueError(f"goal_points spans {extent:.3g} m in x-z, far smaller than the object "
+                         f"(rest side {side:.3g} m); are its units metres?")
+    return a
+
+
+# ---------------------------------------------------------------------------------------
+# The fit
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class CloudFit:
+    """An indexed goal fitted to a cloud.
+
+    Attributes:
+        goal_q: the fitted configuration of the rest mesh.
+            (N, 3) float64, metres.
+        residual: mean distance from a cloud point to the fit's visible surface, metres.
+        residual_p90: its 90th percentile, metres.
+        prior: the fold prior the refinement started from: {"fold": bool, "angle_deg",
+            "offset_m", "side", "layer_gap_m", "chamfer_m"}.
+        edge_strain: mean and max |edge length / rest length - 1| of the fit.
+        seconds: wall time of the fit.
+    """
+
+    goal_q: np.ndarray
+    residual: float
+    residual_p90: float
+    prior: dict = field(default_factory=dict)
+    edge_strain: tuple[float, float] = (0.0, 0.0)
+    seconds: float = 0.0
+
+    def to_json(self) -> dict:
+        return {"residual_m": self.residual, "residual_p90_m": self.residual_p90, "prior": self.prior,
+                "edge_strain_mean": self.edge_strain[0], "edge_strain_max": self.edge_strain[1],
+                "seconds": self.seconds}
+
+
+def mesh_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) int64 unique undirected edges of a triangle mesh."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def _spacing(rest_q: np.ndarray, edges: np.ndarray) -> float:
+    return float(np.median(np.linalg.norm(rest_q[edges[:, 0]] - rest_q[edges[:, 1]], axis=1)))
+
+
+def visible_particles(q: np.ndarray, spacing: float, tol: float) -> np.ndarray:
+    """(N,) bool: particles within ``tol`` metres of the highest particle in their x-z bin
+    neighbourhood (bins of one ``spacing``, 3 x 3 neighbourhood): what a camera above sees."""
+    from scipy.ndimage import maximum_filter
+
+    ij = np.floor((q[:, [0, 2]] - q[:, [0, 2]].min(axis=0)) / spacing).astype(np.int64)
+    top = np.full(tuple(ij.max(axis=0) + 1), -np.inf)
+    np.maximum.at(top, (ij[:, 0], ij[:, 1]), q[:, 1])
+    top = maximum_filter(top, size=3, mode="constant", cval=-np.inf)
+    return q[:, 1] >= top[ij[:, 0], ij[:, 1]] - tol
+
+
+def _surface(q: np.ndarray, faces: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """Visible particles and the centroids of the faces whose corners are all visible."""
+    f = faces[visible[faces].all(axis=1)]
+    return np.concatenate([q[visible], q[f].mean(axis=1)])
+
+
+def chamfer(a: np.ndarray, tree_b, b_count: int) -> float:
+    """Two-sided mean nearest distance between point sets ``a`` and ``b`` (``tree_b`` its
+    cKDTree), metres; inf when ``a`` is empty."""
+    from scipy.spatial import cKDTree
+
+    if len(a) == 0 or b_count == 0:
+        return float("inf")
+    d_ab = tree_b.query(a)[0]
+    d_ba = cKDTree(a).query(tree_b.data)[0]
+    return 0.5 * (float(d_ab.mean()) + float(d_ba.mean()))
+
+
+def fold_candidate(rest_q: np.ndarray, angle: float, offset: float, side: int, gap: float) -> np.ndarray:
+    """The rest cloth folded once: the particles on ``side`` of the line (normal at
+    ``angle`` radians in x-z, ``offset`` metres from the origin along it) reflected across
+    it and raised by ``gap`` metres.
+
+    Returns:
+        (N, 3) float64, metres.
+    """
+    n = np.array([np.cos(angle), np.sin(angle)])
+    s = rest_q[:, [0, 2]] @ n - offset
+    moved = side * s > 0
+    q = rest_q.copy()
+    q[moved, 0] -= 2 * s[moved] * n[0]
+    q[moved, 2] -= 2 * s[moved] * n[1]
+    q[moved, 1] += gap
+    return q
+
+
+def layer_gap_from_cloud(points: np.ndarray, rest_height: float) -> float:
+    """Height of the upper layer above the rest plane, read off the cloud, metres: the
+    median height of the points in the cloud's upper half of heights."""
+    h = points[:, 1] - rest_height
+    upper = h > 0.5 * np.percentile(h, 95)
+    return float(np.clip(np.median(h[upper]) if upper.any() else 0.0, 0.0, None))
+
+
+class TopImage:
+    """The cloud as a top-view height image on x-z bins of 1.5 spacings: a bin that side
+    holds at least one particle of a square lattice of that spacing at any rotation, so a
+    candidate configuration's image has no holes where its surface is."""
+
+    def __init__(self, points: np.ndarray, spacing: float, lo: np.ndarray, hi: np.ndarray):
+        """``points`` (M, 3) metres; the bins cover x-z from ``lo`` to ``hi`` (2,) metres
+        (a candidate beyond them is clipped onto the border bins)."""
+        self.bin = 1.5 * spacing
+        self.origin = np.asarray(lo, np.float64)
+        self.shape = tuple(int(v) for v in np.ceil((np.asarray(hi) - self.origin) / self.bin) + 1)
+        ij = self._bins(points)
+        flat = ij[:, 0] * self.shape[1] + ij[:, 1]
+        count = np.bincount(flat, minlength=self.shape[0] * self.shape[1])
+        # mean height per bin: every cloud point of a top view lies on the top surface
+        total = np.bincount(flat, weights=points[:, 1], minlength=len(count))
+        self.occupied = count > 0
+        self.height = np.where(self.occupied, total / np.maximum(count, 1), 0.0)
+
+    def _bins(self, x: np.ndarray) -> np.ndarray:
+        ij = np.floor((x[:, [0, 2]] - self.origin) / self.bin).astype(np.int64)
+        return np.clip(ij, 0, np.array(self.shape) - 1)
+
+    def score(self, q: np.ndarray) -> float:
+        """Mean over the bins either image covers of |height difference| where both do and
+        one bin side where only one does, metres."""
+        ij = self._bins(q)
+        flat = ij[:, 0] * self.shape[1] + ij[:, 1]
+        top = np.full(len(self.occupied), -np.inf)
+        np.maximum.at(top, flat, q[:, 1])
+        occ = np.isfinite(top)
+        both = occ & self.occupied
+        either = occ | self.occupied
+        miss = np.count_nonzero(either) - np.count_nonzero(both)
+        return float((np.abs(top[both] - self.height[both]).sum() + self.bin * miss) / np.count_nonzero(either))
+
+
+class DepthScore:
+    """A finer score of a candidate against the cloud, on the candidate's own depth image
+    (:func:`height_map` at a quarter spacing): the mean over cloud points of the height
+    error under them (one spacing where the candidate has no surface there), plus one
+    spacing times the fraction of the candidate's top view that no cloud point is near. A
+    lower layer peeking out past an upper one shows here; on particle bins it is hidden."""
+
+    def __init__(self, points: np.ndarray, faces: np.ndarray, spacing: float, covered_area: float):
+        from scipy.spatial import cKDTree
+
+        self.points, self.faces, self.spacing = points, faces, spacing
+        self.pixel = 0.25 * spacing
+        # a pixel is "seen" if a cloud point lies within 1.5 mean cloud spacings of it
+        self.reach = 1.5 * np.sqrt(covered_area / len(points))
+        self.tree_xz = cKDTree(points[:, [0, 2]])
+
+    def score(self, q: np.ndarray) -> float:
+        h, origin = height_map(q, self.faces, self.pixel)
+        ij = np.floor((self.points[:, [0, 2]] - origin) / self.pixel).astype(np.int64)
+        inside = np.all((ij >= 0) & (ij < np.array(h.shape)), axis=1)
+        err = np.full(len(self.points), self.spacing)
+        hy = h[ij[inside, 0], ij[inside, 1]]
+        err[inside] = np.minimum(np.abs(self.points[inside, 1] - hy), self.spacing)
+        cells = np.argwhere(np.isfinite(h))
+        d = self.tree_xz.query(origin + (cells + 0.5) * self.pixel, distance_upper_bound=self.reach)[0]
+        return float(err.mean() + self.spacing * np.mean(~np.isfinite(d)))
+
+
+def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_step_deg: float = 7.5,
+               offsets: int = 16, refine_rounds: int = 3):
+    """The single fold (or none) whose top view best matches the cloud.
+
+    A grid over fold lines (angles in [0, 180) x ``offsets`` across the cloth x both sides),
+    then ``refine_rounds`` grids three times finer around the best, each scored by
+    :meth:`TopImage.score` (a height-image distance, ~100x cheaper than a Chamfer distance
+    with its KD-trees). The winner's two-sided Chamfer distance to the cloud is reported.
+
+    Returns:
+        (q (N, 3), info dict: fold, angle_deg, offset_m (from the rest centre), side,
+        layer_gap_m, image_score_m, chamfer_m).
+    """
+    from scipy.spatial import cKDTree
+
+    edges = mesh_edges(faces)
+    spacing = _spacing(rest_q, edges)
+    rest_height = float(rest_q[:, 1].min())
+    gap = layer_gap_from_cloud(points, rest_height)
+    centre = rest_q[:, [0, 2]].mean(axis=0)
+    rest = rest_q.copy()
+    rest[:, [0, 2]] -= centre
+    pts = points.copy()
+    pts[:, [0, 2]] -= centre
+    radius = 0.5 * float(np.linalg.norm(np.ptp(rest[:, [0, 2]], axis=0)))
+    # bins over the rest cloth too, so a candidate reaching past the cloud is charged for it
+    both = np.concatenate([pts, rest])[:, [0, 2]]
+    image = TopImage(pts, spacing, both.min(axis=0) - 2 * spacing, both.max(axis=0) + 2 * spacing)
+    best = {"fold": False, "angle_deg": 0.0, "offset_m": 0.0, "side": 0, "layer_gap_m": gap,
+            "image_score_m": image.score(rest)}
+    best_q = rest
+    angles = np.deg2rad(np.arange(0.0, 180.0, angle_step_deg))
+    d_step = 2 * radius / offsets
+    grid = [(a, d, s) for a in angles for d in -radius + d_step * (np.arange(offsets) + 0.5) for s in (1, -1)]
+    a_step = np.deg2rad(angle_step_deg)
+    for _ in range(refine_rounds + 1):
+        for a, d, s in grid:
+            q = fold_candidate(rest, a, d, s, gap)
+            c = image.score(q)
+            if c < best["image_score_m"]:
+                best = {"fold": True, "angle_deg": float(np.rad2deg(a)), "offset_m": float(d), "side": int(s),
+                        "layer_gap_m": gap, "image_score_m": c}
+                best_q = q
+        if not best["fold"]:
+            break
+        a_step, d_step = a_step / 3, d_step / 3
+        a0, d0, s0 = np.deg2rad(best["angle_deg"]), best["offset_m"], best["side"]
+        grid = [(a0 + i * a_step, d0 + j * d_step, s0) for i in range(-3, 4) for j in range(-3, 4) if i or j]
+    if best["fold"]:
+        # the bins are 1.5 spacings: settle the line's offset and angle on depth images
+        depth = DepthScore(pts, faces, spacing, float(image.occupied.sum()) * image.bin**2)
+        a0, d0, s0 = np.deg2rad(best["angle_deg"]), best["offset_m"], best["side"]
+        best["depth_score_m"] = depth.score(best_q)
+        for i in range(-2, 3):
+            for j in range(-4, 5):
+                a, d = a0 + i * np.deg2rad(0.5), d0 + j * 0.125 * spacing
+                q = fold_candidate(rest, a, d, s0, gap)
+                c = depth.score(q)
+                if c < best["depth_score_m"]:
+                    best.update(angle_deg=float(np.rad2deg(a)), offset_m=float(d), depth_score_m=c)
+                    best_q = q
+    tol = 0.5 * max(gap, spacing * 0.3)
+    best["chamfer_m"] = chamfer(_surface(best_q, faces, visible_particles(best_q, spacing, tol)), cKDTree(pts), len(pts))
+    q = best_q.copy()
+    q[:, [0, 2]] += centre
+    return q, best
+
+
+def refine(q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float,
+           steps: int = 300, lr: float = 1e-3, reassign_every: int = 10, w_edge: float = 10.0,
+           w_bend: float = 0.05, w_ground: float = 10.0, w_sep: float = 10.0, w_anchor: float = 0.0) -> np.ndarray:
+    """Non-rigid refinement of ``q0`` towards the cloud (Adam on the particle positions).
+
+    Loss, every distance in metres squared:
+      - cloud -> visible surface and visible surface -> cloud, nearest points (a two-sided
+        Chamfer; the visible set and the correspondences re-found every ``reassign_every``
+        steps, ICP-style);
+      - ``w_edge`` x (edge length / rest length - 1)^2 x rest length^2, mean over edges;
+      - ``w_bend`` x |uniform Laplacian of q - that of the rest|^2 (smoothness);
+      - ``w_ground`` x below the rest height^2 (the table);
+      - ``w_sep`` x (layer clearance - distance)^2 over non-neighbouring particle pairs
+        closer than the clearance (0.8 x ``gap``, at least one spacing x 0.5): the layers
+        do not pass through each other.
+
+    Returns:
+        (N, 3) float64, metres.
+    """
+    import torch
+    from scipy.spatial import cKDTree
+
+    edges = mesh_edges(faces)
+    spacing = _spacing(rest_q, edges)
+    rest_height = float(rest_q[:, 1].min())
+    tol = 0.5 * max(gap, spacing * 0.3)
+    clearance = max(0.8 * gap, 0.5 * spacing)
+    n = len(rest_q)
+    tree = cKDTree(points)
+    rest_t = torch.as_tensor(rest_q, dtype=torch.float64)
+    e = torch.as_tensor(edges)
+    e0 = (rest_t[e[:, 0]] - rest_t[e[:, 1]]).norm(dim=1)
+    deg = torch.zeros(n, dtype=torch.float64).index_add_(0, e[:, 0], torch.ones(len(e), dtype=torch.float64))
+    deg.index_add_(0, e[:, 1], torch.ones(len(e), dtype=torch.float64))
+
+    def laplacian(x):
+        s = torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]])
+        return s / deg[:, None] - x
+
+    lap_rest = laplacian(rest_t)
+    pts_t = torch.as_tensor(points, dtype=torch.float64)
+    f_t = torch.as_tensor(faces)
+    q0_t = torch.as_tensor(q0, dtype=torch.float64)
+    q = q0_t.clone().requires_grad_(True)
+    opt = torch.optim.Adam([q], lr=lr)
+    for it in range(steps):
+        if it % reassign_every == 0:
+            qn = q.detach().numpy()
+            vis = visible_particles(qn, spacing, tol)
+            vf = np.flatnonzero(vis[faces].all(axis=1))
+            vp = np.flatnonzero(vis)
+            surf = np.concatenate([qn[vp], qn[faces[vf]].mean(axis=1)])
+            c2s = torch.as_tensor(cKDTree(surf).query(points)[1])
+            s2c = torch.as_tensor(tree.query(surf)[1])
+            close = cKDTree(qn).query_pairs(clearance, output_type="ndarray")
+            if len(close):
+                # neighbours on the rest mesh are meant to be close; only other layers repel
+                far = np.linalg.norm(rest_q[close[:, 0]] - rest_q[close[:, 1]], axis=1) > 2.5 * spacing
+                close = close[far]
+            pairs = torch.as_tensor(close.reshape(-1, 2))
+            vp_t, vf_t = torch.as_tensor(vp), torch.as_tensor(vf)
+        opt.zero_grad()
+        surf_t = torch.cat([q[vp_t], q[f_t[vf_t]].mean(dim=1)])
+        loss = ((pts_t - surf_t[c2s]) ** 2).sum(dim=1).mean() + ((surf_t - pts_t[s2c]) ** 2).sum(dim=1).mean()
+        length = (q[e[:, 0]] - q[e[:, 1]]).norm(dim=1)
+        loss = loss + w_edge * ((length - e0) ** 2).mean()
+        loss = loss + w_bend * ((laplacian(q) - lap_rest) ** 2).sum(dim=1).mean()
+        loss = loss + w_ground * (torch.relu(rest_height - q[:, 1]) ** 2).mean()
+        if len(pairs):
+            d = (q[pairs[:, 0]] - q[pairs[:, 1]]).norm(dim=1)
+            loss = loss + w_sep * (torch.relu(clearance - d) ** 2).sum() / n
+        if w_anchor:
+            loss = loss + w_anchor * ((q[:, [0, 2]] - q0_t[:, [0, 2]]) ** 2).sum(dim=1).mean()
+        loss.backward()
+        opt.step()
+    return q.detach().numpy().copy()
+
+
+def fit_residual(q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float) -> np.ndarray:
+    """(M,) distance from each cloud point to the nearest point of ``q``'s visible surface
+    (its visible particles and face centroids, upsampled by face midpoints), metres."""
+    from scipy.spatial import cKDTree
+
+    edges = mesh_edges(faces)
+    spacing = _spacing(q, edges)
+    vis = visible_particles(q, spacing, 0.5 * max(gap, spacing * 0.3))
+    f = faces[vis[faces].all(axis=1)]
+    tri = q[f]
+    # 6 points per face besides its corners: centroid and the three edge midpoints, and
+    # the midpoints from centroid to corners, so the residual floor is ~spacing / 6
+    w = np.array([[1, 1, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]], np.float64)
+    w /= w.sum(axis=1, keepdims=True)
+    surf = np.concatenate([q[vis], np.einsum("kj,fjd->fkd", w, tri).reshape(-1, 3)])
+    return cKDTree(surf).query(points)[0]
+
+
+def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_steps: int = 300) -> CloudFit:
+    """An indexed goal for a cloth from a top-view cloud of its goal (issue 21, item 2).
+
+    Fold prior (:func:`fold_prior`), then :func:`refine` (``refine_steps`` Adam steps; 0
+    keeps the prior). The cloud is checked first (:func:`validate_cloud`).
+
+    Args:
+        rest_q: (N, 3) rest positions, metres.
+        faces: (F, 3) int triangles of the rest mesh.
+        points: (M, 3) the goal cloud, metres, no order.
+        refine_steps: Adam steps of the non-rigid refinement.
+
+    Returns:
+        :class:`CloudFit`.
+    """
+    t0 = time.perf_counter()
+    rest_q = np.asarray(rest_q, np.float64)
+    faces = np.asarray(faces, np.int64)
+    points = validate_cloud(points, rest_q)
+    q, prior = fold_prior(rest_q, faces, points)
+    gap = prior["layer_gap_m"]
+    if refine_steps > 0:
+        q = refine(q, rest_q, faces, points, gap, steps=refine_steps)
+    res = fit_residual(q, faces, points, gap)
+    edges = mesh_edges(faces)
+    e0 = np.linalg.norm(rest_q[edges[:, 0]] - rest_q[edges[:, 1]], axis=1)
+    strain = np.abs(np.linalg.norm(q[edges[:, 0]] - q[edges[:, 1]], axis=1) / e0 - 1.0)
+    return CloudFit(q, float(res.mean()), float(np.percentile(res, 90)), prior,
+                    (float(strain.mean()), float(strain.max())), time.perf_counter() - t0)
