@@ -9,7 +9,7 @@ defaults:
 seed: 0
 device: cpu          # cpu | cuda
 workers: null        # CPU threads for rollouts; null = all cores
-goal_file: null      # task=custom: npz with rest_q (N,3), goal_q (N,3), optional faces (F,3)
+goal_file: null      # task=custom: npz with rest_q (N,3), goal_q (N,3) or a cloth's goal_points (M,3) cloud, optional faces (F,3)
 start_file: null     # task=custom: optional npz with start_q (N,3); default rest_q
 gif: true            # write plan.gif
 progress: true       # tqdm bar per CEM iteration

@@ -1,6 +1,6 @@
 # python -m experiments.simplify goal_file=PATH [threshold=...]   (one goal npz)
 # python -m experiments.simplify goal=all                         (Fig. 4: the six task goals)
-goal_file: null          # npz: rest_q (N,3), goal_q (N,3), optional faces (F,3) int (none = rope)
+goal_file: null          # npz: rest_q (N,3), goal_q (N,3) or goal_points (M,3) (a cloth's cloud), optional faces (F,3) int (none = rope)
 goal: null               # instead of goal_file: rope_straight | rope_fold | diagonal | side | reflective | underneath | all
 threshold: null          # null = default: rope 0.005 m (Eq. 3); cloth min(0.03 x size, half the layer gap) (Hausdorff)
 max_elements: 32         # largest N_S tried (rope corners / cloth triangles)

@@ -70,8 +70,12 @@ def read_custom_goal(cfg: DictConfig):
     from kp_warp.tasks.validate import check_custom_object
 
     if not cfg.goal_file:
-        raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q and, for a cloth, faces)")
+        raise ValueError("task=custom needs goal_file=PATH (npz with rest_q, goal_q or a cloth's goal_points, "
+                         "and, for a cloth, faces)")
     spec = load_goal_file(cfg.goal_file)
+    if spec.cloud_fit is not None:
+        log.info("fitted the goal cloud in %.2f s: residual %.2f mm (mean cloud-to-fit distance), fold prior %s",
+                 spec.cloud_fit.seconds, 1e3 * spec.cloud_fit.residual, spec.cloud_fit.prior)
     start, key = None, "start_q"
     if cfg.start_file:
         if not Path(cfg.start_file).is_file():
@@ -241,8 +245,9 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
 
 
 
-def write_outputs(out: Path, cfg: DictConfig, run: Run, wall: float, gif: bool) -> dict:
-    """Write the run's files into ``out``, results.json last; returns its content."""
+def write_outputs(out: Path, cfg: DictConfig, run: Run, wall: float, gif: bool, extra: dict | None = None) -> dict:
+    """Write the run's files into ``out``, results.json last (with ``extra``'s entries);
+    returns its content."""
     from kp_warp.io import atomic_save_npz, atomic_write_bytes, atomic_write_json
     from kp_warp import viz
 
@@ -255,7 +260,7 @@ def write_outputs(out: Path, cfg: DictConfig, run: Run, wall: float, gif: bool) 
                     goal_q=goal.astype(np.float32), start_q=task.start_q.astype(np.float32),
                     kind=np.array(task.kind), subgoal_steps=np.array([len(s.states) - 1 for s in result.subgoals]),
                     subgoal_goals=np.stack([s.goal_q for s in task.subgoals]).astype(np.float32))
-    results = results_record(cfg, run, wall)
+    results = {**results_record(cfg, run, wall), **(extra or {})}
     viz.plot_cost_curves({s["name"]: s["cost_history"] for s in results["subgoals"]}, out / "cost.png",
                          f"{task.name} / {spec.name} (seed {cfg.seed})")
     viz.plot_snapshots(task.start_q, goal, result.states[-1], task.kind, out / "snapshots.png",
@@ -377,7 +382,9 @@ def main(cfg: DictConfig) -> dict:
             log.info("skipping: %s/results.json already holds this config's finished run", out)
             return done
     run = plan_run(cfg, custom, progress=bool(cfg.progress))
-    results = write_outputs(out, cfg, run, time.perf_counter() - t0, bool(cfg.gif))
+    fit = custom[0].cloud_fit if custom is not None else None
+    results = write_outputs(out, cfg, run, time.perf_counter() - t0, bool(cfg.gif),
+                            None if fit is None else {"cloud_fit": fit.to_json()})
     log.info("final cost %.4f m; wrote %s", run.result.final_cost, out)
     if cfg.robot.get("enabled", False):
         from experiments.panda import run_panda

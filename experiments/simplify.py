@@ -6,6 +6,10 @@
 Writes into the Hydra run directory, per goal: ``key_particles.json`` (or
 ``<goal>_key_particles.json``) and a PNG with the goal, the simplified model with its key
 particles, and the error curve. A malformed goal file is reported and nothing is written.
+A goal file with ``goal_points`` (a cloud) in place of ``goal_q`` is fitted first: the JSON
+then holds the fit under ``cloud_fit`` (its residual, fold prior and seconds) and
+``fitted_goal.npz`` the indexed goal (``rest_q``, ``goal_q``, ``faces``), which
+``goal_file=`` takes as it is.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import numpy as np
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from kp_warp.io import atomic_savefig, atomic_write_json
+from kp_warp.io import atomic_save_npz, atomic_savefig, atomic_write_json
 
 TASK_GOALS = ("rope_straight", "rope_fold", "diagonal", "side", "reflective", "underneath")
 
@@ -105,7 +109,7 @@ def plot_reduction(path: Path, goal_q: np.ndarray, faces, res, title: str, y_sca
     plt.close(fig)
 
 
-def run_one(out: Path, stem: str, rest_q, goal_q, faces, cfg: DictConfig) -> dict:
+def run_one(out: Path, stem: str, rest_q, goal_q, faces, cfg: DictConfig, cloud_fit=None) -> dict:
     from kp_warp.simplify import reduce_action_space
 
     res = reduce_action_space(
@@ -115,6 +119,11 @@ def run_one(out: Path, stem: str, rest_q, goal_q, faces, cfg: DictConfig) -> dic
         one_sided=bool(cfg.one_sided), simplifier=str(cfg.simplifier),
     )
     data = res.to_json()
+    if cloud_fit is not None:
+        data["cloud_fit"] = cloud_fit.to_json()
+        atomic_save_npz(out / f"{stem}fitted_goal.npz", rest_q=rest_q, goal_q=goal_q, faces=faces)
+        print(f"{stem or 'goal '}: fitted the cloud in {cloud_fit.seconds:.2f} s, residual "
+              f"{cloud_fit.residual * 1e3:.2f} mm (mean cloud-to-fit distance)")
     atomic_write_json(out / f"{stem}key_particles.json", data)
     plot_reduction(out / f"{stem}simplified.png", goal_q, faces, res, stem.rstrip("_") or "goal", float(cfg.y_scale))
     print(f"{stem or 'goal '}: N_S={res.n_elements} key_particles={data['key_particles']} "
@@ -133,17 +142,17 @@ def main(cfg: DictConfig) -> None:
     try:
         if cfg.goal_file is not None:
             spec = load_goal_file(cfg.goal_file)
-            jobs.append(("", spec.rest_q, spec.goal_q, spec.faces))
+            jobs.append(("", spec.rest_q, spec.goal_q, spec.faces, spec.cloud_fit))
         else:
             names = TASK_GOALS if cfg.goal == "all" else (str(cfg.goal),)
             for name in names:
-                jobs.append((f"{name}_", *task_goal(name)))
+                jobs.append((f"{name}_", *task_goal(name), None))
     except ValueError as exc:
         sys.exit(f"error: {exc}")
     out = Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    for stem, rest_q, goal_q, faces in jobs:
-        run_one(out, stem, rest_q, goal_q, faces, cfg)
+    for stem, rest_q, goal_q, faces, cloud_fit in jobs:
+        run_one(out, stem, rest_q, goal_q, faces, cfg, cloud_fit)
     print(f"wrote {out}")
 
 

@@ -36,6 +36,13 @@ MIN_EXTENT_RATIO = 0.1
 half three times a square still spans 1/8 of its side, and a cloud in the wrong units
 (centimetres, millimetres read as metres) is 100-1000x off."""
 
+REFINE_GAIN = 0.75
+"""The refinement is kept only if it brings the fit's residual below this fraction of the
+fold prior's. On the settled side fold the prior's residual is already at the cloud's noise:
+refining lowered it by 0-10% and roughened the fit, so that Alg. 1 found 12-19 key
+particles instead of 6. On the diagonal fold, whose settled top layer lies ~9 mm from a
+mirror image, refining cut the residual by ~70% and the error from ~5 to ~1.5 mm."""
+
 
 # ---------------------------------------------------------------------------------------
 # What a camera above the table sees
@@ -161,7 +168,10 @@ class CloudFit:
         residual: mean distance from a cloud point to the fit's visible surface, metres.
         residual_p90: its 90th percentile, metres.
         prior: the fold prior the refinement started from: {"fold": bool, "angle_deg",
-            "offset_m", "side", "layer_gap_m", "chamfer_m"}.
+            "offset_m", "side", "layer_gap_m", "image_score_m", "depth_score_m",
+            "chamfer_m", "residual_m"}.
+        refined: whether the refinement was kept (it is when it lowers the residual
+            below :data:`REFINE_GAIN` times the prior's).
         edge_strain: mean and max |edge length / rest length - 1| of the fit.
         seconds: wall time of the fit.
     """
@@ -170,11 +180,13 @@ class CloudFit:
     residual: float
     residual_p90: float
     prior: dict = field(default_factory=dict)
+    refined: bool = False
     edge_strain: tuple[float, float] = (0.0, 0.0)
     seconds: float = 0.0
 
     def to_json(self) -> dict:
         return {"residual_m": self.residual, "residual_p90_m": self.residual_p90, "prior": self.prior,
+                "refined": self.refined,
                 "edge_strain_mean": self.edge_strain[0], "edge_strain_max": self.edge_strain[1],
                 "seconds": self.seconds}
 
@@ -189,16 +201,13 @@ def _spacing(rest_q: np.ndarray, edges: np.ndarray) -> float:
     return float(np.median(np.linalg.norm(rest_q[edges[:, 0]] - rest_q[edges[:, 1]], axis=1)))
 
 
-def visible_particles(q: np.ndarray, spacing: float, tol: float) -> np.ndarray:
-    """(N,) bool: particles within ``tol`` metres of the highest particle in their x-z bin
-    neighbourhood (bins of one ``spacing``, 3 x 3 neighbourhood): what a camera above sees."""
-    from scipy.ndimage import maximum_filter
-
-    ij = np.floor((q[:, [0, 2]] - q[:, [0, 2]].min(axis=0)) / spacing).astype(np.int64)
-    top = np.full(tuple(ij.max(axis=0) + 1), -np.inf)
-    np.maximum.at(top, (ij[:, 0], ij[:, 1]), q[:, 1])
-    top = maximum_filter(top, size=3, mode="constant", cval=-np.inf)
-    return q[:, 1] >= top[ij[:, 0], ij[:, 1]] - tol
+def visible_particles(q: np.ndarray, faces: np.ndarray, spacing: float, tol: float) -> np.ndarray:
+    """(N,) bool: particles within ``tol`` metres of the mesh's top surface straight above
+    them (:func:`height_map` at a quarter ``spacing``): what a camera above the table sees."""
+    pixel = 0.25 * spacing
+    h, origin = height_map(q, faces, pixel)
+    ij = np.clip(np.floor((q[:, [0, 2]] - origin) / pixel).astype(np.int64), 0, np.array(h.shape) - 1)
+    return q[:, 1] >= h[ij[:, 0], ij[:, 1]] - tol
 
 
 def _surface(q: np.ndarray, faces: np.ndarray, visible: np.ndarray) -> np.ndarray:
@@ -372,32 +381,56 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
                     best.update(angle_deg=float(np.rad2deg(a)), offset_m=float(d), depth_score_m=c)
                     best_q = q
     tol = 0.5 * max(gap, spacing * 0.3)
-    best["chamfer_m"] = chamfer(_surface(best_q, faces, visible_particles(best_q, spacing, tol)), cKDTree(pts), len(pts))
+    best["chamfer_m"] = chamfer(_surface(best_q, faces, visible_particles(best_q, faces, spacing, tol)), cKDTree(pts), len(pts))
     q = best_q.copy()
     q[:, [0, 2]] += centre
     return q, best
 
 
-def refine(q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float,
-           steps: int = 300, lr: float = 1e-3, reassign_every: int = 10, w_edge: float = 10.0,
-           w_bend: float = 0.05, w_ground: float = 10.0, w_sep: float = 10.0, w_anchor: float = 0.0) -> np.ndarray:
-    """Non-rigid refinement of ``q0`` towards the cloud (Adam on the particle positions).
+def _pair_terms(q: np.ndarray, pairs: np.ndarray, target: np.ndarray, weight: float, grad: np.ndarray,
+                hinge: bool = False) -> float:
+    """weight x sum over pairs of (|q_i - q_j| - target)^2 (only where shorter than target
+    if ``hinge``), its gradient added into ``grad``."""
+    if len(pairs) == 0:
+        return 0.0
+    diff = q[pairs[:, 0]] - q[pairs[:, 1]]
+    length = np.maximum(np.linalg.norm(diff, axis=1), 1e-12)
+    gap = length - target
+    if hinge:
+        gap = np.minimum(gap, 0.0)
+    g = (2 * weight * gap / length)[:, None] * diff
+    np.add.at(grad, pairs[:, 0], g)
+    np.subtract.at(grad, pairs[:, 1], g)
+    return float(weight * (gap**2).sum())
 
-    Loss, every distance in metres squared:
-      - cloud -> visible surface and visible surface -> cloud, nearest points (a two-sided
-        Chamfer; the visible set and the correspondences re-found every ``reassign_every``
-        steps, ICP-style);
-      - ``w_edge`` x (edge length / rest length - 1)^2 x rest length^2, mean over edges;
-      - ``w_bend`` x |uniform Laplacian of q - that of the rest|^2 (smoothness);
-      - ``w_ground`` x below the rest height^2 (the table);
-      - ``w_sep`` x (layer clearance - distance)^2 over non-neighbouring particle pairs
-        closer than the clearance (0.8 x ``gap``, at least one spacing x 0.5): the layers
-        do not pass through each other.
+
+def refine(q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float,
+           rounds: int = 8, iterations: int = 15, w_edge: float = 10.0, w_bend: float = 2.0,
+           w_ground: float = 10.0, w_sep: float = 10.0, w_anchor: float = 1.0, w_hidden: float = 10.0) -> np.ndarray:
+    """Non-rigid refinement of ``q0`` towards the cloud: ``rounds`` ICP-style rounds, each
+    re-finding the visible surface, the nearest-point correspondences and the close pairs,
+    then ``iterations`` of L-BFGS on (every distance in metres squared):
+      - cloud -> visible surface + visible surface -> cloud, mean squared nearest distance
+        (a two-sided Chamfer; the surface is the visible particles and the centroids of
+        the faces they close);
+      - ``w_edge`` x mean over edges of (length - rest length)^2;
+      - ``w_bend`` x mean |uniform Laplacian of q - that of the rest|^2 (smoothness);
+      - ``w_ground`` x mean depth below the rest height^2 (the table);
+      - ``w_sep`` x sum over pairs more than 2.5 spacings apart on the rest mesh of
+        (clearance - distance)^2 where closer than the clearance (0.8 x ``gap``, at
+        least half a spacing), / N: the layers do not pass through each other;
+      - an anchor to ``q0``: ``w_anchor`` x mean x-z displacement^2 of the particles
+        visible in ``q0`` (the cloud fixes their height, not where they slide in the
+        plane), ``w_hidden`` x that of the hidden ones in 3D (the cloud says nothing of
+        them, so they keep the prior's place unless the edges drag them).
+
+    NumPy and SciPy only, with the gradient by hand: torch's import alone took ~5 s here.
 
     Returns:
         (N, 3) float64, metres.
     """
-    import torch
+    import scipy.sparse as sp
+    from scipy.optimize import minimize
     from scipy.spatial import cKDTree
 
     edges = mesh_edges(faces)
@@ -405,55 +438,52 @@ def refine(q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray, points: np.nda
     rest_height = float(rest_q[:, 1].min())
     tol = 0.5 * max(gap, spacing * 0.3)
     clearance = max(0.8 * gap, 0.5 * spacing)
-    n = len(rest_q)
+    n, m = len(rest_q), len(points)
     tree = cKDTree(points)
-    rest_t = torch.as_tensor(rest_q, dtype=torch.float64)
-    e = torch.as_tensor(edges)
-    e0 = (rest_t[e[:, 0]] - rest_t[e[:, 1]]).norm(dim=1)
-    deg = torch.zeros(n, dtype=torch.float64).index_add_(0, e[:, 0], torch.ones(len(e), dtype=torch.float64))
-    deg.index_add_(0, e[:, 1], torch.ones(len(e), dtype=torch.float64))
+    e0 = np.linalg.norm(rest_q[edges[:, 0]] - rest_q[edges[:, 1]], axis=1)
+    adj = sp.coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
+    lap = (sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj - sp.identity(n)).tocsr()
+    lap_rest = lap @ rest_q
+    face_rows = np.repeat(np.arange(len(faces)), 3)
+    centroid = sp.csr_matrix((np.full(3 * len(faces), 1 / 3), (face_rows, faces.ravel())), shape=(len(faces), n))
+    vis0 = visible_particles(q0, faces, spacing, tol)
+    anchor = np.where(vis0, w_anchor, w_hidden)[:, None] * np.array([[1.0, 0.0, 1.0]]) + np.where(
+        vis0, 0.0, w_hidden)[:, None] * np.array([[0.0, 1.0, 0.0]])
+    q = np.array(q0, np.float64)
+    for _ in range(rounds):
+        vis = visible_particles(q, faces, spacing, tol)
+        vf = np.flatnonzero(vis[faces].all(axis=1))
+        sample = sp.vstack([sp.identity(n, format="csr")[np.flatnonzero(vis)], centroid[vf]]).tocsr()
+        surf = sample @ q
+        s_of_c = sample[cKDTree(surf).query(points)[1]]     # the surface point nearest each cloud point
+        c_of_s = points[tree.query(surf)[1]]                # the cloud point nearest each surface point
+        close = cKDTree(q).query_pairs(clearance, output_type="ndarray")
+        if len(close):
+            close = close[np.linalg.norm(rest_q[close[:, 0]] - rest_q[close[:, 1]], axis=1) > 2.5 * spacing]
+        k = sample.shape[0]
 
-    def laplacian(x):
-        s = torch.zeros_like(x).index_add_(0, e[:, 0], x[e[:, 1]]).index_add_(0, e[:, 1], x[e[:, 0]])
-        return s / deg[:, None] - x
+        def f(x):
+            x = x.reshape(n, 3)
+            grad = np.zeros_like(x)
+            r1 = s_of_c @ x - points
+            r2 = sample @ x - c_of_s
+            loss = (r1**2).sum() / m + (r2**2).sum() / k
+            grad += s_of_c.T @ (2 * r1 / m) + sample.T @ (2 * r2 / k)
+            loss += _pair_terms(x, edges, e0, w_edge / len(edges), grad)
+            rb = lap @ x - lap_rest
+            loss += w_bend * (rb**2).sum() / n
+            grad += lap.T @ (2 * w_bend * rb / n)
+            below = np.minimum(x[:, 1] - rest_height, 0.0)
+            loss += w_ground * (below**2).sum() / n
+            grad[:, 1] += 2 * w_ground * below / n
+            loss += _pair_terms(x, close, clearance, w_sep / n, grad, hinge=True)
+            dq = x - q0
+            loss += (anchor * dq**2).sum() / n
+            grad += 2 * anchor * dq / n
+            return loss, grad.ravel()
 
-    lap_rest = laplacian(rest_t)
-    pts_t = torch.as_tensor(points, dtype=torch.float64)
-    f_t = torch.as_tensor(faces)
-    q0_t = torch.as_tensor(q0, dtype=torch.float64)
-    q = q0_t.clone().requires_grad_(True)
-    opt = torch.optim.Adam([q], lr=lr)
-    for it in range(steps):
-        if it % reassign_every == 0:
-            qn = q.detach().numpy()
-            vis = visible_particles(qn, spacing, tol)
-            vf = np.flatnonzero(vis[faces].all(axis=1))
-            vp = np.flatnonzero(vis)
-            surf = np.concatenate([qn[vp], qn[faces[vf]].mean(axis=1)])
-            c2s = torch.as_tensor(cKDTree(surf).query(points)[1])
-            s2c = torch.as_tensor(tree.query(surf)[1])
-            close = cKDTree(qn).query_pairs(clearance, output_type="ndarray")
-            if len(close):
-                # neighbours on the rest mesh are meant to be close; only other layers repel
-                far = np.linalg.norm(rest_q[close[:, 0]] - rest_q[close[:, 1]], axis=1) > 2.5 * spacing
-                close = close[far]
-            pairs = torch.as_tensor(close.reshape(-1, 2))
-            vp_t, vf_t = torch.as_tensor(vp), torch.as_tensor(vf)
-        opt.zero_grad()
-        surf_t = torch.cat([q[vp_t], q[f_t[vf_t]].mean(dim=1)])
-        loss = ((pts_t - surf_t[c2s]) ** 2).sum(dim=1).mean() + ((surf_t - pts_t[s2c]) ** 2).sum(dim=1).mean()
-        length = (q[e[:, 0]] - q[e[:, 1]]).norm(dim=1)
-        loss = loss + w_edge * ((length - e0) ** 2).mean()
-        loss = loss + w_bend * ((laplacian(q) - lap_rest) ** 2).sum(dim=1).mean()
-        loss = loss + w_ground * (torch.relu(rest_height - q[:, 1]) ** 2).mean()
-        if len(pairs):
-            d = (q[pairs[:, 0]] - q[pairs[:, 1]]).norm(dim=1)
-            loss = loss + w_sep * (torch.relu(clearance - d) ** 2).sum() / n
-        if w_anchor:
-            loss = loss + w_anchor * ((q[:, [0, 2]] - q0_t[:, [0, 2]]) ** 2).sum(dim=1).mean()
-        loss.backward()
-        opt.step()
-    return q.detach().numpy().copy()
+        q = minimize(f, q.ravel(), jac=True, method="L-BFGS-B", options={"maxiter": iterations}).x.reshape(n, 3)
+    return q
 
 
 def fit_residual(q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float) -> np.ndarray:
@@ -463,7 +493,7 @@ def fit_residual(q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: floa
 
     edges = mesh_edges(faces)
     spacing = _spacing(q, edges)
-    vis = visible_particles(q, spacing, 0.5 * max(gap, spacing * 0.3))
+    vis = visible_particles(q, faces, spacing, 0.5 * max(gap, spacing * 0.3))
     f = faces[vis[faces].all(axis=1)]
     tri = q[f]
     # 6 points per face besides its corners: centroid and the three edge midpoints, and
@@ -474,17 +504,17 @@ def fit_residual(q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: floa
     return cKDTree(surf).query(points)[0]
 
 
-def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_steps: int = 300) -> CloudFit:
+def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_rounds: int = 8) -> CloudFit:
     """An indexed goal for a cloth from a top-view cloud of its goal (issue 21, item 2).
 
-    Fold prior (:func:`fold_prior`), then :func:`refine` (``refine_steps`` Adam steps; 0
-    keeps the prior). The cloud is checked first (:func:`validate_cloud`).
+    Fold prior (:func:`fold_prior`), then :func:`refine` (``refine_rounds`` rounds; 0
+    keeps the prior), kept if it lowers the residual enough (:data:`REFINE_GAIN`). The cloud is checked first (:func:`validate_cloud`).
 
     Args:
         rest_q: (N, 3) rest positions, metres.
         faces: (F, 3) int triangles of the rest mesh.
         points: (M, 3) the goal cloud, metres, no order.
-        refine_steps: Adam steps of the non-rigid refinement.
+        refine_rounds: ICP rounds of the non-rigid refinement.
 
     Returns:
         :class:`CloudFit`.
@@ -495,11 +525,28 @@ def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_
     points = validate_cloud(points, rest_q)
     q, prior = fold_prior(rest_q, faces, points)
     gap = prior["layer_gap_m"]
-    if refine_steps > 0:
-        q = refine(q, rest_q, faces, points, gap, steps=refine_steps)
     res = fit_residual(q, faces, points, gap)
+    prior["residual_m"] = float(res.mean())
+    refined = False
+    if refine_rounds > 0:
+        q_ref = refine(q, rest_q, faces, points, gap, rounds=refine_rounds)
+        res_ref = fit_residual(q_ref, faces, points, gap)
+        # A refinement that barely lowers the residual is fitting the noise: its bumps
+        # reach Alg. 1's threshold (half the layer gap) and add key particles.
+        if res_ref.mean() < REFINE_GAIN * res.mean():
+            q, res, refined = q_ref, res_ref, True
     edges = mesh_edges(faces)
     e0 = np.linalg.norm(rest_q[edges[:, 0]] - rest_q[edges[:, 1]], axis=1)
     strain = np.abs(np.linalg.norm(q[edges[:, 0]] - q[edges[:, 1]], axis=1) / e0 - 1.0)
-    return CloudFit(q, float(res.mean()), float(np.percentile(res, 90)), prior,
+    return CloudFit(q, float(res.mean()), float(np.percentile(res, 90)), prior, refined,
                     (float(strain.mean()), float(strain.max())), time.perf_counter() - t0)
+
+
+def key_particle_offsets(rest_q: np.ndarray, keys: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How far each of ``keys`` lies from the nearest of ``other`` on the rest cloth, where
+    a planner would pick: (Euclidean, largest per-axis) distance in x-z, (len(keys),) metres
+    each. On a grid the per-axis one in spacings is the number of rows or columns apart."""
+    d = rest_q[np.asarray(keys)][:, None, [0, 2]] - rest_q[np.asarray(other)][None, :, [0, 2]]
+    near = np.argmin(np.linalg.norm(d, axis=2), axis=1)
+    dn = d[np.arange(len(near)), near]
+    return np.linalg.norm(dn, axis=1), np.abs(dn).max(axis=1)

@@ -1,4 +1,7 @@
-"""Goal files: an npz with ``rest_q`` (N, 3), ``goal_q`` (N, 3) and, for a cloth, ``faces``."""
+"""Goal files: an npz with ``rest_q`` (N, 3), ``goal_q`` (N, 3) and, for a cloth, ``faces``;
+or, for a cloth, ``goal_points`` (M, 3) in place of ``goal_q``: an unordered point cloud of
+the goal, as a camera above the table sees it, fitted to an indexed goal on loading
+(:func:`kp_warp.simplify.cloud.fit_cloud`)."""
 
 from __future__ import annotations
 
@@ -16,11 +19,15 @@ class GoalSpec:
         rest_q: (N, 3) float64 rest configuration, metres.
         goal_q: (N, 3) float64 goal configuration, metres.
         faces: (F, 3) int64 triangles of the rest mesh, or None for a rope in index order.
+        cloud_fit: for a goal given as ``goal_points``, the fit that made ``goal_q``
+            (:class:`kp_warp.simplify.cloud.CloudFit`: its residual, fold prior and time);
+            None for an indexed goal.
     """
 
     rest_q: np.ndarray
     goal_q: np.ndarray
     faces: np.ndarray | None = None
+    cloud_fit: object | None = None
 
 
 def _positions(name: str, a: np.ndarray) -> np.ndarray:
@@ -72,12 +79,16 @@ def validate_goal(rest_q, goal_q, faces=None) -> GoalSpec:
 def load_goal_file(path: str | os.PathLike) -> GoalSpec:
     """Read and validate a goal npz.
 
-    Keys: ``rest_q`` (N, 3) metres, ``goal_q`` (N, 3) metres, optional ``faces`` (F, 3) int
-    (absent: a rope in index order).
+    Keys: ``rest_q`` (N, 3) metres, ``faces`` (F, 3) int (absent: a rope in index order), and
+    one of ``goal_q`` (N, 3) metres, the indexed goal, or ``goal_points`` (M, 3) metres, an
+    unordered cloud of a cloth's goal seen from above (needs ``faces``), which is fitted to
+    an indexed goal here (:func:`kp_warp.simplify.cloud.fit_cloud`; seconds).
 
     Raises:
         ValueError: unreadable file, missing keys, wrong shapes, NaN/inf, bad face indices,
-            a disconnected mesh or an N mismatch; the message names the problem.
+            a disconnected mesh or an N mismatch; for ``goal_points``: both goal keys, no
+            faces, or a cloud that is empty, non-finite, has too few points or is far
+            larger or smaller than the object. The message names the problem.
     """
     try:
         with np.load(path, allow_pickle=False) as data:
@@ -86,7 +97,22 @@ def load_goal_file(path: str | os.PathLike) -> GoalSpec:
         raise ValueError(f"goal file {os.fspath(path)!r} does not exist") from None
     except Exception as exc:  # zip/pickle/format errors all mean "not a goal npz"
         raise ValueError(f"goal file {os.fspath(path)!r} is not a readable npz: {exc}") from None
+    name = os.fspath(path)
+    if "goal_points" in arrays:
+        if "goal_q" in arrays:
+            raise ValueError(f"goal file {name!r} holds both goal_q and goal_points; give one")
+        if "rest_q" not in arrays:
+            raise ValueError(f"goal file {name!r} is missing key(s) ['rest_q']; found {sorted(arrays)}")
+        if arrays.get("faces") is None:
+            raise ValueError(f"goal file {name!r}: goal_points needs the cloth's faces (a rope goal "
+                             "from a point cloud is not supported; give goal_q)")
+        from kp_warp.simplify.cloud import fit_cloud
+
+        mesh = validate_goal(arrays["rest_q"], arrays["rest_q"], arrays["faces"])
+        fit = fit_cloud(mesh.rest_q, mesh.faces, arrays["goal_points"])
+        return GoalSpec(mesh.rest_q, fit.goal_q, mesh.faces, fit)
     missing = [k for k in ("rest_q", "goal_q") if k not in arrays]
     if missing:
-        raise ValueError(f"goal file {os.fspath(path)!r} is missing key(s) {missing}; found {sorted(arrays)}")
+        raise ValueError(f"goal file {name!r} is missing key(s) {missing} (or goal_points in place of "
+                         f"goal_q); found {sorted(arrays)}")
     return validate_goal(arrays["rest_q"], arrays["goal_q"], arrays.get("faces"))

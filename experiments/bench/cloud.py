@@ -1,0 +1,79 @@
+"""Goals from top-view clouds of the settled side and diagonal folds: the fit's error
+against the true indexed goal, its residual, the key particles against the true goal's,
+and the time of fit + Alg. 1; ends with one line of JSON.
+
+    python -m experiments.bench.cloud [--dim 40] [--seeds 3] [--points 1000,2000,3000] [--noise 0.002]
+
+Per cloud: ``err_mean_mm`` / ``err_max_mm`` = mean / max over particles of |fit_i - goal_i|;
+``residual_mm`` = mean distance from a cloud point to the fit's visible surface (the fit
+knows only this); ``keys_true`` / ``keys_fit`` = Alg. 1's key particles on the true and the
+fitted goal; ``key_rows_cols`` = for each true key, the rows-or-columns apart of the nearest
+fitted key (and ``extra_rows_cols`` the other way round); ``fit_s`` + ``simplify_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from experiments.bench.timing import emit
+
+
+def cloud_report(dim: int, seeds: int, points: list[int], noise: float) -> list[dict]:
+    from kp_warp.simplify import reduce_action_space
+    from kp_warp.simplify.cloud import fit_cloud, key_particle_offsets, top_view_cloud
+    from kp_warp.tasks import make_task
+
+    rows = []
+    for fold in ("side", "diagonal"):
+        t = make_task(f"cloth_{fold}_fold", dim=dim)
+        rest, goal, faces = t.rest_q, t.subgoals[-1].goal_q, t.faces
+        spacing = float(np.linalg.norm(rest[1] - rest[0]))
+        keys_true = reduce_action_space(rest, goal, faces).key_particles
+        for m in points:
+            for seed in range(seeds):
+                cloud = top_view_cloud(goal, faces, m, noise, seed)
+                fit = fit_cloud(rest, faces, cloud)
+                t0 = time.perf_counter()
+                keys_fit = reduce_action_space(rest, fit.goal_q, faces).key_particles
+                simplify_s = time.perf_counter() - t0
+                err = np.linalg.norm(fit.goal_q - goal, axis=1)
+                rows.append({
+                    "fold": fold, "points": m, "seed": seed, "err_mean_mm": 1e3 * err.mean(),
+                    "err_max_mm": 1e3 * err.max(), "residual_mm": 1e3 * fit.residual, "refined": fit.refined,
+                    "keys_true": len(keys_true), "keys_fit": len(keys_fit),
+                    "key_rows_cols": np.round(key_particle_offsets(rest, keys_true, keys_fit)[1] / spacing, 2).tolist(),
+                    "extra_rows_cols": float(np.round(key_particle_offsets(rest, keys_fit, keys_true)[1].max() / spacing, 2)),
+                    "fit_s": fit.seconds, "simplify_s": simplify_s,
+                })
+                r = rows[-1]
+                print(f"{fold:8s} M={m:4d} seed {seed}: error {r['err_mean_mm']:.2f} mm mean, {r['err_max_mm']:.1f} max; "
+                      f"residual {r['residual_mm']:.2f} mm; refined {fit.refined}; keys {r['keys_true']} -> "
+                      f"{r['keys_fit']}, nearest {r['key_rows_cols']} rows/cols (extra up to {r['extra_rows_cols']}); "
+                      f"fit {r['fit_s']:.2f} s + simplify {simplify_s:.2f} s", flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--dim", type=int, default=40)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--points", default="1000,2000,3000")
+    ap.add_argument("--noise", type=float, default=0.002)
+    args = ap.parse_args()
+    rows = cloud_report(args.dim, args.seeds, [int(p) for p in args.points.split(",")], args.noise)
+    out = {"bench": "cloud", "dim": args.dim, "noise_m": args.noise, "rows": rows}
+    for fold in ("side", "diagonal"):
+        r = [x for x in rows if x["fold"] == fold]
+        out[f"{fold}_err_mean_mm"] = float(np.mean([x["err_mean_mm"] for x in r]))
+        out[f"{fold}_err_mean_worst_mm"] = float(np.max([x["err_mean_mm"] for x in r]))
+    two = [x["fit_s"] + x["simplify_s"] for x in rows if x["points"] == 2000]
+    if two:
+        out["fit_simplify_2000_s_max"] = float(np.max(two))
+    emit(out)
+
+
+if __name__ == "__main__":
+    main()
