@@ -35,6 +35,10 @@ MIN_EXTENT_RATIO = 0.1
 """A cloud narrower than this times the rest mesh's smallest side is refused: folded in
 half three times a square still spans 1/8 of its side, and a cloud in the wrong units
 (centimetres, millimetres read as metres) is 100-1000x off."""
+MIN_LAYER_GAP = 0.004
+"""Metres. A folded layer rests at least a contact distance (8 mm on the paper's grid, 12-13
+mm at 40 x 40) above the one beneath; a cloud whose upper points lie less than half that
+above the rest plane shows a single layer, and no fold is searched for."""
 
 REFINE_GAIN = 0.75
 """The refinement is kept only if it brings the fit's residual below this fraction of the
@@ -327,6 +331,8 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
     then ``refine_rounds`` grids three times finer around the best, each scored by
     :meth:`TopImage.score` (a height-image distance, ~100x cheaper than a Chamfer distance
     with its KD-trees). The winner's two-sided Chamfer distance to the cloud is reported.
+    No fold is tried where the cloud's upper points lie less than :data:`MIN_LAYER_GAP`
+    above the rest plane.
 
     Returns:
         (q (N, 3), info dict: fold, angle_deg, offset_m (from the rest centre), side,
@@ -354,9 +360,13 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
     d_step = 2 * radius / offsets
     grid = [(a, d, s) for a in angles for d in -radius + d_step * (np.arange(offsets) + 0.5) for s in (1, -1)]
     a_step = np.deg2rad(angle_step_deg)
+    if gap < MIN_LAYER_GAP:
+        grid = []
     for _ in range(refine_rounds + 1):
         for a, d, s in grid:
             q = fold_candidate(rest, a, d, s, gap)
+            if np.array_equal(q, rest):
+                continue
             c = image.score(q)
             if c < best["image_score_m"]:
                 best = {"fold": True, "angle_deg": float(np.rad2deg(a)), "offset_m": float(d), "side": int(s),
@@ -404,85 +414,114 @@ def _pair_terms(q: np.ndarray, pairs: np.ndarray, target: np.ndarray, weight: fl
     return float(weight * (gap**2).sum())
 
 
-def refine(q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float,
-           rounds: int = 8, iterations: int = 15, w_edge: float = 10.0, w_bend: float = 2.0,
-           w_ground: float = 10.0, w_sep: float = 10.0, w_anchor: float = 1.0, w_hidden: float = 10.0) -> np.ndarray:
-    """Non-rigid refinement of ``q0`` towards the cloud: ``rounds`` ICP-style rounds, each
-    re-finding the visible surface, the nearest-point correspondences and the close pairs,
-    then ``iterations`` of L-BFGS on (every distance in metres squared):
+@dataclass
+class RefineWeights:
+    """Weights of :func:`refine`'s loss terms (each term is in metres squared)."""
+
+    edge: float = 10.0
+    bend: float = 2.0
+    ground: float = 10.0
+    sep: float = 10.0
+    anchor: float = 1.0
+    hidden: float = 10.0
+
+
+class RoundLoss:
+    """One round of :func:`refine`: the loss with its visible surface, correspondences and
+    close pairs fixed at ``q``, as a function of the positions with its gradient.
+
+    Terms (every distance in metres):
       - cloud -> visible surface + visible surface -> cloud, mean squared nearest distance
         (a two-sided Chamfer; the surface is the visible particles and the centroids of
         the faces they close);
-      - ``w_edge`` x mean over edges of (length - rest length)^2;
-      - ``w_bend`` x mean |uniform Laplacian of q - that of the rest|^2 (smoothness);
-      - ``w_ground`` x mean depth below the rest height^2 (the table);
-      - ``w_sep`` x sum over pairs more than 2.5 spacings apart on the rest mesh of
+      - ``edge`` x mean over edges of (length - rest length)^2;
+      - ``bend`` x mean |uniform Laplacian of q - that of the rest|^2 (smoothness);
+      - ``ground`` x mean depth below the rest height^2 (the table);
+      - ``sep`` x sum over pairs more than 2.5 spacings apart on the rest mesh of
         (clearance - distance)^2 where closer than the clearance (0.8 x ``gap``, at
         least half a spacing), / N: the layers do not pass through each other;
-      - an anchor to ``q0``: ``w_anchor`` x mean x-z displacement^2 of the particles
+      - an anchor to ``q0``: ``anchor`` x mean x-z displacement^2 of the particles
         visible in ``q0`` (the cloud fixes their height, not where they slide in the
-        plane), ``w_hidden`` x that of the hidden ones in 3D (the cloud says nothing of
+        plane), ``hidden`` x that of the hidden ones in 3D (the cloud says nothing of
         them, so they keep the prior's place unless the edges drag them).
+    """
 
-    NumPy and SciPy only, with the gradient by hand: torch's import alone took ~5 s here.
+    def __init__(self, q: np.ndarray, q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray,
+                 points: np.ndarray, gap: float, weights: RefineWeights):
+        import scipy.sparse as sp
+        from scipy.spatial import cKDTree
+
+        n = len(rest_q)
+        self.edges = mesh_edges(faces)
+        spacing = _spacing(rest_q, self.edges)
+        tol = 0.5 * max(gap, spacing * 0.3)
+        self.clearance = max(0.8 * gap, 0.5 * spacing)
+        self.rest_height = float(rest_q[:, 1].min())
+        self.w, self.q0, self.points = weights, q0, points
+        self.e0 = np.linalg.norm(rest_q[self.edges[:, 0]] - rest_q[self.edges[:, 1]], axis=1)
+        e = self.edges
+        adj = sp.coo_matrix((np.ones(2 * len(e)), (e.ravel(), e[:, ::-1].ravel())), shape=(n, n)).tocsr()
+        self.lap = (sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj - sp.identity(n)).tocsr()
+        self.lap_rest = self.lap @ rest_q
+        vis0 = visible_particles(q0, faces, spacing, tol)
+        self.anchor = np.where(vis0, weights.anchor, weights.hidden)[:, None] * np.array([[1.0, 0.0, 1.0]]) + np.where(
+            vis0, 0.0, weights.hidden)[:, None] * np.array([[0.0, 1.0, 0.0]])
+        vis = visible_particles(q, faces, spacing, tol)
+        vf = np.flatnonzero(vis[faces].all(axis=1))
+        centroid = sp.csr_matrix((np.full(3 * len(vf), 1 / 3), (np.repeat(np.arange(len(vf)), 3), faces[vf].ravel())),
+                                 shape=(len(vf), n))
+        self.sample = sp.vstack([sp.identity(n, format="csr")[np.flatnonzero(vis)], centroid]).tocsr()
+        surf = self.sample @ q
+        self.s_of_c = self.sample[cKDTree(surf).query(points)[1]]   # the surface point nearest each cloud point
+        self.c_of_s = points[cKDTree(points).query(surf)[1]]        # the cloud point nearest each surface point
+        close = cKDTree(q).query_pairs(self.clearance, output_type="ndarray")
+        if len(close):
+            close = close[np.linalg.norm(rest_q[close[:, 0]] - rest_q[close[:, 1]], axis=1) > 2.5 * spacing]
+        self.close = close.reshape(-1, 2)
+
+    def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """(loss, gradient (3N,)) at the flat positions ``x`` (3N,)."""
+        w = self.w
+        x = x.reshape(-1, 3)
+        n, m, k = len(x), len(self.points), self.sample.shape[0]
+        grad = np.zeros_like(x)
+        r1 = self.s_of_c @ x - self.points
+        r2 = self.sample @ x - self.c_of_s
+        loss = (r1**2).sum() / m + (r2**2).sum() / k
+        grad += self.s_of_c.T @ (2 * r1 / m) + self.sample.T @ (2 * r2 / k)
+        loss += _pair_terms(x, self.edges, self.e0, w.edge / len(self.edges), grad)
+        rb = self.lap @ x - self.lap_rest
+        loss += w.bend * (rb**2).sum() / n
+        grad += self.lap.T @ (2 * w.bend * rb / n)
+        below = np.minimum(x[:, 1] - self.rest_height, 0.0)
+        loss += w.ground * (below**2).sum() / n
+        grad[:, 1] += 2 * w.ground * below / n
+        loss += _pair_terms(x, self.close, self.clearance, w.sep / n, grad, hinge=True)
+        dq = x - self.q0
+        loss += (self.anchor * dq**2).sum() / n
+        grad += 2 * self.anchor * dq / n
+        return float(loss), grad.ravel()
+
+
+def refine(q0: np.ndarray, rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: float,
+           rounds: int = 8, iterations: int = 15, weights: RefineWeights | None = None) -> np.ndarray:
+    """Non-rigid refinement of ``q0`` towards the cloud: ``rounds`` ICP-style rounds, each
+    re-finding the visible surface, the nearest-point correspondences and the close pairs
+    (:class:`RoundLoss`), then ``iterations`` of L-BFGS on that round's loss.
+
+    NumPy and SciPy, with the gradient by hand: torch's import alone took ~5 s here.
 
     Returns:
         (N, 3) float64, metres.
     """
-    import scipy.sparse as sp
     from scipy.optimize import minimize
-    from scipy.spatial import cKDTree
 
-    edges = mesh_edges(faces)
-    spacing = _spacing(rest_q, edges)
-    rest_height = float(rest_q[:, 1].min())
-    tol = 0.5 * max(gap, spacing * 0.3)
-    clearance = max(0.8 * gap, 0.5 * spacing)
-    n, m = len(rest_q), len(points)
-    tree = cKDTree(points)
-    e0 = np.linalg.norm(rest_q[edges[:, 0]] - rest_q[edges[:, 1]], axis=1)
-    adj = sp.coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
-    lap = (sp.diags(1.0 / np.asarray(adj.sum(axis=1)).ravel()) @ adj - sp.identity(n)).tocsr()
-    lap_rest = lap @ rest_q
-    face_rows = np.repeat(np.arange(len(faces)), 3)
-    centroid = sp.csr_matrix((np.full(3 * len(faces), 1 / 3), (face_rows, faces.ravel())), shape=(len(faces), n))
-    vis0 = visible_particles(q0, faces, spacing, tol)
-    anchor = np.where(vis0, w_anchor, w_hidden)[:, None] * np.array([[1.0, 0.0, 1.0]]) + np.where(
-        vis0, 0.0, w_hidden)[:, None] * np.array([[0.0, 1.0, 0.0]])
-    q = np.array(q0, np.float64)
+    weights = weights or RefineWeights()
+    q0 = np.asarray(q0, np.float64)
+    q = q0.copy()
     for _ in range(rounds):
-        vis = visible_particles(q, faces, spacing, tol)
-        vf = np.flatnonzero(vis[faces].all(axis=1))
-        sample = sp.vstack([sp.identity(n, format="csr")[np.flatnonzero(vis)], centroid[vf]]).tocsr()
-        surf = sample @ q
-        s_of_c = sample[cKDTree(surf).query(points)[1]]     # the surface point nearest each cloud point
-        c_of_s = points[tree.query(surf)[1]]                # the cloud point nearest each surface point
-        close = cKDTree(q).query_pairs(clearance, output_type="ndarray")
-        if len(close):
-            close = close[np.linalg.norm(rest_q[close[:, 0]] - rest_q[close[:, 1]], axis=1) > 2.5 * spacing]
-        k = sample.shape[0]
-
-        def f(x):
-            x = x.reshape(n, 3)
-            grad = np.zeros_like(x)
-            r1 = s_of_c @ x - points
-            r2 = sample @ x - c_of_s
-            loss = (r1**2).sum() / m + (r2**2).sum() / k
-            grad += s_of_c.T @ (2 * r1 / m) + sample.T @ (2 * r2 / k)
-            loss += _pair_terms(x, edges, e0, w_edge / len(edges), grad)
-            rb = lap @ x - lap_rest
-            loss += w_bend * (rb**2).sum() / n
-            grad += lap.T @ (2 * w_bend * rb / n)
-            below = np.minimum(x[:, 1] - rest_height, 0.0)
-            loss += w_ground * (below**2).sum() / n
-            grad[:, 1] += 2 * w_ground * below / n
-            loss += _pair_terms(x, close, clearance, w_sep / n, grad, hinge=True)
-            dq = x - q0
-            loss += (anchor * dq**2).sum() / n
-            grad += 2 * anchor * dq / n
-            return loss, grad.ravel()
-
-        q = minimize(f, q.ravel(), jac=True, method="L-BFGS-B", options={"maxiter": iterations}).x.reshape(n, 3)
+        loss = RoundLoss(q, q0, rest_q, faces, points, gap, weights)
+        q = minimize(loss, q.ravel(), jac=True, method="L-BFGS-B", options={"maxiter": iterations}).x.reshape(-1, 3)
     return q
 
 

@@ -1,0 +1,178 @@
+"""Goals from a camera's point cloud (issue 21): fits to top-view clouds of the settled side
+and diagonal folds on the paper's cloth at 40 x 40, the key particles Alg. 1 finds on them,
+the refinement's gradient, the goal-file format and its refusals.
+
+The fit bounds are the worst of experiments.bench.cloud's 18 clouds (1000, 2000 and 3000
+points, seeds 0-2, 2 mm noise), with a margin: mean error 2.4 mm (side) and 1.7 mm
+(diagonal), mean residual 2.6 mm, every true key particle within 2 rows or columns of a
+fitted one.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kp_warp.simplify import load_goal_file, reduce_action_space
+from kp_warp.simplify.cloud import (MIN_CLOUD_POINTS, RefineWeights, RoundLoss, fit_cloud, key_particle_offsets,
+                                    top_view_cloud, visible_particles)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def settled():
+    from kp_warp.tasks import make_task
+
+    out = {}
+    for fold in ("side", "diagonal"):
+        t = make_task(f"cloth_{fold}_fold", dim=40)
+        out[fold] = (t.rest_q, t.subgoals[-1].goal_q, t.faces)
+    return out
+
+
+@pytest.mark.parametrize("fold", ["side", "diagonal"])
+def test_fit_from_top_view_cloud(settled, fold):
+    rest, goal, faces = settled[fold]
+    spacing = float(np.linalg.norm(rest[1] - rest[0]))
+    cloud = top_view_cloud(goal, faces, 1500, noise=0.002, seed=0)
+    # the camera sees the upper layer only: many particles are under it
+    hidden = ~visible_particles(goal, faces, spacing, 0.5 * 0.012)
+    assert hidden.mean() > 0.35
+    fit = fit_cloud(rest, faces, cloud)
+    err = np.linalg.norm(fit.goal_q - goal, axis=1)
+    assert err.mean() < 0.005, f"mean error {err.mean() * 1e3:.2f} mm"
+    # the layer the camera cannot see comes out of the fit too
+    assert err[hidden].mean() < 0.005, f"hidden-layer error {err[hidden].mean() * 1e3:.2f} mm"
+    assert fit.residual < 0.004 and fit.prior["fold"]
+    assert fit.edge_strain[0] < 0.03
+    keys_true = reduce_action_space(rest, goal, faces).key_particles
+    keys_fit = reduce_action_space(rest, fit.goal_q, faces).key_particles
+    _, rows_cols = key_particle_offsets(rest, keys_true, keys_fit)
+    assert np.all(rows_cols <= 2.01 * spacing), (keys_true, keys_fit, rows_cols / spacing)
+
+
+def test_flat_cloud_gives_the_flat_cloth():
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+
+    rest, faces = cloth_rest_positions(20, 20), grid_faces(20, 20)
+    fit = fit_cloud(rest, faces, top_view_cloud(rest, faces, 800, noise=0.001, seed=1))
+    assert not fit.prior["fold"]
+    assert np.linalg.norm(fit.goal_q - rest, axis=1).mean() < 0.002
+
+
+def test_round_loss_gradient_against_finite_differences():
+    """Element by element, float64, at a folded, perturbed cloth with every term active."""
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+    from kp_warp.simplify.cloud import fold_candidate
+
+    rest, faces = cloth_rest_positions(6, 6), grid_faces(6, 6)
+    rng = np.random.default_rng(0)
+    q0 = fold_candidate(rest, 0.0, 0.0, -1, 0.004)
+    q = q0 + rng.normal(0, 0.002, q0.shape)
+    q[3, 1] = rest[3, 1] - 0.003                      # below the table
+    cloud = top_view_cloud(q0, faces, 200, noise=0.001, seed=0)
+    loss = RoundLoss(q, q0, rest, faces, cloud, 0.004, RefineWeights())
+    assert len(loss.close) > 0
+    f0, g = loss(q.ravel())
+    h = 1e-7
+    fd = np.empty_like(g)
+    for i in range(len(g)):
+        e = np.zeros_like(g)
+        e[i] = h
+        fd[i] = (loss(q.ravel() + e)[0] - loss(q.ravel() - e)[0]) / (2 * h)
+    np.testing.assert_allclose(g, fd, rtol=1e-5, atol=1e-9 * np.abs(g).max())
+
+
+def _cloth_file(tmp_path, points, **extra):
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+
+    p = tmp_path / "cloud.npz"
+    np.savez(p, rest_q=cloth_rest_positions(20, 20), faces=grid_faces(20, 20), goal_points=points, **extra)
+    return p
+
+
+def _flat_cloud(n=500):
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+
+    return top_view_cloud(cloth_rest_positions(20, 20), grid_faces(20, 20), n, 0.001, 0)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("empty", "empty"),
+    ("nan", "NaN or inf"),
+    ("millimetres", "far larger than the object"),
+    ("tiny", "far smaller than the object"),
+    ("few", "too few to fit"),
+    ("shape", "shape (M, 3)"),
+    ("both", "both goal_q and goal_points"),
+    ("rope", "needs the cloth's faces"),
+])
+def test_bad_clouds_are_refused(tmp_path, case, message):
+    cloud = _flat_cloud()
+    if case == "empty":
+        p = _cloth_file(tmp_path, np.zeros((0, 3)))
+    elif case == "nan":
+        cloud[7, 2] = np.nan
+        p = _cloth_file(tmp_path, cloud)
+    elif case == "millimetres":
+        p = _cloth_file(tmp_path, cloud * 1000)
+    elif case == "tiny":
+        p = _cloth_file(tmp_path, cloud * 0.01)
+    elif case == "few":
+        p = _cloth_file(tmp_path, cloud[:MIN_CLOUD_POINTS - 1])
+    elif case == "shape":
+        p = _cloth_file(tmp_path, cloud[:, :2])
+    elif case == "both":
+        p = _cloth_file(tmp_path, cloud, goal_q=np.zeros((400, 3)))
+    else:
+        p = tmp_path / "rope.npz"
+        np.savez(p, rest_q=np.zeros((10, 3)), goal_points=cloud)
+    with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        load_goal_file(p)
+
+
+def test_example_cloud_through_both_commands(tmp_path, settled):
+    """experiments.make_cloud_goal writes a cloud goal file; experiments.simplify fits and
+    simplifies it; experiments.run task=custom reads it into a cloth task."""
+    from experiments.make_cloud_goal import main as make_cloud
+
+    p = tmp_path / "side_cloud.npz"
+    make_cloud(["--task", "side", "--points", "2000", "--out", str(p)])
+    with np.load(p) as f:
+        assert f["goal_points"].shape == (2000, 3) and "goal_q" not in f
+        np.testing.assert_array_equal(f["true_goal_q"], settled["side"][1])
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "experiments.simplify", f"goal_file={p}", f"hydra.run.dir={out}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((out / "key_particles.json").read_text())
+    assert data["cloud_fit"]["residual_m"] < 0.004 and data["cloud_fit"]["prior"]["fold"]
+    assert len(data["key_particles"]) == 6
+    with np.load(out / "fitted_goal.npz") as f:
+        assert np.linalg.norm(f["goal_q"] - settled["side"][1], axis=1).mean() < 0.005
+    # the run's entry point reads the same file into a cloth task before any planning
+    from hydra import compose, initialize_config_dir
+
+    from experiments import run as R
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="config", overrides=["task=custom", f"goal_file={p}"])
+    spec, start = R.read_custom_goal(cfg)
+    assert cfg.task.kind == "cloth" and start is None and spec.cloud_fit is not None
+    np.testing.assert_allclose(spec.goal_q, np.load(out / "fitted_goal.npz")["goal_q"])
+
+
+def test_bad_cloud_run_writes_nothing(tmp_path):
+    cloud = _flat_cloud()
+    cloud[3] = np.inf
+    p = _cloth_file(tmp_path, cloud)
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "experiments.run", "task=custom", f"goal_file={p}",
+                           f"hydra.run.dir={out}"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert "goal_points contains NaN or inf (1 of 500 points)" in proc.stdout + proc.stderr
+    assert not (out / "results.json").exists() and not (out / "plan.npz").exists()
