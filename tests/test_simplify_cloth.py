@@ -275,6 +275,6 @@ def test_a_scan_that_never_meets_its_threshold_settles_on_the_knee():
 
     errors = [15.3, 15.3, 15.3, 15.3, 8.9, 8.7, 8.7, 8.6, 8.6]
     assert knee(errors) == 4
-    assert _choose(errors, 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (4, False)
+    assert _choose(errors, 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (4, None)
     # a met threshold still wins, as in Alg. 1 line 6
-    assert _choose([15.3, 8.9, 3.9], 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (2, True)
+    assert _choose([15.3, 8.9, 3.9], 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (2, "threshold")

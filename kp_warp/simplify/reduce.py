@@ -62,6 +62,9 @@ class ReductionResult:
         seconds: wall time of the whole call, seconds.
         size: length scale of the object (rope length, sqrt of the cloth rest area), metres.
         layer_gap: cloth only: the goal's measured layer gap, metres (inf: one layer).
+        stopped_by: which rule of Alg. 1 line 6 ended the scan: 'threshold' (the chosen
+            model meets it), 'plateau' (``stop_on_flat``: the error stopped improving) or
+            'knee' (no model met the threshold; :func:`knee` chose among all scanned).
     """
 
     kind: str
@@ -76,6 +79,7 @@ class ReductionResult:
     simplified_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     size: float = 0.0
     layer_gap: float | None = None
+    stopped_by: str = "threshold"
 
     def to_json(self) -> dict:
         """A JSON-ready dict (lists and floats)."""
@@ -89,22 +93,24 @@ class ReductionResult:
             "seconds": float(self.seconds),
             "size": float(self.size),
             "layer_gap": None if self.layer_gap is None or not np.isfinite(self.layer_gap) else float(self.layer_gap),
+            "stopped_by": self.stopped_by,
             "simplified_ids": [int(i) for i in self.simplified_ids],
             "simplified_faces": None if self.simplified_faces is None else self.simplified_faces.tolist(),
         }
 
 
-def _choose(errors: list[float], threshold: float, stop_on_flat: bool, flat_tol: float) -> tuple[int, bool]:
-    """Index of the chosen model and whether the scan may stop (Alg. 1 line 6)."""
+def _choose(errors: list[float], threshold: float, stop_on_flat: bool, flat_tol: float) -> tuple[int, str | None]:
+    """Index of the chosen model, and the rule that ends the scan there (Alg. 1 line 6):
+    'threshold', 'plateau', or None while the scan goes on (the index is then the knee's)."""
     k = len(errors) - 1
     if errors[k] <= threshold:
-        return k, True
+        return k, "threshold"
     if stop_on_flat and k >= FLAT_PATIENCE:
         window = errors[k - FLAT_PATIENCE:]
         steps = np.abs(np.diff(window))
         if np.all(steps < flat_tol) and errors[k] <= FLAT_CEILING * threshold:
-            return k - FLAT_PATIENCE, True
-    return knee(errors), False
+            return k - FLAT_PATIENCE, "plateau"
+    return knee(errors), None
 
 
 def knee(errors) -> int:
@@ -196,7 +202,7 @@ def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist
     n = len(goal_q)
     fitter = RopeFitter(goal_q, n_samples or DEFAULT_ROPE_SAMPLES, max_corners=min(max_elements, n))
     fits, counts, errors = [], [], []
-    chosen = 0
+    chosen, stop = 0, None
     for n_s in range(2, min(max_elements, n) + 1):  # Alg. 1 lines 1-6
         fit = fitter.fit(n_s)
         fits.append(fit)
@@ -214,7 +220,7 @@ def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist
     keys = extract_key_particles(goal_q[fit.corner_idx], goal_q, rest_q, edges, min_dist)
     length = float(np.sum(np.linalg.norm(np.diff(rest_q, axis=0), axis=1)))
     return ReductionResult("rope", keys, int(counts[chosen]), counts, errors, fit.corners_q, None,
-                           thr, 0.0, fit.corner_idx, length)
+                           thr, 0.0, fit.corner_idx, length, stopped_by=stop or "knee")
 
 
 def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, min_dist, seed,
@@ -241,7 +247,7 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, 
         raise ValueError("the decimation produced no mesh with 2..max_elements faces")
     err_fn = HausdorffError(goal_q, faces)
     counts, errors = [], []
-    chosen = 0
+    chosen, stop = 0, None
     for snap in snaps:  # Alg. 1 lines 1-6, over the distinct face counts the decimation hit
         counts.append(snap.face_count)
         errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided, resolve=thr))
@@ -252,4 +258,4 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, 
     verts = snap.positions(goal_q)
     keys = extract_key_particles(verts, goal_q, rest_q, _cloth_edges(faces), min_dist)
     return ReductionResult("cloth", keys, int(counts[chosen]), counts, errors, verts, snap.faces,
-                           thr, 0.0, snap.vertex_ids, size, gap)
+                           thr, 0.0, snap.vertex_ids, size, gap, stop or "knee")
