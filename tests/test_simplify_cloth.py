@@ -5,7 +5,7 @@ import pytest
 
 from kp_warp.geometry import cloth_rest_positions, grid_edges, grid_faces
 from kp_warp.simplify import GoalSpec, load_goal_file, reduce_action_space
-from kp_warp.simplify.cloth import QuadricDecimator, edge_table, layer_gap
+from kp_warp.simplify.cloth import QuadricDecimator, edge_table, face_normals, layer_gap
 from kp_warp.simplify.extract import extract_key_particles
 from kp_warp.simplify.hausdorff import HausdorffError, Triangles, triangle_lattice
 from kp_warp.tasks.goals import cloth_diagonal_fold_goal, cloth_reflective_fold_goal, cloth_side_fold_goal
@@ -278,3 +278,25 @@ def test_a_scan_that_never_meets_its_threshold_settles_on_the_knee():
     assert _choose(errors, 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (4, None)
     # a met threshold still wins, as in Alg. 1 line 6
     assert _choose([15.3, 8.9, 3.9], 4.0, stop_on_flat=True, flat_tol=4.0 / 6.0) == (2, "threshold")
+
+
+def test_partial_goal_distance_leaves_out_a_small_patch():
+    """A flat square with a 4 x 4-particle patch lifted 1 cm (its particles stand for 3.5 %
+    of the area) against the flat square: the directed Hausdorff distance reads the patch,
+    the partial distance that leaves out 10 % of the area does not, and one that leaves out
+    2 % does."""
+    n = 26
+    rest = cloth_rest_positions(n, n)
+    f = grid_faces(n, n)
+    goal = rest.copy()
+    patch = [(r * n + c) for r in range(10, 14) for c in range(10, 14)]
+    goal[patch, 1] += 0.01
+    err = HausdorffError(goal, f)
+    assert err.particle_area.sum() == pytest.approx(face_normals(goal, f)[1].sum(), rel=1e-12)
+    share = err.particle_area[patch].sum() / err.particle_area.sum()
+    assert 0.02 < share < 0.1
+    flat = goal[[0, n - 1, n * (n - 1), n * n - 1]]
+    quad = np.array([[0, 2, 1], [1, 2, 3]])
+    assert err.goal_to_simplified(flat, quad) == pytest.approx(0.01, abs=1e-9)
+    assert err.goal_to_simplified(flat, quad, 0.1) < 1e-6
+    assert err.goal_to_simplified(flat, quad, 0.02) == pytest.approx(0.01, abs=1e-9)

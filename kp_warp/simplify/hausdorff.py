@@ -212,6 +212,9 @@ class HausdorffError:
         self._index_tris = np.concatenate([fan, own])                 # (index points, D)
         self.tree = cKDTree(np.concatenate([self.goal_q, extra]))
         self._tol = 1e-9 * float(np.max(np.ptp(self.goal_q, axis=0)))
+        self.particle_area = np.bincount(flat, weights=np.repeat(area2 / 6.0, 3), minlength=len(self.goal_q))
+        """(N,) m^2: a third of the goal area of each particle's triangles (they sum to the
+        goal mesh's area), the weights of the partial :meth:`goal_to_simplified`."""
         self._to_tri: dict[bytes, np.ndarray] = {}
         self._from_tri: dict[bytes, tuple[float, float]] = {}
 
@@ -321,15 +324,31 @@ class HausdorffError:
         convex = np.where(g >= 0, convex, np.inf).min(axis=1)
         return np.minimum(np.minimum(lipschitz, d.max(axis=1) + _cover_radius(side)), convex)
 
-    def goal_to_simplified(self, simplified_q: np.ndarray, simplified_faces: np.ndarray) -> float:
-        """max over goal particles of the distance to the simplified mesh, metres (exact)."""
+    def goal_distances(self, simplified_q: np.ndarray, simplified_faces: np.ndarray) -> np.ndarray:
+        """(N,) distance from each goal particle to the simplified mesh, metres (exact)."""
         tris = np.asarray(simplified_q, np.float64)[simplified_faces]
         keys = [self._key(t) for t in tris]
         new = [k for k, key in enumerate(keys) if key not in self._to_tri]
         if new:
             cols = Triangles(tris[new, 0], tris[new, 1], tris[new, 2]).distance_all(self.goal_q)
             self._to_tri.update({keys[k]: cols[:, i] for i, k in enumerate(new)})
-        return float(np.min([self._to_tri[key] for key in keys], axis=0).max())
+        return np.min([self._to_tri[key] for key in keys], axis=0)
+
+    def goal_to_simplified(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, fraction: float = 0.0) -> float:
+        """Distance from the goal to the simplified mesh, metres (exact at the particles).
+
+        ``fraction`` = 0: the max over the goal particles (the directed Hausdorff distance).
+        Above 0, the partial distance (Huttenlocher, Klanderman and Rucklidge, 1993): the
+        least d such that at most ``fraction`` of the goal's area lies farther than d from
+        the simplified mesh, each particle standing for a third of its triangles' area
+        (:attr:`particle_area`)."""
+        d = self.goal_distances(simplified_q, simplified_faces)
+        if fraction <= 0:
+            return float(d.max())
+        order = np.argsort(-d, kind="stable")
+        beyond = np.cumsum(self.particle_area[order])          # area at or beyond each distance
+        k = np.searchsorted(beyond, fraction * beyond[-1], side="right")
+        return float(d[order][min(k, len(d) - 1)])
 
     def simplified_to_goal(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, floor: float = 0.0,
                            resolve: float = 0.0) -> float:
