@@ -5,8 +5,8 @@ For every subgoal of the four cloth tasks (diagonal; side, reflective and undern
 last task's three subgoals), on each grid of the paper's cloth size (``make_task(name,
 dim=M)``: "paper" is the task's own 90 or 100), and each seed of
 ``reduce_action_space``: N_S, the key-particle count, the rule of Alg. 1 line 6 that ended
-the scan (threshold / plateau / knee), the threshold and the goal's layer gap, and the
-error curve (mm per N_S scanned). Settled goals are cached by ``make_task`` under
+the scan (threshold / plateau / knee), the thresholds and the goal's layer gap, and the
+error and layer-error curves (mm per N_S scanned). Settled goals are cached by ``make_task`` under
 ``~/.cache/kp_warp/goals``, so only the first run of a grid settles it (about 30 s for the
 100 x 100 underneath chain on one core). The last lines are a table of counts per goal,
 grid and seed, and the largest spread of each goal's counts over grids and seeds.
@@ -50,14 +50,20 @@ def measure(dims: list[str], seeds: list[int], options: dict) -> list[dict]:
                            "key_particles": len(res.key_particles), "stopped_by": res.stopped_by,
                            "threshold_mm": 1e3 * res.threshold,
                            "layer_gap_mm": 1e3 * res.layer_gap if np.isfinite(res.layer_gap) else None,
+                           "layer_threshold_mm": None if res.layer_threshold is None else 1e3 * res.layer_threshold,
                            "seconds": time.perf_counter() - t0,
-                           "curve_mm": {int(c): round(1e3 * e, 2) for c, e in zip(res.element_counts, res.error_history)}}
+                           "curve_mm": {int(c): round(1e3 * e, 2) for c, e in zip(res.element_counts, res.error_history)},
+                           "layer_curve_mm": {int(c): round(1e3 * e, 2) for c, e in
+                                              zip(res.element_counts, res.layer_error_history)}}
                     rows.append(row)
                     gap = "none" if row["layer_gap_mm"] is None else f"{row['layer_gap_mm']:.1f} mm"
                     print(f"{sg.name:10s} {dim:3d} seed {seed}: N_S {res.n_elements:2d}, {len(res.key_particles):2d} key "
                           f"particles, {res.stopped_by:9s} threshold {row['threshold_mm']:.1f} mm, layer gap {gap}, "
                           f"{row['seconds']:.2f} s\n    error (mm) by N_S: "
                           + " ".join(f"{c}:{e:.1f}" for c, e in row["curve_mm"].items()), flush=True)
+                    if row["layer_curve_mm"]:
+                        print(f"    layer error (mm, threshold {row['layer_threshold_mm']:.1f}): "
+                              + " ".join(f"{c}:{e:.1f}" for c, e in row["layer_curve_mm"].items()), flush=True)
     return rows
 
 

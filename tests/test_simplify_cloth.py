@@ -184,19 +184,33 @@ def test_lattice_covers_its_triangle():
 
 
 def test_layer_gap_and_the_threshold_that_sees_it():
+    from kp_warp.simplify.reduce import LAYER_AREA_FRACTION, LAYER_GAP_FRACTION
+
     n = 30
     rest = cloth_rest_positions(n, n)
     f = grid_faces(n, n)
     assert layer_gap(rest, rest, 0.05) == np.inf
     g = cloth_side_fold_goal(n).goal_q.copy()
-    g[:, 1] = np.where(g[:, 1] > rest[0, 1] + 1e-9, rest[0, 1] + 0.006, g[:, 1])   # layers 6 mm apart
-    assert layer_gap(g, rest, 0.05) == pytest.approx(0.006, abs=1e-9)
+    g[:, 1] = np.where(g[:, 1] > rest[0, 1] + 1e-9, rest[0, 1] + 0.004, g[:, 1])   # layers 4 mm apart
+    assert layer_gap(g, rest, 0.05) == pytest.approx(0.004, abs=1e-9)
     res = reduce_action_space(rest, g, f)
-    # 3 % of the side (5.4 mm here) would accept a single layer; half the gap does not.
-    assert res.threshold == pytest.approx(0.003)
-    assert res.layer_gap == pytest.approx(0.006, abs=1e-9)
-    assert res.error_history[res.element_counts.index(res.n_elements)] <= res.threshold
+    size = (n - 1) * 0.00625
+    assert res.threshold == pytest.approx(0.03 * size)
+    assert res.layer_threshold == pytest.approx(LAYER_GAP_FRACTION * 0.004)
+    assert res.layer_gap == pytest.approx(0.004, abs=1e-9)
+    k = res.element_counts.index(res.n_elements)
+    assert res.stopped_by == "threshold"
+    assert res.error_history[k] <= res.threshold and res.layer_error_history[k] <= res.layer_threshold
     assert res.n_elements >= 4
+    # One surface for both layers (the lower one, two triangles) is within 3 % of the side
+    # (5.4 mm here) everywhere, but leaves the upper layer a full gap away.
+    h = 15
+    corners = [h, n - 1, (n - 1) * n + h, n * n - 1]
+    lower_q, lower_f = g[corners], np.array([[0, 2, 1], [1, 2, 3]])
+    err = HausdorffError(g, f)
+    assert err(lower_q, lower_f) < res.threshold
+    layer = err.goal_to_simplified(lower_q, lower_f, LAYER_AREA_FRACTION)
+    assert layer == pytest.approx(0.004, abs=1e-6) and layer > res.layer_threshold
 
 
 def test_geodesic_filter():
@@ -300,3 +314,17 @@ def test_partial_goal_distance_leaves_out_a_small_patch():
     assert err.goal_to_simplified(flat, quad) == pytest.approx(0.01, abs=1e-9)
     assert err.goal_to_simplified(flat, quad, 0.1) < 1e-6
     assert err.goal_to_simplified(flat, quad, 0.02) == pytest.approx(0.01, abs=1e-9)
+
+
+def test_restarts_take_the_best_decimation_at_each_face_count():
+    """On the 20 x 20 index-copy diagonal fold the collapse order moves with the seed:
+    single decimations meet the threshold at 6, 8 and 4 triangles (seeds 0, 1, 2); three
+    restarts of seed 0 (those three seeds) meet it at 4."""
+    n = 20
+    rest = cloth_rest_positions(n, n)
+    f = grid_faces(n, n)
+    g = cloth_diagonal_fold_goal(n).goal_q
+    single = [reduce_action_space(rest, g, f, seed=s, restarts=1).n_elements for s in range(3)]
+    both = reduce_action_space(rest, g, f, seed=0, restarts=3)
+    assert both.n_elements == min(single) and len(set(single)) > 1
+    assert reduce_action_space(rest, g, f, seed=1, restarts=1).n_elements == single[1]

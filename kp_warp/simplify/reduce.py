@@ -13,33 +13,58 @@ ROPE_THRESHOLD = 0.005
 """Default rope threshold on the Eq. 3 error, metres (1 % of the 0.5 m rope)."""
 CLOTH_THRESHOLD = 0.03
 """Default cloth threshold on the Hausdorff error, as a fraction of the cloth's size
-(``sqrt`` of the rest area, i.e. the side of a square cloth): 3 %, the paper's scale, unless
-the goal's layers lie closer (``LAYER_GAP_FRACTION``)."""
-LAYER_GAP_FRACTION = 0.5
-"""The default cloth threshold is at most this fraction of the goal's measured layer gap
-(``kp_warp.simplify.cloth.layer_gap``). A surface between two layers lies at least half
-their gap from one of them, so no model that merges two layers, or runs between them,
-passes: every layer must have a surface of its own. At 3 % of a 0.625 m side (19 mm) a
-threshold could not tell apart the settled folds' layers, about 6 mm apart."""
+(``sqrt`` of the rest area, i.e. the side of a square cloth): 3 %, the paper's scale. It is
+in metres of the cloth, so the same on every grid, and it allows the settled creases'
+bowing (about 1 cm in the cloth's plane) and the puffed-up ends of a diagonal crease."""
+LAYER_GAP_FRACTION = 0.9
+"""The layer threshold is this fraction of the goal's measured layer gap
+(``kp_warp.simplify.cloth.layer_gap``), or the size threshold where that is smaller; it
+applies to the goal-to-model distance, read as in :data:`LAYER_AREA_FRACTION`. A model that
+leaves out a layer, or draws two layers with one surface, leaves a whole layer about a gap
+away: one gap exactly on two flat layers, 10 % above the threshold, and 1.05-1.62 gaps for
+the two-triangle models of the settled reflective and underneath folds at 40, 60 and 100 a
+side. A model that has every layer but draws a crease with one line of vertices (as the
+paper's six-triangle side fold does) lies a gap from the crease's other side along the
+crease only, a strip the partial distance leaves out: the models Alg. 1 chose on those
+goals read 0.49-0.88 gaps (docs/simplify.md, "Key particles across grids"). Half a gap,
+on the full distance, was the former rule: no model of 32 triangles or fewer met it on the
+settled diagonal and underneath folds at 40, 60 and 90 / 100 a side, nor on the reflective
+fold from 60 x 60 up, and :func:`knee` then chose, differently per decimation seed and
+grid."""
+LAYER_AREA_FRACTION = 0.1
+"""The goal-to-model side of both cloth distances is the partial Hausdorff distance that
+leaves out this share of the goal's area (``HausdorffError.goal_to_simplified``): 90 % of
+the goal lies within it. It is a share of the cloth, so the same on every grid. It leaves
+out the creases' bulges and their bowing in the cloth's plane (about 1 cm) and the puffed-up
+ends of the diagonal crease (up to 29 mm above the ground on the 40 x 40 goal, whose upper
+layer lies about 17 mm up), thin strips; a layer left out is a quarter of the goal or
+more. A flap under a tenth of the cloth's area can go unmodelled."""
+CLOTH_RESTARTS = 3
+"""Decimations per cloth goal, each with its own tie-break seed; Alg. 1's Simplify (line 3)
+returns the best of their models with N_S faces. The greedy collapse order, and so the
+model at a given N_S, moves with the seed (the settled 40 x 40 diagonal fold's two-face
+model is 27 mm from the goal with one seed and 273 mm with another, on the full symmetric
+Hausdorff distance)."""
 ROPE_FLAT_TOL = 2e-4
 """A rope error step smaller than this (metres) counts as flat."""
-CLOTH_FLAT_TOL = 1.0 / 6.0
-"""A cloth error step smaller than this fraction of the threshold counts as flat (0.5 % of
-the size at the 3 % threshold)."""
 FLAT_PATIENCE = 3
-"""Consecutive flat steps that end the scan when ``stop_on_flat``."""
+"""Consecutive flat steps that end a rope scan when ``stop_on_flat``."""
 KNEE_TOL = 0.2
-"""Relative tolerance of :func:`knee` on the lowest error of a scan. Measured on the 21
-settled subgoal scans at 40, 60 and 90 / 100 a side (docs/simplify.md): 0.2 is the one
-value tried that chose as the final code does everywhere; 0.1 moves one scan (100 x 100
-underneath, 14 -> 28 triangles for 13 % less error) and 0.3 two (100 x 100 reflective,
-17 -> 6). The settled plateaus drift by 10-20 % of their level, and a tolerance inside
-that band takes where the plateau starts."""
+"""Relative tolerance of :func:`knee` on the lowest error of a scan that never met its
+threshold. Measured under the former cloth rule (half the layer gap on the full Hausdorff
+distance), which most settled cloth goals never met: on its 21 settled subgoal scans at 40,
+60 and 90 / 100 a side 0.2 was the one value tried that chose as that code did everywhere;
+0.1 moved one scan and 0.3 two, so the knee was a calibration, and its choice moved with
+the decimation's seed (docs/simplify.md). Under the present rule those goals meet the
+threshold, and the knee is the fallback for goals that do not."""
 FLAT_CEILING = 1.5
-"""A plateau only stops the scan below this multiple of the threshold, so an early plateau
-far above it (e.g. 7.6 % at 6-8 faces on the reflective fold) is not taken for the answer.
-On the 21 settled scans (docs/simplify.md) 1.25 and 1.5 choose alike; from 2 up, four scans
-stop on a plateau at 1.5-2x the threshold that a later model meets."""
+"""A plateau only stops a rope scan below this multiple of the threshold, so an early
+plateau far above it is not taken for the answer. A cloth scan has no plateau rule: the
+models that plateau within 1.5x of the layer threshold draw a stack with too few layers.
+With the rule, 6 of the 18 settled reflective and underneath scans (40, 60 and 100 a side,
+seeds 0-2; the six at 40 and 60) stopped on a model of 2-4 triangles 1.04-1.37 layer gaps
+from the goal (4-6 key particles, against 8-14 where the scan goes on to meet the
+threshold)."""
 
 
 @dataclass
@@ -52,19 +77,24 @@ class ReductionResult:
         n_elements: N_S of the chosen model: corner particles for a rope, triangles for a
             cloth (as in the paper).
         element_counts: N_S of every model evaluated by the Alg. 1 loop, ascending.
-        error_history: the error at each of ``element_counts``, metres (Eq. 3 for a rope,
-            Hausdorff for a cloth).
+        error_history: the error at each of ``element_counts``, metres (Eq. 3 for a rope;
+            for a cloth the Hausdorff distance of :func:`reduce_action_space`, whose
+            goal-to-model side is the partial one).
         simplified_q: (M, 3) float64 simplified vertices at the goal, metres.
         simplified_faces: (F_s, 3) int64 into ``simplified_q``, or None for a rope.
         simplified_ids: (M,) int64 particle behind each simplified vertex (rope: the corner
             particles; cloth: the particle the vertex sits on).
-        threshold: the threshold used, metres.
+        threshold: the threshold on ``error_history``, metres.
         seconds: wall time of the whole call, seconds.
         size: length scale of the object (rope length, sqrt of the cloth rest area), metres.
         layer_gap: cloth only: the goal's measured layer gap, metres (inf: one layer).
+        layer_threshold: cloth only: the threshold on ``layer_error_history``, metres.
+        layer_error_history: cloth only: the partial goal-to-model distance of each model
+            (``LAYER_AREA_FRACTION``), metres; empty with ``one_sided``.
         stopped_by: which rule of Alg. 1 line 6 ended the scan: 'threshold' (the chosen
-            model meets it), 'plateau' (``stop_on_flat``: the error stopped improving) or
-            'knee' (no model met the threshold; :func:`knee` chose among all scanned).
+            model meets it), 'plateau' (a rope with ``stop_on_flat``: the error stopped
+            improving) or 'knee' (no model met the threshold; :func:`knee` chose among all
+            scanned).
     """
 
     kind: str
@@ -80,6 +110,8 @@ class ReductionResult:
     size: float = 0.0
     layer_gap: float | None = None
     stopped_by: str = "threshold"
+    layer_threshold: float | None = None
+    layer_error_history: list[float] = field(default_factory=list)
 
     def to_json(self) -> dict:
         """A JSON-ready dict (lists and floats)."""
@@ -94,6 +126,8 @@ class ReductionResult:
             "size": float(self.size),
             "layer_gap": None if self.layer_gap is None or not np.isfinite(self.layer_gap) else float(self.layer_gap),
             "stopped_by": self.stopped_by,
+            "layer_threshold": None if self.layer_threshold is None else float(self.layer_threshold),
+            "layer_error_history": [float(e) for e in self.layer_error_history],
             "simplified_ids": [int(i) for i in self.simplified_ids],
             "simplified_faces": None if self.simplified_faces is None else self.simplified_faces.tolist(),
         }
@@ -123,6 +157,16 @@ def knee(errors) -> int:
     return int(np.flatnonzero(e <= (1.0 + KNEE_TOL) * e.min())[0])
 
 
+def _scaled(error: float, its_threshold: float, threshold: float) -> float:
+    """``error``, measured against ``its_threshold``, in the units in which the threshold is
+    ``threshold`` (so both are met, or not, alike; a zero threshold is met by zero only)."""
+    if its_threshold == threshold:
+        return error
+    if its_threshold > 0:
+        return error * threshold / its_threshold
+    return 0.0 if error <= 0 else np.inf
+
+
 def _cloth_edges(faces: np.ndarray) -> np.ndarray:
     from kp_warp.simplify.cloth import edge_table
 
@@ -143,36 +187,52 @@ def reduce_action_space(
     one_sided: bool = False,
     simplifier: str = "qem",
     rope_polish: bool = False,
+    restarts: int = CLOTH_RESTARTS,
 ) -> ReductionResult:
     """Alg. 1: the simplest model that fits the goal, and its key particles.
 
     N_S starts at 2 (line 1); each pass simplifies (line 3), measures the error at the goal
     (line 4) and grows N_S (line 5) until the error is at most ``threshold`` (line 6) or,
-    with ``stop_on_flat``, the error curve has flattened; the key particles are then
-    extracted (line 7).
+    for a rope with ``stop_on_flat``, the error curve has flattened; the key particles are
+    then extracted (line 7). A scan that never meets its threshold takes :func:`knee`.
+
+    For a cloth, line 3 returns the best of ``restarts`` decimations' models with N_S faces,
+    and line 4 measures two distances (``hausdorff.HausdorffError``):
+    - the error: the symmetric Hausdorff distance, its goal-to-model side read as the
+      partial distance that leaves out ``LAYER_AREA_FRACTION`` of the goal's area;
+    - the layer error: that goal-to-model side alone.
+    Line 6 asks the error to be within ``CLOTH_THRESHOLD`` of the cloth's size and the layer
+    error within ``LAYER_GAP_FRACTION`` of the goal's layer gap (or the size threshold,
+    whichever is smaller): the model lies on the goal, and every layer has a surface of its
+    own. The scan (and :func:`knee`) reads the larger of the two, the layer error scaled by
+    the ratio of the thresholds.
 
     Args:
         rest_q: (N, 3) rest configuration, metres.
         goal_q: (N, 3) goal configuration, metres.
         faces: (F, 3) int rest-mesh triangles for a cloth; None for a rope in index order.
         threshold: rope: metres on the Eq. 3 error (default ``ROPE_THRESHOLD``); cloth: a
-            fraction of the cloth's size on the Hausdorff error (default
-            ``CLOTH_THRESHOLD``, but at most ``LAYER_GAP_FRACTION`` of the goal's layer
-            gap). The result holds it in metres.
+            fraction of the cloth's size on both cloth distances, in place of the defaults
+            above (so no layer gap enters). The result holds it in metres.
         max_elements: the largest N_S tried (corners for a rope, triangles for a cloth).
-        stop_on_flat: also stop when the error stops improving (by ``ROPE_FLAT_TOL`` m or
-            ``CLOTH_FLAT_TOL`` x threshold for ``FLAT_PATIENCE`` steps, below
-            ``FLAT_CEILING`` x threshold); the model where the plateau began is chosen.
+        stop_on_flat: rope: also stop when the error stops improving (by
+            ``ROPE_FLAT_TOL`` m for ``FLAT_PATIENCE`` steps, below ``FLAT_CEILING`` x
+            threshold); the model where the plateau began is chosen. A cloth scan runs
+            until it meets its thresholds or reaches ``max_elements`` (``FLAT_CEILING``).
         geodesic_min_dist: least rest-mesh geodesic distance between key particles, metres.
-        seed: seed of the decimation's tie-breaks between equal-cost collapses.
+        seed: seed of the decimation's tie-breaks between equal-cost collapses; restart i
+            uses ``seed * restarts + i``.
         n_samples: rope only: N_E of Eq. 3 (default 40). The cloth error takes no samples:
             it is the Hausdorff distance, read at most ``hausdorff.TOLERANCE`` goal edges
             low above the threshold, and shown to be within it when it reads below.
-        one_sided: cloth: use the one-sided Eq. 4 instead of the symmetric distance.
+        one_sided: cloth: use the one-sided Eq. 4 (the model to the goal) as the only
+            distance, with no layer error.
         simplifier: 'qem' (ours) or 'pymeshlab' (the authors' tool, if installed; each
-            call runs in its own process).
+            call runs in its own process, and ``restarts`` does not apply).
         rope_polish: refine the chosen rope model on the literal Eq. 3 with a warm-started
             SLSQP (a few % lower error, about 10x the time of the rest of Alg. 1).
+        restarts: cloth, ``simplifier='qem'``: decimations with their own seeds
+            (``CLOTH_RESTARTS``).
 
     Returns:
         a :class:`ReductionResult`.
@@ -183,14 +243,16 @@ def reduce_action_space(
     spec = validate_goal(rest_q, goal_q, faces)
     if max_elements < 2:
         raise ValueError(f"max_elements must be >= 2, got {max_elements}")
+    if restarts < 1:
+        raise ValueError(f"restarts must be >= 1, got {restarts}")
     if spec.faces is not None and n_samples is not None:
         raise ValueError("n_samples is the rope's N_E; the cloth error is a Hausdorff distance and takes no samples")
     if spec.faces is None:
         res = _reduce_rope(spec.rest_q, spec.goal_q, threshold, max_elements, stop_on_flat, geodesic_min_dist, n_samples,
                            rope_polish)
     else:
-        res = _reduce_cloth(spec.rest_q, spec.goal_q, spec.faces, threshold, max_elements, stop_on_flat,
-                            geodesic_min_dist, seed, one_sided, simplifier)
+        res = _reduce_cloth(spec.rest_q, spec.goal_q, spec.faces, threshold, max_elements, geodesic_min_dist, seed,
+                            one_sided, simplifier, restarts)
     res.seconds = time.perf_counter() - t0
     return res
 
@@ -223,39 +285,62 @@ def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist
                            thr, 0.0, fit.corner_idx, length, stopped_by=stop or "knee")
 
 
-def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, stop_on_flat, min_dist, seed,
-                  one_sided, simplifier) -> ReductionResult:
+def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed, one_sided, simplifier,
+                  restarts) -> ReductionResult:
     from kp_warp.simplify.cloth import QuadricDecimator, face_normals, layer_gap
     from kp_warp.simplify.hausdorff import HausdorffError
 
     size = float(np.sqrt(np.sum(face_normals(rest_q, faces)[1])))
     gap = layer_gap(goal_q, rest_q, CLOTH_THRESHOLD * size / LAYER_GAP_FRACTION)
     if threshold is None:
-        thr = min(CLOTH_THRESHOLD * size, LAYER_GAP_FRACTION * gap)
+        thr = CLOTH_THRESHOLD * size
+        layer_thr = min(thr, LAYER_GAP_FRACTION * gap)
     else:
-        thr = float(threshold) * size
+        thr = layer_thr = float(threshold) * size
     if simplifier == "qem":
-        dec = QuadricDecimator(goal_q, faces, max_faces=max_elements, seed=seed)
-        snaps = [dec.snapshots[c] for c in sorted(dec.snapshots) if 2 <= c <= max_elements]
+        # Restart i of seed s decimates with seed s * restarts + i: two seeds share no restart.
+        runs = [QuadricDecimator(goal_q, faces, max_faces=max_elements, seed=seed * restarts + i).snapshots
+                for i in range(restarts)]
     elif simplifier == "pymeshlab":
         from kp_warp.simplify.meshlab import pymeshlab_snapshots
 
-        snaps = pymeshlab_snapshots(goal_q, faces, list(range(2, max_elements + 1)))
+        runs = [{s.face_count: s for s in pymeshlab_snapshots(goal_q, faces, list(range(2, max_elements + 1)))}]
     else:
         raise ValueError(f"unknown simplifier {simplifier!r}; expected 'qem' or 'pymeshlab'")
-    if not snaps:
+    face_counts = sorted({c for run in runs for c in run if 2 <= c <= max_elements})
+    if not face_counts:
         raise ValueError("the decimation produced no mesh with 2..max_elements faces")
     err_fn = HausdorffError(goal_q, faces)
-    counts, errors = [], []
+
+    def measure(snap):
+        """(error, layer error, the larger of the two with the layer error scaled to the
+        error's threshold) of one model, metres."""
+        q = snap.positions(goal_q)
+        if one_sided:
+            error = err_fn.simplified_to_goal(q, snap.faces, resolve=thr)
+            return error, None, error
+        layer = err_fn.goal_to_simplified(q, snap.faces, LAYER_AREA_FRACTION)
+        error = err_fn.simplified_to_goal(q, snap.faces, floor=layer, resolve=thr)
+        return error, layer, max(error, _scaled(layer, layer_thr, thr))
+
+    counts, snaps, errors, layer_errors, worst = [], [], [], [], []
     chosen, stop = 0, None
-    for snap in snaps:  # Alg. 1 lines 1-6, over the distinct face counts the decimation hit
-        counts.append(snap.face_count)
-        errors.append(err_fn(snap.positions(goal_q), snap.faces, one_sided, resolve=thr))
-        chosen, stop = _choose(errors, thr, stop_on_flat, CLOTH_FLAT_TOL * thr)
+    for n_s in face_counts:  # Alg. 1 lines 1-6, over the distinct face counts the decimations hit
+        # Line 3: the best of the restarts' models with N_S faces (the first on a tie).
+        scored = [(measure(run[n_s]), run[n_s]) for run in runs if n_s in run]
+        (error, layer, larger), snap = min(scored, key=lambda m: m[0][2])
+        counts.append(n_s)
+        snaps.append(snap)
+        errors.append(error)
+        layer_errors.append(layer)
+        worst.append(larger)
+        # Line 6: both distances within their thresholds.
+        chosen, stop = _choose(worst, thr, stop_on_flat=False, flat_tol=0.0)
         if stop:
             break
     snap = snaps[chosen]
     verts = snap.positions(goal_q)
     keys = extract_key_particles(verts, goal_q, rest_q, _cloth_edges(faces), min_dist)
     return ReductionResult("cloth", keys, int(counts[chosen]), counts, errors, verts, snap.faces,
-                           thr, 0.0, snap.vertex_ids, size, gap, stop or "knee")
+                           thr, 0.0, snap.vertex_ids, size, gap, stop or "knee",
+                           None if one_sided else layer_thr, [] if one_sided else layer_errors)
