@@ -5,7 +5,7 @@ by our simulator and cached under ``~/.cache/kp_warp/goals`` (the first run sett
 about 10 s for the 90 x 90 diagonal fold and 22 s for the 100 x 100 reflective chain on one
 core). The paper gives its models' triangle counts (4, 6, 12 and 16), whose vertices are the
 cloth's corners and the creases' ends; the tests check the key particles against those
-landmarks. ``python -m experiments.key_particles_grid`` prints the whole table.
+landmarks. ``python -m experiments.studies.key_particles_grid`` prints the whole table.
 """
 
 import functools

@@ -571,7 +571,8 @@ def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_
         q_ref = refine(q, rest_q, faces, points, gap, rounds=refine_rounds)
         res_ref = fit_residual(q_ref, faces, points, gap)
         # A refinement that barely lowers the residual is fitting the noise: its bumps
-        # reach Alg. 1's threshold (half the layer gap) and add key particles.
+        # reach Alg. 1's layer threshold (0.9 of the layer gap, on 90 % of the area) and
+        # add key particles.
         if res_ref.mean() < REFINE_GAIN * res.mean():
             q, res, refined = q_ref, res_ref, True
     edges = mesh_edges(faces)

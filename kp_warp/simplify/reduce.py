@@ -312,26 +312,39 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed
         raise ValueError("the decimation produced no mesh with 2..max_elements faces")
     err_fn = HausdorffError(goal_q, faces)
 
-    def measure(snap):
-        """(error, layer error, the larger of the two with the layer error scaled to the
-        error's threshold) of one model, metres."""
-        q = snap.positions(goal_q)
+    def layer_error(snap):
+        """The layer error of one model (None with ``one_sided``), and it scaled to the
+        error's threshold (a lower bound on the larger of the two), metres."""
         if one_sided:
-            error = err_fn.simplified_to_goal(q, snap.faces, resolve=thr)
-            return error, None, error
-        layer = err_fn.goal_to_simplified(q, snap.faces, LAYER_AREA_FRACTION)
-        error = err_fn.simplified_to_goal(q, snap.faces, floor=layer, resolve=thr)
-        return error, layer, max(error, _scaled(layer, layer_thr, thr))
+            return None, 0.0
+        layer = err_fn.goal_to_simplified(snap.positions(goal_q), snap.faces, LAYER_AREA_FRACTION)
+        return layer, _scaled(layer, layer_thr, thr)
+
+    def error(snap, layer):
+        """The error of one model (the model-to-goal side measured where it exceeds the
+        layer error), metres."""
+        return err_fn.simplified_to_goal(snap.positions(goal_q), snap.faces, floor=layer or 0.0, resolve=thr)
 
     counts, snaps, errors, layer_errors, worst = [], [], [], [], []
     chosen, stop = 0, None
     for n_s in face_counts:  # Alg. 1 lines 1-6, over the distinct face counts the decimations hit
-        # Line 3: the best of the restarts' models with N_S faces (the first on a tie).
-        scored = [(measure(run[n_s]), run[n_s]) for run in runs if n_s in run]
-        (error, layer, larger), snap = min(scored, key=lambda m: m[0][2])
+        # Line 3: the best of the restarts' models with N_S faces, the larger of the two
+        # distances being the lowest (ties: the lower layer error, then the earlier
+        # restart). The layer error is cheap and bounds the larger from below, so the
+        # model-to-goal side is measured only on models that can still win.
+        models = sorted(((*layer_error(run[n_s]), i) for i, run in enumerate(runs) if n_s in run),
+                        key=lambda m: (m[1], m[2]))
+        best = None
+        for layer, bound, i in models:
+            if best is not None and bound >= best[2]:
+                break
+            e = error(runs[i][n_s], layer)
+            if best is None or max(e, bound) < best[2]:
+                best = (e, layer, max(e, bound), runs[i][n_s])
+        error_, layer, larger, snap = best
         counts.append(n_s)
         snaps.append(snap)
-        errors.append(error)
+        errors.append(error_)
         layer_errors.append(layer)
         worst.append(larger)
         # Line 6: both distances within their thresholds.

@@ -1,5 +1,5 @@
 """Key particles of the settled cloth goals across grids (issue 17):
-``python -m experiments.key_particles_grid [--dims 40,60,paper] [--seeds 0,1,2] [--out JSON]``.
+``python -m experiments.studies.key_particles_grid [--dims 40,60,paper] [--seeds 0,1,2] [--out JSON]``.
 
 For every subgoal of the four cloth tasks (diagonal; side, reflective and underneath, the
 last task's three subgoals), on each grid of the paper's cloth size (``make_task(name,
