@@ -75,7 +75,7 @@ def test_diagonal_fold_key_particles_agree_at_40_and_90():
 
 def test_side_and_reflective_key_particles_agree_at_40_and_100():
     """Before: side 6 everywhere; reflective 9, 10, 12 at 40 x 40 and 13, 13, 8 at
-    100 x 100. Now 6 and 8 at every grid and seed: the corners and both creases' ends."""
+    100 x 100. Now 6 and 8 at both grids and every seed: the corners and the creases' ends."""
     found = _key_particles("cloth_reflective_fold", (40, 100), ("side", "reflective"))
     _check_counts_and_landmarks(found, "side")
     _check_counts_and_landmarks(found, "reflective")
