@@ -263,7 +263,7 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
         spec: the planner (a CEM one).
         seed: CEM seed of the first plan (replan r uses ``seed + 7 r``).
         progress: ``callback(iteration, best_cost)`` of the first plan.
-        make_refine: ``f(planning_start_q, planning_start_qd) -> refine`` hook for
+        make_refine: ``f(planning_start_q, start_qd=planning_start_qd) -> refine`` hook for
             ``cem_plan`` (cem_grad), built for every plan from that plan's own start.
 
     Returns:
@@ -284,7 +284,7 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
     while done < horizon:
         moving = {} if r == 0 and start_qd is None else {"start_qd": planning.observe(state_qd)}
         p_start = planning.observe(state)
-        refine = None if make_refine is None else make_refine(p_start, moving.get("start_qd"))
+        refine = None if make_refine is None else make_refine(p_start, start_qd=moving.get("start_qd"))
         plan = cem_plan(planning.sim, p_start, planning.candidates, planning.metric, horizon - done, spec.cem,
                         seed=seed + 7 * r, progress=progress if r == 0 else None, refine=refine,
                         init_mean=mean, init_elites=kept, **moving)
@@ -319,12 +319,6 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
     result = PlanResult(np.concatenate(actions), np.asarray(execution.candidates), cost, history, seconds, rollouts,
                         horizon, extra)
     return result, trajectory
-
-
-def _refiner_at(make_refiner, task, sim, candidates, metric, settings, start_q, start_qd):
-    """cem_grad's refiner for one plan, from that plan's start (``plan_and_execute``'s
-    ``make_refine``)."""
-    return make_refiner(task, sim, start_q, candidates, metric, settings, start_qd=start_qd)
 
 
 def check_planning_model(spec: PlannerSpec, kind: str, name: str, grid_shape: tuple | None = None) -> None:
@@ -464,8 +458,8 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                 if spec.refine is not None:
                     from kp_warp.planners.grad import make_refiner
 
-                    make_refine = functools.partial(_refiner_at, make_refiner, plan_task, plan_sim, p_cand, p_metric,
-                                                    spec.refine)
+                    make_refine = functools.partial(make_refiner, plan_task, plan_sim, candidates=p_cand,
+                                                    metric=p_metric, settings=spec.refine)
                 planning = Scene(plan_sim, p_cand, p_metric, (lambda q: q) if cmap is None else cmap.restrict)
                 try:
                     plan, ex = plan_and_execute(planning, Scene(ex_sim, x_cand, metric), start, task.horizon, spec,

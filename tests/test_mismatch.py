@@ -287,8 +287,8 @@ def test_each_mpc_replan_refines_from_its_own_start(rope_task):
     metric, cand = task.subgoals[0].make_metric(task.start_q), np.array([0, 20, 40])
     starts = []
 
-    def make_refine(q, qd):
-        starts.append((np.array(q), None if qd is None else np.array(qd)))
+    def make_refine(q, start_qd):
+        starts.append((np.array(q), None if start_qd is None else np.array(start_qd)))
 
         def refine(elites, costs):
             return elites, costs, 0
