@@ -15,6 +15,19 @@ gif: true            # write plan.gif
 progress: true       # tqdm bar per CEM iteration
 resume: true         # skip if the run dir already holds results.json of this same config
 
+# Plan toward a depth camera's top view of the goal (issue 21) instead of the indexed goal.
+# cost: null plans to the indexed goal (the paper). fitted | chamfer: each subgoal's goal is
+# rendered as a top-view cloud (points, Gaussian noise in metres, seed), the cloth's mesh is
+# fitted to it, and Alg. 1 runs on the fit; `fitted` plans by the mean distance to the fitted
+# goal, `chamfer` by the visible-surface Chamfer distance to the cloud; the run is still
+# scored on the indexed goal (kp_warp/tasks/cloud_goals.py). task=custom with goal_points:
+# chamfer plans by the Chamfer distance to the file's own cloud (default: the fitted goal).
+cloud:
+  cost: null
+  points: 2000
+  noise: 0.002
+  seed: 0
+
 # The model plans are executed (and scored) on; planning always uses the task's. The defaults
 # are no mismatch. A stiffness scale s divides a compliant spring family's compliance by s and
 # multiplies a position-based family's stiffness by s, clipped at 1 (kp_warp/sim/mismatch.py).

@@ -108,6 +108,53 @@ def build_task(cfg: DictConfig, device: str, custom=None):
     return instantiate(args, device=device, solver=args.pop("solver"), _convert_="all")
 
 
+def check_cloud(cfg: DictConfig, spec) -> str | None:
+    """``cfg.cloud.cost`` checked before anything is built: None, "fitted" or "chamfer".
+
+    Raises:
+        ValueError: another cost, a rope, a coarse planning model, points < 1 or noise < 0.
+    """
+    c = cfg.get("cloud") or {}
+    cost = c.get("cost")
+    if cost is None:
+        return None
+    from kp_warp.tasks.cloud_goals import CLOUD_COSTS
+
+    if cost not in CLOUD_COSTS:
+        raise ValueError(f"cloud.cost must be null or one of {list(CLOUD_COSTS)}, got {cost!r}")
+    if cfg.task.kind != "cloth":
+        raise ValueError(f"cloud.cost={cost} plans toward a cloth's point cloud; task {cfg.task.name!r} is a rope")
+    if spec.model == "coarse":
+        raise ValueError("cloud.cost with planner.model=coarse is not supported: the coarse cloth has no "
+                         "cloud goals; plan on the task's cloth (planner.model=full)")
+    if int(c.get("points", 2000)) < 1 or float(c.get("noise", 0.002)) < 0:
+        raise ValueError(f"cloud.points must be >= 1 and cloud.noise >= 0 metres, got {c.get('points')} "
+                         f"and {c.get('noise')}")
+    return cost
+
+
+def cloud_goals(cfg: DictConfig, task, custom=None):
+    """``cfg.cloud`` (checked by :func:`check_cloud`): the task planned toward a top-view
+    cloud of its goals (:mod:`kp_warp.tasks.cloud_goals`), or the task unchanged where
+    ``cloud.cost`` is null. A ``task=custom`` file with ``goal_points`` is planned toward its
+    own cloud: by its fitted goal already, or, with ``chamfer``, by the Chamfer distance."""
+    c = cfg.get("cloud") or {}
+    cost = c.get("cost")
+    if cost is None:
+        return task
+    from kp_warp.tasks.cloud_goals import chamfer_toward, toward_clouds
+
+    if custom is not None and custom[0].goal_points is not None:
+        return chamfer_toward(task, custom[0].goal_points) if cost == "chamfer" else task
+    task, records = toward_clouds(task, cost, int(c.get("points", 2000)), float(c.get("noise", 0.002)),
+                                  int(c.get("seed", 0)))
+    for r in records:
+        log.info("[%s] goal cloud of %d points fitted in %.2f s: residual %.2f mm, error against the true "
+                 "goal %.2f mm mean, %.1f mm max", r["name"], r["points"], r["fit"]["seconds"],
+                 1e3 * r["fit"]["residual_m"], 1e3 * r["fit_error_mean_m"], 1e3 * r["fit_error_max_m"])
+    return task
+
+
 def planner_spec(cfg: DictConfig):
     args = OmegaConf.to_container(cfg.planner, resolve=True)
     args.pop("budget", None)
@@ -209,7 +256,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
     from kp_warp.tasks.metrics import fold_success, final_layer_order
 
     last = result.subgoals[-1]
-    layer_order = final_layer_order(task.subgoals[-1].make_metric(last.start_q), result.states[-1])
+    layer_order = final_layer_order(task.subgoals[-1].score_metric(last.start_q), result.states[-1])
     return {
         "task": task.name, "planner": spec.name, "seed": int(cfg.seed), "device": run.device,
         "preset": cfg.get("preset_name", "paper"), "kind": task.kind,
@@ -239,6 +286,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "rollouts": int(sum(s["rollouts"] for s in subs)),
         "wall_seconds": wall,
         "subgoals": subs,
+        "cloud": task.info.get("cloud"),
         "config_hash": config_hash(cfg),
         "commit": _code_version(),
     }
@@ -282,6 +330,8 @@ def config_hash(cfg: DictConfig) -> str:
     c = OmegaConf.to_container(cfg, resolve=True)
     for k in ("progress", "gif", "workers", "resume", "hydra"):
         c.pop(k, None)
+    if (c.get("cloud") or {}).get("cost") is None:
+        c.pop("cloud", None)      # planning to the indexed goal: the hash of the runs before cloud goals
     return hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -346,8 +396,10 @@ def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
     spec = planner_spec(cfg)          # bad planner settings fail before any simulation
     mismatch = mismatch_spec(cfg)     # and so do bad execution settings
     check_planning_model(spec, cfg.task.kind, cfg.task.name)
+    check_cloud(cfg, spec)
     task = build_task(cfg, device, custom)
     check_planning_model(spec, task.kind, task.name, task.model.grid_shape)
+    task = cloud_goals(cfg, task, custom)
     coarse = None
     if spec.model == "coarse":
         coarse = make_coarse_task(task, spec.coarse_dim)

@@ -472,7 +472,7 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
             actions = plan.actions[:ex.pick.shape[1]]
             if not ex.finite[0]:
                 raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")
-            final_cost = float(metric(ex.final_q)[0])
+            final_cost = float(sg.score_metric(start)(ex.final_q)[0])
             runs.append(SubgoalRun(sg.name, key, np.asarray(plan.candidates), plan, red, start.copy(),
                                    ex.states[0], final_cost, simplify_s))
             all_states.append(ex.states[0, 1:])
@@ -480,7 +480,8 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
             all_pick.append(ex.pick[0])
             all_delta.append(ex.delta[0])
             start, start_qd = ex.final_q[0].astype(np.float64), ex.final_qd[0].astype(np.float64)
-            log(f"[{sg.name}] plan cost {plan.cost:.4f} m, executed cost {final_cost:.4f} m")
+            scored = " (scored on the indexed goal)" if sg.make_score is not None else ""
+            log(f"[{sg.name}] plan cost {plan.cost:.4f} m, executed cost {final_cost:.4f} m{scored}")
     finally:
         sim.close()
         if plan_sim is not sim:

@@ -131,6 +131,25 @@ def compose_and_run(make_cells, opts: dict, passthrough: list[str], out_dir: Pat
         return (cells, *run_cells(cells, out_dir, desc))
 
 
+def run_or_read(make_cells, opts: dict, passthrough: list[str], out_dir: Path, desc: str, study: str):
+    """:func:`compose_and_run`, or, with ``opts["report_only"]`` true, every finished
+    cell file of ``study`` under ``out_dir/cells`` read back, whatever code made it.
+
+    Returns:
+        (cells, records, failed), or None after printing the error (a bad option, or no
+        cell files to report).
+    """
+    from experiments.common import parse_bool
+
+    if not parse_bool(opts.get("report_only", "false")):
+        return compose_and_run(make_cells, opts, passthrough, out_dir, desc)
+    records = [json.loads(p.read_text()) for p in sorted((out_dir / "cells").glob(f"{study}__*.json"))]
+    if not records:
+        print(f"error: no {study} cells under {out_dir / 'cells'}", file=sys.stderr)
+        return None
+    return records, records, []
+
+
 def write_csv(path: Path, rows: list[dict], columns: list[str]) -> Path:
     from kp_warp.io import atomic_write_bytes
 

@@ -30,7 +30,6 @@ after the code has moved on). Any argument that is not a key above is a Hydra ov
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -39,7 +38,7 @@ import numpy as np
 
 from experiments.aggregate import rollout_curve, rollouts_to_fold
 from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list, split_options
-from experiments.studies.cells import Cell, compose, compose_and_run, finish, fmt, write_csv
+from experiments.studies.cells import Cell, compose, finish, fmt, run_or_read, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
@@ -166,17 +165,10 @@ def plot_sampler(rows: list[dict], path: Path, logx: bool = False) -> Path:
 def main(argv: list[str] | None = None) -> int:
     opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
     out_dir = Path(opts["dir"]).resolve()
-    if parse_bool(opts["report_only"]):
-        records = [json.loads(p.read_text()) for p in sorted((out_dir / "cells").glob("sampler__*.json"))]
-        cells, failed = records, []
-        if not records:
-            print(f"error: no sampler cells under {out_dir / 'cells'}", file=sys.stderr)
-            return 2
-    else:
-        done = compose_and_run(make_cells, opts, passthrough, out_dir, "sampler study")
-        if done is None:
-            return 2
-        cells, records, failed = done
+    done = run_or_read(make_cells, opts, passthrough, out_dir, "sampler study", "sampler")
+    if done is None:
+        return 2
+    cells, records, failed = done
     rows = [row(r) for r in records]
     write_csv(out_dir / "sampler.csv", rows, COLUMNS)
     if rows and parse_bool(opts["plot"]):

@@ -214,7 +214,7 @@ def visible_particles(q: np.ndarray, faces: np.ndarray, spacing: float, tol: flo
     return q[:, 1] >= h[ij[:, 0], ij[:, 1]] - tol
 
 
-def _surface(q: np.ndarray, faces: np.ndarray, visible: np.ndarray) -> np.ndarray:
+def surface_points(q: np.ndarray, faces: np.ndarray, visible: np.ndarray) -> np.ndarray:
     """Visible particles and the centroids of the faces whose corners are all visible."""
     f = faces[visible[faces].all(axis=1)]
     return np.concatenate([q[visible], q[f].mean(axis=1)])
@@ -391,7 +391,7 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
                     best.update(angle_deg=float(np.rad2deg(a)), offset_m=float(d), depth_score_m=c)
                     best_q = q
     tol = 0.5 * max(gap, spacing * 0.3)
-    best["chamfer_m"] = chamfer(_surface(best_q, faces, visible_particles(best_q, faces, spacing, tol)), cKDTree(pts), len(pts))
+    best["chamfer_m"] = chamfer(surface_points(best_q, faces, visible_particles(best_q, faces, spacing, tol)), cKDTree(pts), len(pts))
     q = best_q.copy()
     q[:, [0, 2]] += centre
     return q, best

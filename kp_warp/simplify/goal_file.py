@@ -22,12 +22,15 @@ class GoalSpec:
         cloud_fit: for a goal given as ``goal_points``, the fit that made ``goal_q``
             (:class:`kp_warp.simplify.cloud.CloudFit`: its residual, fold prior and time);
             None for an indexed goal.
+        goal_points: (M, 3) float64 metres, the checked cloud it was fitted to; None for
+            an indexed goal.
     """
 
     rest_q: np.ndarray
     goal_q: np.ndarray
     faces: np.ndarray | None = None
     cloud_fit: object | None = None
+    goal_points: np.ndarray | None = None
 
 
 def _positions(name: str, a: np.ndarray) -> np.ndarray:
@@ -106,11 +109,12 @@ def load_goal_file(path: str | os.PathLike) -> GoalSpec:
         if arrays.get("faces") is None:
             raise ValueError(f"goal file {name!r}: goal_points needs the cloth's faces (a rope goal "
                              "from a point cloud is not supported; give goal_q)")
-        from kp_warp.simplify.cloud import fit_cloud
+        from kp_warp.simplify.cloud import fit_cloud, validate_cloud
 
         mesh = validate_goal(arrays["rest_q"], arrays["rest_q"], arrays["faces"])
-        fit = fit_cloud(mesh.rest_q, mesh.faces, arrays["goal_points"])
-        return GoalSpec(mesh.rest_q, fit.goal_q, mesh.faces, fit)
+        points = validate_cloud(arrays["goal_points"], mesh.rest_q)
+        fit = fit_cloud(mesh.rest_q, mesh.faces, points)
+        return GoalSpec(mesh.rest_q, fit.goal_q, mesh.faces, fit, points)
     missing = [k for k in ("rest_q", "goal_q") if k not in arrays]
     if missing:
         raise ValueError(f"goal file {name!r} is missing key(s) {missing} (or goal_points in place of "

@@ -229,6 +229,59 @@ class FoldDistance(TermsMetric):
         return DistanceTerms.concat(parts)
 
 
+@dataclass
+class VisibleChamfer:
+    """Two-sided Chamfer distance from what a camera above the table would see of each
+    configuration to a goal cloud seen the same way (issue 21, item 3), metres:
+
+        cost[b] = 1/2 mean_{p in S_b} min_{c in C} ||p - c|| + 1/2 mean_{c in C} min_{p in S_b} ||p - c||
+
+    where C is the cloud and S_b the visible surface of ``q[b]``: its particles within
+    ``tol`` of the mesh's top surface straight above them
+    (:func:`kp_warp.simplify.cloud.visible_particles`) and the centroids of the faces whose
+    corners are all visible. It needs no correspondence: the planner scores a rollout by
+    the picture alone, so a layer beneath an upper one counts only through what shows.
+    A flat cloth scores ~50 mm against a settled 40 x 40 side fold's cloud; the goal
+    itself ~5 mm, the floor set by the cloud's 2 mm noise and its point spacing. About
+    13 ms per configuration of a 40 x 40 cloth in NumPy (1.3 s per 100 rollouts, ~6% of
+    their simulation).
+
+    Attributes:
+        points: (M, 3) the goal cloud, metres, no order.
+        faces: (F, 3) int triangles of the object's mesh.
+        spacing: the mesh's rest edge, metres (the depth image's pixel is a quarter of it).
+        tol: metres below the top surface a particle still counts as seen (half a spacing:
+            less than a folded layer's gap of 1.25 contact distances).
+    """
+
+    points: np.ndarray
+    faces: np.ndarray
+    spacing: float
+    tol: float
+
+    def terms(self, particle_count: int) -> DistanceTerms:
+        raise ValueError("the visible-surface Chamfer cost has no gradient terms; plan toward the "
+                         "fitted goal (cloud.cost=fitted) for gradient planners")
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        from scipy.spatial import cKDTree
+
+        from kp_warp.simplify.cloud import chamfer, surface_points, visible_particles
+
+        q = _as_batch(q)
+        tree = self.__dict__.get("_tree")
+        if tree is None:
+            tree = self.__dict__["_tree"] = cKDTree(np.asarray(self.points, np.float64))
+        out = np.empty(q.shape[0])
+        for b in range(q.shape[0]):
+            if not np.all(np.isfinite(q[b])):
+                out[b] = np.inf
+                continue
+            vis = visible_particles(q[b], self.faces, self.spacing, self.tol)
+            out[b] = chamfer(surface_points(q[b], self.faces, vis), tree, len(self.points))
+        return out
+
+
 LAYER_ORDER_MARGIN = 0.002
 """How far, metres, an upper layer's particle must lie above its lower partner to count as
 in order in :func:`layer_order_fraction`: a particle that fell through the layer below, or

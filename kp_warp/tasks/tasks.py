@@ -46,12 +46,22 @@ class Subgoal:
         name: e.g. "side".
         goal_q: (N, 3) metres, settled goal configuration.
         make_metric: start configuration (N, 3) -> metric (``kp_warp.tasks.metrics``); the
-            fold metrics measure the fixed part against where the subgoal began.
+            fold metrics measure the fixed part against where the subgoal began. The
+            planner minimises it.
+        make_score: the same for the metric the executed state is scored by, where it is
+            not the planner's: a plan toward a camera's cloud of the goal
+            (:mod:`kp_warp.tasks.cloud_goals`) is scored on the indexed goal it was made
+            from. None: ``make_metric``.
     """
 
     name: str
     goal_q: np.ndarray
     make_metric: Callable[[np.ndarray], Callable]
+    make_score: Callable[[np.ndarray], Callable] | None = None
+
+    def score_metric(self, start_q: np.ndarray):
+        """The metric the executed state is scored by (``make_score``, else ``make_metric``)."""
+        return (self.make_score or self.make_metric)(start_q)
 
 
 @dataclass

@@ -1,0 +1,185 @@
+"""Plans toward a camera's cloud of the goal against plans toward the indexed goal
+(issue 21, item 3): ``python -m experiments.studies.cloud_plans``.
+
+    python -m experiments.studies.cloud_plans [preset=sweep] [dir=sweeps/cloud_plans] [seeds=2|0,3]
+        [tasks=cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple]
+        [arms=indexed,fitted,chamfer] [points=2000] [noise=0.002] [report_only=false]
+        [HYDRA_OVERRIDE ...]
+
+Every task x arm x seed runs ``experiments.run`` in-process with the same planner and
+budget (the preset's):
+
+- ``indexed``: the task as it is, planned toward its indexed goal (the paper);
+- ``fitted``: ``cloud.cost=fitted``, planned by the mean distance to the goal fitted to a
+  top-view cloud of ``points`` points with ``noise`` metres of noise;
+- ``chamfer``: ``cloud.cost=chamfer``, planned by the visible-surface Chamfer distance to
+  that cloud.
+
+In the two cloud arms the key particles come from the fitted goal. Every arm's executed
+state is scored on the task's own indexed metric, so ``final_cost`` compares like with
+like. Each cell writes ``DIR/cells/NAME.json`` atomically and a rerun skips the finished
+ones (:func:`experiments.studies.cells.run_cell`).
+
+It writes ``DIR/cloud_plans.csv`` (one row per run), ``DIR/cloud_plans.md`` and prints a
+markdown table: per task and arm the final cost on the true metric, its ratio to the
+indexed arm's of the same seed (target: within 1.2x), the folds (at most 5% of the side,
+layers in order), the fit's error against the true goal, and how far the cloud arm's key
+particles lie from the indexed arm's on the rest cloth.
+``report_only=true`` runs nothing and reports the cell files under ``DIR/cells``.
+Any argument that is not a key above is a Hydra override for every run.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.common import TASKS, cpu_name, git, names, seed_list, split_options
+from experiments.studies.cells import Cell, finish, fmt, run_or_read, write_csv
+from kp_warp.tasks.metrics import fold_success
+
+DEFAULTS = {
+    "preset": "sweep", "dir": "sweeps/cloud_plans", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
+    "planner": "cem_simple", "arms": "indexed,fitted,chamfer", "points": "2000", "noise": "0.002",
+    "report_only": "false",
+}
+"""The study's own keys and their defaults."""
+ARMS = ("indexed", "fitted", "chamfer")
+COLUMNS = ["task", "arm", "seed", "final_cost", "final_fraction", "layer_order", "folded", "ratio_to_indexed",
+           "fit_error_mean_m", "fit_error_max_m", "fit_residual_m", "n_key_particles", "key_offset_mean_m",
+           "key_offset_max_spacings", "key_particles", "rollouts", "planning_seconds", "wall_seconds"]
+
+
+def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
+    """Every run of the study, seed-major."""
+    seeds = seed_list(opts["seeds"])
+    tasks = names(opts["tasks"], [t for t in TASKS if t.startswith("cloth_")], "tasks")
+    planner = names(opts["planner"], ["cem_simple", "cem_original", "cem_random", "scripted"], "planner")
+    if len(planner) != 1:
+        raise ValueError(f"planner takes one planner, got {planner}")
+    arms = names(opts["arms"], list(ARMS), "arms")
+    points, noise = int(opts["points"]), float(opts["noise"])
+    if points < 1 or noise < 0:
+        raise ValueError(f"need points >= 1 and noise >= 0 metres, got {points} and {noise}")
+    cells = []
+    for seed in seeds:
+        for task in tasks:
+            for arm in arms:
+                ov = [f"preset={opts['preset']}", f"task={task}", f"planner={planner[0]}", "gif=false",
+                      "progress=false", *passthrough, f"seed={seed}"]
+                if arm != "indexed":
+                    ov += [f"cloud.cost={arm}", f"cloud.points={points}", f"cloud.noise={noise}"]
+                cells.append(Cell("cloud", task, "nominal", arm, seed, None, tuple(ov)))
+    return cells
+
+
+def key_offsets(task_name: str, records: list[dict]) -> dict:
+    """For each (arm, seed), how far its last subgoal's key particles lie from the nearest
+    of the indexed arm's (same seed) on the rest cloth: mean Euclidean in metres and the
+    largest per-axis distance in grid spacings."""
+    from kp_warp.simplify.cloud import key_particle_offsets
+    from kp_warp.tasks import make_task
+
+    by = {(r["arm"], r["seed"]): r["results"] for r in records if r["task"] == task_name}
+    if not by:
+        return {}
+    any_r = next(iter(by.values()))
+    dim = int(round(np.sqrt(any_r["particles"])))
+    t = make_task(task_name, dim=dim)
+    spacing = t.info["spacing_m"]
+    out = {}
+    for (arm, seed), r in by.items():
+        ref = by.get(("indexed", seed))
+        if ref is None:
+            continue
+        eu, ax = key_particle_offsets(t.rest_q, r["key_particles"], ref["key_particles"])
+        out[(arm, seed)] = (float(eu.mean()), float(ax.max() / spacing))
+    return out
+
+
+def rows_of(records: list[dict]) -> list[dict]:
+    offsets = {}
+    for task in dict.fromkeys(r["task"] for r in records):
+        offsets.update({(task, *k): v for k, v in key_offsets(task, records).items()})
+    indexed = {(r["task"], r["seed"]): r["results"]["final_cost"] for r in records if r["arm"] == "indexed"}
+    rows = []
+    for rec in records:
+        r = rec["results"]
+        cloud = r.get("cloud") or {}
+        sub = (cloud.get("subgoals") or [{}])[-1]
+        ref = indexed.get((rec["task"], rec["seed"]))
+        off = offsets.get((rec["task"], rec["arm"], rec["seed"]), (None, None))
+        rows.append({
+            "task": rec["task"], "arm": rec["arm"], "seed": rec["seed"], "final_cost": r["final_cost"],
+            "final_fraction": r["final_cost"] / r["object_size_m"], "layer_order": r.get("layer_order"),
+            "folded": fold_success(r["final_cost"], r["object_size_m"], r.get("layer_order")),
+            "ratio_to_indexed": None if ref is None else r["final_cost"] / ref,
+            "fit_error_mean_m": sub.get("fit_error_mean_m"), "fit_error_max_m": sub.get("fit_error_max_m"),
+            "fit_residual_m": (sub.get("fit") or {}).get("residual_m"),
+            "n_key_particles": len(r["key_particles"]), "key_offset_mean_m": off[0],
+            "key_offset_max_spacings": off[1], "key_particles": " ".join(map(str, r["key_particles"])),
+            "rollouts": r["rollouts"], "planning_seconds": r["planning_seconds"], "wall_seconds": r["wall_seconds"]})
+    return rows
+
+
+def markdown_table(rows: list[dict]) -> str:
+    """Per task and arm: the true final cost, ratio to indexed, folds, fit error, keys."""
+    def mean(sel, k, scale=1.0, digits=1):
+        v = [r[k] for r in sel if r[k] is not None]
+        return "-" if not v else f"{scale * np.mean(v):.{digits}f}"
+
+    lines = ["| task | arm | final cost on the indexed metric, m | % of side | ratio to indexed (per seed) | folded "
+             "| fit error mean / max, mm | key particles | key offset from indexed, mm (max, spacings) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for task, arm in dict.fromkeys((r["task"], r["arm"]) for r in rows):
+        sel = sorted((r for r in rows if (r["task"], r["arm"]) == (task, arm)), key=lambda r: r["seed"])
+        ratios = ", ".join("-" if r["ratio_to_indexed"] is None else f"{r['ratio_to_indexed']:.2f}" for r in sel)
+        keys = ", ".join(str(r["n_key_particles"]) for r in sel)
+        fit = "-" if arm == "indexed" else f"{mean(sel, 'fit_error_mean_m', 1e3)} / {mean(sel, 'fit_error_max_m', 1e3)}"
+        off = "-" if arm == "indexed" else (f"{mean(sel, 'key_offset_mean_m', 1e3)} "
+                                            f"({max((r['key_offset_max_spacings'] or 0) for r in sel):.0f})")
+        lines.append(f"| {task} | {arm} | {fmt([r['final_cost'] for r in sel])} | "
+                     f"{100 * np.mean([r['final_fraction'] for r in sel]):.1f}% | {ratios} | "
+                     f"{sum(r['folded'] for r in sel)}/{len(sel)} | {fit} | {keys} | {off} |")
+    return "\n".join(lines)
+
+
+def write_report(path: Path, rows: list[dict], records: list[dict]) -> Path:
+    import time as _time
+
+    from kp_warp.io import atomic_write_bytes
+
+    commits = sorted({rec["results"].get("commit", "") for rec in records} - {""})
+    budgets = sorted({(rec["results"]["population"], rec["results"]["iterations"]) for rec in records})
+    lines = [f"Generated by `python -m experiments.studies.cloud_plans` on "
+             f"{_time.strftime('%Y-%m-%d %H:%M UTC', _time.gmtime())} at commit "
+             f"`{git('rev-parse', '--short', 'HEAD') or 'unknown'}`"
+             + (f" (runs made at {', '.join(commits)})" if commits else "") + f", on {cpu_name()}.", "",
+             f"Planner {', '.join(sorted({rec['results']['planner'] for rec in records}))}, "
+             + "; ".join(f"{p} samples x {i} iterations per subgoal" for p, i in budgets)
+             + f", the same for every arm; seeds {sorted({r['seed'] for r in rows})}. Every arm is scored on the "
+             "task's indexed metric; a fold is at most 5% of the side with at least 90% of the folded layer on the "
+             "layer below. Key offsets: from each cloud arm's key particles to the nearest of the indexed arm's "
+             "(same seed) on the rest cloth.", "", markdown_table(rows), ""]
+    return atomic_write_bytes(path, "\n".join(lines).encode())
+
+
+def main(argv: list[str] | None = None) -> int:
+    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
+    out_dir = Path(opts["dir"]).resolve()
+    done = run_or_read(make_cells, opts, passthrough, out_dir, "cloud-goal study", "cloud")
+    if done is None:
+        return 2
+    cells, records, failed = done
+    rows = rows_of(records)
+    write_csv(out_dir / "cloud_plans.csv", rows, COLUMNS)
+    if rows:
+        print(markdown_table(rows))
+        write_report(out_dir / "cloud_plans.md", rows, records)
+    return finish(records, cells, failed, out_dir)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
