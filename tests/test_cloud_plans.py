@@ -1,0 +1,201 @@
+"""Planning toward a camera's cloud of the goal (issue 21, item 3): the visible-surface
+Chamfer cost against a brute-force NumPy reference, the cloud task's planner and scoring
+metrics, the run's ``cloud`` options and their refusals, and a short plan through the
+study runner, scored on the indexed goal.
+"""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from kp_warp.simplify.cloud import height_map, top_view_cloud
+from kp_warp.tasks import make_task
+from kp_warp.tasks.cloud_goals import chamfer_toward, cloud_metric, rest_edge, toward_clouds
+from kp_warp.tasks.metrics import FoldDistance, MeanParticleDistance, VisibleChamfer
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def side16():
+    """The side fold on a 16 x 16 cloth at the paper's size (goal settled, cached)."""
+    return make_task("cloth_side_fold", dim=16)
+
+
+def _reference_chamfer(q, faces, points, spacing, tol):
+    """Brute force: a particle is seen if no face lies more than ``tol`` above it at its
+    own x-z (the depth image at a quarter spacing, read at the particle's pixel), plus
+    the centroids of all-seen faces; mean nearest distances both ways by full matrices."""
+    h, origin = height_map(q, faces, 0.25 * spacing)
+    ij = np.clip(np.floor((q[:, [0, 2]] - origin) / (0.25 * spacing)).astype(int), 0, np.array(h.shape) - 1)
+    seen = q[:, 1] >= h[ij[:, 0], ij[:, 1]] - tol
+    surf = np.concatenate([q[seen], q[faces[seen[faces].all(1)]].mean(1)])
+    d = np.linalg.norm(surf[:, None] - points[None], axis=2)
+    return 0.5 * (d.min(1).mean() + d.min(0).mean()), seen
+
+
+def test_visible_chamfer_against_brute_force(side16):
+    t = side16
+    goal, faces, sp = t.subgoals[-1].goal_q, t.faces, rest_edge(t)
+    cloud = top_view_cloud(goal, faces, 600, noise=0.002, seed=1)
+    m = VisibleChamfer(cloud, faces, sp, 0.5 * sp)
+    batch = np.stack([goal, t.rest_q, goal + np.array([0.03, 0.0, 0.0])])
+    got = m(batch)
+    for b in range(3):
+        ref, seen = _reference_chamfer(batch[b], faces, cloud, sp, 0.5 * sp)
+        assert got[b] == pytest.approx(ref, rel=1e-12)
+    # the folded goal hides its lower half; the flat cloth hides nothing
+    assert _reference_chamfer(goal, faces, cloud, sp, 0.5 * sp)[1].mean() < 0.7
+    assert _reference_chamfer(t.rest_q, faces, cloud, sp, 0.5 * sp)[1].all()
+    # the goal scores at the floor of a 40 mm surface sampling (~10 mm), the flat cloth
+    # 7x that; sliding the whole fold 3 cm in the plane costs only ~2 mm: Chamfer sees
+    # the outline move, not the surface (measured 10.3, 71.5, 12.1 mm)
+    assert got[0] < 0.012 and got[1] > 5 * got[0] and got[2] > got[0] + 0.001, got
+    bad = batch.copy()
+    bad[1, 5, 0] = np.nan
+    assert np.isinf(m(bad)[1]) and np.isfinite(m(bad)[0])
+
+
+def test_toward_clouds_plans_by_the_cloud_and_scores_by_the_index(side16):
+    t = side16
+    sg = t.subgoals[-1]
+    for cost, kind in (("fitted", MeanParticleDistance), ("chamfer", VisibleChamfer)):
+        ct, records = toward_clouds(t, cost, points=1500, noise=0.002, seed=0)
+        csg = ct.subgoals[-1]
+        assert isinstance(csg.make_metric(t.start_q), kind)
+        score = csg.score_metric(t.start_q)
+        assert isinstance(score, FoldDistance)
+        # the score is the task's own metric: it reads the same on any state
+        np.testing.assert_array_equal(score(np.stack([sg.goal_q, t.rest_q])),
+                                      sg.make_metric(t.start_q)(np.stack([sg.goal_q, t.rest_q])))
+        # Alg. 1 gets the fitted goal, not the true one; the fit lies near it
+        err = np.linalg.norm(csg.goal_q - sg.goal_q, axis=1)
+        assert 0 < err.mean() < 0.01 and records[-1]["fit_error_mean_m"] == pytest.approx(err.mean())
+        assert ct.info["cloud"]["cost"] == cost and ct.info["cloud"]["subgoals"] == records
+    # the original task is untouched
+    assert t.subgoals[-1] is sg and "cloud" not in t.info
+    with pytest.raises(ValueError, match="needs a cloth task"):
+        toward_clouds(make_task("rope_fold"), "chamfer")
+    with pytest.raises(ValueError, match="cloud cost must be one of"):
+        toward_clouds(t, "hausdorff")
+    with pytest.raises(ValueError, match="cloud cost must be one of"):
+        cloud_metric("l2", np.zeros((3, 3)), t.rest_q, t.faces, 0.01)
+
+
+def test_chamfer_has_no_gradient_terms(side16):
+    m = VisibleChamfer(np.zeros((5, 3)), side16.faces, 0.04, 0.02)
+    with pytest.raises(ValueError, match="no gradient terms"):
+        m.terms(256)
+
+
+def _compose(overrides):
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        return compose(config_name="config", overrides=overrides)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["task=cloth_side_fold", "cloud.cost=hausdorff"], "cloud.cost must be null or one of"),
+    (["task=rope_fold", "cloud.cost=chamfer"], "is a rope"),
+    (["task=cloth_side_fold", "cloud.cost=chamfer", "planner.model=coarse", "planner.coarse_dim=10"],
+     "planner.model=coarse is not supported"),
+    (["task=cloth_side_fold", "cloud.cost=fitted", "cloud.points=0"], "cloud.points must be >= 1"),
+    (["task=cloth_side_fold", "cloud.cost=fitted", "cloud.noise=-0.001"], "cloud.noise >= 0"),
+])
+def test_bad_cloud_options_fail_before_anything_is_built(overrides, message):
+    from experiments import run as R
+
+    cfg = _compose(overrides)
+    with pytest.raises(ValueError, match=message):
+        R.check_cloud(cfg, R.planner_spec(cfg))
+
+
+def test_indexed_runs_keep_their_config_hash():
+    """cloud.cost=null leaves the hash of the runs made before cloud goals existed (a
+    sweep resumes on it); any cloud setting changes it."""
+    import hashlib
+
+    from omegaconf import OmegaConf
+
+    from experiments import run as R
+
+    cfg = _compose(["task=rope_fold"])
+    c = OmegaConf.to_container(cfg, resolve=True)
+    for k in ("progress", "gif", "workers", "resume", "hydra", "cloud"):
+        c.pop(k, None)
+    old = hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    assert R.config_hash(cfg) == old
+    assert R.config_hash(_compose(["task=rope_fold", "cloud.cost=chamfer"])) != old
+
+
+def test_custom_cloud_goal_plans_by_its_own_cloud(tmp_path, side16):
+    """task=custom with goal_points: cloud.cost=chamfer plans by the Chamfer distance to
+    the file's cloud; fitted (or null) by the distance to its fit."""
+    from experiments import run as R
+
+    t = side16
+    cloud = top_view_cloud(t.subgoals[-1].goal_q, t.faces, 800, noise=0.002, seed=0)
+    p = tmp_path / "cloud.npz"
+    np.savez(p, rest_q=t.rest_q, faces=t.faces, goal_points=cloud)
+    for cost, kind in (("chamfer", VisibleChamfer), ("fitted", MeanParticleDistance)):
+        cfg = _compose(["task=custom", f"goal_file={p}", f"cloud.cost={cost}"])
+        custom = R.read_custom_goal(cfg)
+        R.check_cloud(cfg, R.planner_spec(cfg))
+        task = R.cloud_goals(cfg, R.build_task(cfg, "cpu", custom), custom)
+        metric = task.subgoals[0].make_metric(task.start_q)
+        assert isinstance(metric, kind)
+        if kind is VisibleChamfer:
+            np.testing.assert_array_equal(metric.points, custom[0].goal_points)
+    with pytest.raises(ValueError, match="one-subgoal cloth task"):
+        chamfer_toward(make_task("cloth_reflective_fold", dim=8), cloud)
+
+
+def test_study_scores_every_arm_on_the_indexed_metric(tmp_path):
+    """Two short plans (the tiny preset) through the study: the cloud arm's final cost is
+    its executed state's indexed fold distance, and the table compares it with the
+    indexed arm's."""
+    from experiments.studies import cloud_plans as S
+    from kp_warp.sim.actions import over_all_particles
+
+    out = tmp_path / "study"
+    assert S.main(["preset=tiny", f"dir={out}", "seeds=1", "tasks=cloth_side_fold", "arms=indexed,chamfer"]) == 0
+    with open(out / "cloud_plans.csv") as f:
+        rows = {r["arm"]: r for r in csv.DictReader(f)}
+    assert set(rows) == {"indexed", "chamfer"}
+
+    rec = json.loads((out / "cells" / "cloud__cloth_side_fold__nominal__chamfer__seed0.json").read_text())
+    r = rec["results"]
+    assert r["cloud"]["cost"] == "chamfer" and r["cloud"]["subgoals"][0]["fit_error_mean_m"] > 0
+    t = make_task("cloth_side_fold", dim=int(round(np.sqrt(r["particles"]))))
+    acts = over_all_particles(np.asarray(r["actions"]), np.asarray(r["pick_particles"]), t.model.particle_count)
+    sim = t.simulator(1)
+    try:
+        final = sim.rollout(t.start_q, acts[None], None).final_q
+    finally:
+        sim.close()
+    true = t.subgoals[-1].make_metric(t.start_q)(final)[0]
+    assert r["final_cost"] == pytest.approx(true, rel=1e-5)
+    assert float(rows["chamfer"]["ratio_to_indexed"]) == pytest.approx(
+        r["final_cost"] / float(rows["indexed"]["final_cost"]))
+    assert "| cloth_side_fold | chamfer |" in (out / "cloud_plans.md").read_text()
+
+
+def test_scripted_plan_toward_the_cloud_folds_like_the_indexed_one(tmp_path):
+    """The diagonal fold at the sweep preset (40 x 40, the paper's cloth), scripted: the
+    plan made from a 2000-point top-view cloud's fit folds where the indexed goal's plan
+    does, within 1.2x of its cost on the indexed metric (issue 21's target; measured 0.0150
+    against 0.0209 m, key particles at most 2 spacings apart)."""
+    from experiments.studies import cloud_plans as S
+
+    out = tmp_path / "study"
+    assert S.main(["planner=scripted", f"dir={out}", "seeds=1", "tasks=cloth_diagonal_fold",
+                   "arms=indexed,fitted"]) == 0
+    with open(out / "cloud_plans.csv") as f:
+        rows = {r["arm"]: r for r in csv.DictReader(f)}
+    assert rows["indexed"]["folded"] == "True" and rows["fitted"]["folded"] == "True", rows
+    assert float(rows["fitted"]["ratio_to_indexed"]) <= 1.2
+    assert float(rows["fitted"]["fit_error_mean_m"]) < 0.005
+    assert float(rows["fitted"]["key_offset_max_spacings"]) <= 2.01
