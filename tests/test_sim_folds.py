@@ -160,3 +160,40 @@ def test_contact_distance_follows_the_spacing():
     assert custom.solver.collision_distance == pytest.approx(cloth_contact_distance(spacing))
     assert make_custom_task(model.rest_q_np, model.rest_q_np, model.faces(),
                             solver={"collision_distance": 0.01}).solver.collision_distance == 0.01
+
+
+def test_custom_cloth_takes_the_material_of_its_spacing():
+    """Issue 19: a task=custom cloth's material comes from its spacing, not from a task
+    name. A goal file written from a named task's 40 x 40 cloth (a lattice) gets that task's
+    cloth spring for spring, and its solve; a mesh of another connectivity gets the masses
+    and bend compliance of its spacing (the paper grid's solve, see make_custom_task)."""
+    from dataclasses import asdict
+
+    from kp_warp.sim.model import cloth_resolution_parameters
+    from kp_warp.tasks.tasks import lattice_shape, make_custom_task, make_task
+
+    named = make_task("cloth_diagonal_fold", dim=40, settle_steps=0, use_cache=False)
+    custom = make_custom_task(named.rest_q, named.rest_q, named.faces[::-1])   # triangles in another order
+    assert lattice_shape(named.rest_q, named.faces) == (40, 40)
+    for a, b in ((named.model.spring_indices, custom.model.spring_indices),
+                 (named.model.spring_kind, custom.model.spring_kind),
+                 (named.model.inv_mass_np, custom.model.inv_mass_np)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(custom.model.rest_q_np, named.rest_q, atol=1e-12)
+    want, got = asdict(named.solver), asdict(custom.solver)
+    assert got.pop("collision_distance") == pytest.approx(want.pop("collision_distance"))
+    assert got == want and (got["substeps"], got["iterations"]) == (12, 1)   # the 10-19 mm band
+    # every cell split along the other diagonal: not the lattice
+    r, c = np.meshgrid(np.arange(39), np.arange(39), indexing="ij")
+    i00 = (r * 40 + c).ravel()
+    flip = np.concatenate([np.stack([i00, i00 + 40, i00 + 1], 1), np.stack([i00 + 1, i00 + 40, i00 + 41], 1)])
+    assert lattice_shape(named.rest_q, flip) is None
+    other = make_custom_task(named.rest_q, named.rest_q, flip)
+    law = cloth_resolution_parameters(named.info["spacing_m"])
+    np.testing.assert_allclose(other.model.inv_mass_np, law["inv_mass"])
+    assert (other.solver.substeps, other.solver.iterations) == (16, 4)
+    assert other.solver.collision_distance == pytest.approx(named.solver.collision_distance)
+    # a lattice moved off the table's centre is not build_cloth's, and keeps its positions
+    moved = named.rest_q + np.array([0.01, 0.0, 0.0])
+    assert lattice_shape(moved, named.faces) is None
+    np.testing.assert_array_equal(make_custom_task(moved, moved, named.faces).model.rest_q_np, moved)

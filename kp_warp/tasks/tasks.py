@@ -22,9 +22,9 @@ from typing import Callable
 
 import numpy as np
 
-from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING
+from kp_warp.geometry import CLOTH_HEIGHT, CLOTH_SPACING, ROPE_SPACING
 from kp_warp.io import atomic_save_npz
-from kp_warp.sim.model import Model, build_cloth, build_model, build_rope
+from kp_warp.sim.model import Model, build_cloth, build_model, build_rope, cloth_resolution_parameters
 from kp_warp.sim.rollout import BatchedSimulator
 from kp_warp.sim.solver import SolverConfig
 from kp_warp.tasks import goals as G
@@ -401,6 +401,26 @@ def mesh_springs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return springs, kinds
 
 
+def lattice_shape(rest_q: np.ndarray, faces: np.ndarray) -> tuple[int, int] | None:
+    """(rows, cols) where ``rest_q`` and ``faces`` are :func:`kp_warp.sim.model.build_cloth`'s
+    flat lattice of their spacing (positions within 1 micrometre, in index order, and the
+    same triangles in any order), else None."""
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+
+    q, f = np.asarray(rest_q, np.float64), np.asarray(faces, np.int64)
+    n = len(q)
+    spacing = rest_spacing(q, f)
+    key = np.unique(np.sort(f, axis=1), axis=0)
+    for rows in range(2, n // 2 + 1):
+        cols = n // rows
+        if rows * cols != n or cols < 2 or len(f) != 2 * (rows - 1) * (cols - 1):
+            continue
+        if (np.array_equal(np.unique(np.sort(grid_faces(rows, cols), axis=1), axis=0), key)
+                and np.allclose(cloth_rest_positions(rows, cols, spacing, CLOTH_HEIGHT), q, atol=1e-6, rtol=0)):
+            return rows, cols
+    return None
+
+
 def make_custom_task(
     rest_q: np.ndarray,
     goal_q: np.ndarray,
@@ -414,10 +434,22 @@ def make_custom_task(
     """A task to any goal (the goal-file format of ``experiments.simplify``).
 
     A file without faces is a rope in index order (stretch + bend springs, the rope
-    folding parameters); with faces, a cloth with stretch springs on the edges and bend
-    springs across them, and the contact distance of its rest spacing
-    (``kp_warp.sim.solver.cloth_contact_distance`` of the median rest edge). The metric is
-    the mean particle distance to ``goal_q`` (Eq. 2).
+    folding parameters). With faces, a cloth of the same material law as the named tasks,
+    by its rest spacing s (the median rest edge): mass per particle and bend compliance
+    from :func:`kp_warp.sim.model.cloth_resolution_parameters`, and the solve and contact
+    distance of :func:`kp_warp.sim.solver.cloth_solver_config` at s. A mesh that is
+    ``build_cloth``'s lattice (:func:`lattice_shape`) gets that grid's cloth exactly: the
+    same springs, masses, solve and contact distance as a named task of that grid, so a
+    goal file written from a task plans on that task's cloth. Any other mesh gets stretch
+    springs on its edges and bend springs across them, the masses and bend compliance of
+    its spacing, the contact distance of its spacing, and the paper grid's 16 x 4 solve:
+    the coarse bands' fewer iterations were measured on the lattice's springs. On a 40 x 40
+    mesh of the paper's diagonal cloth with every cell split along the other diagonal, the
+    corner carry (``kp_warp.sim.fidelity``) measured: this build, released corner 14 mm
+    and one-pick fold 0.033 m; with the 40 x 40 band's 8 x 1 solve, 107 mm and 0.051 m;
+    the earlier custom build (1 kg per particle, the paper's bend compliance), 35 mm and
+    0.042 m; against bounds of 10 mm and 0.025 m, which the lattice meets (7.7 mm, 0.018 m).
+    The metric is the mean particle distance to ``goal_q`` (Eq. 2).
 
     Raises:
         ValueError: positions of the wrong shape, non-finite, wider than a tabletop
@@ -428,6 +460,7 @@ def make_custom_task(
     rest_q = np.asarray(rest_q, dtype=np.float64)
     kind = "rope" if faces is None else "cloth"
     n = len(rest_q)
+    shape = None
     if kind == "rope":
         i = np.arange(n)
         springs = np.concatenate([np.stack([i[:-1], i[1:]], 1), np.stack([i[:-2], i[2:]], 1)])
@@ -435,17 +468,29 @@ def make_custom_task(
         model = build_model("rope", rest_q, springs, kinds, {0: 0.95, 1: 0.95, 2: 0.95}, {0: 0, 1: 0, 2: 0},
                             np.full(n, 1 / 0.8), 0.0125, device)
     else:
-        springs, kinds = mesh_springs(faces)
-        model = build_model("cloth", rest_q, springs, kinds, {0: 0.8, 1: 0.9, 2: 1.0}, {0: 0, 1: 0, 2: 1e-4},
-                            np.ones(n), 0.005, device)
+        spacing = rest_spacing(rest_q, faces)
+        shape = lattice_shape(rest_q, faces)
+        if shape is not None:
+            # the named tasks' cloth of that grid, spring for spring
+            model = build_cloth(*shape, spacing, device=device)
+        else:
+            springs, kinds = mesh_springs(faces)
+            law = cloth_resolution_parameters(spacing)
+            model = build_model("cloth", rest_q, springs, kinds, {0: 0.8, 1: 0.9, 2: 1.0},
+                                {0: 0, 1: 0, 2: law["bend_compliance"]}, np.full(n, law["inv_mass"]),
+                                CLOTH_HEIGHT, device)
     model = bound_picker(model)
-    if kind == "cloth":
-        # the contact distance of the mesh's own spacing (holes in a coarse mesh let the
-        # layers of a fold pass through each other); the solve stays the paper grid's
+    solve_spacing = None          # the rope's solve; a cloth's of its spacing
+    if kind == "cloth" and shape is None:
+        # A mesh of another connectivity keeps the paper grid's solve (16 x 4), with the
+        # contact distance of its spacing: its springs are not the lattice's, for which the
+        # coarse bands were measured (see the docstring).
         from kp_warp.sim.solver import cloth_contact_distance
 
-        solver = {"collision_distance": cloth_contact_distance(rest_spacing(rest_q, faces)), **(solver or {})}
-    cfg = _solver(kind, solver)
+        solver = {"collision_distance": cloth_contact_distance(spacing), **(solver or {})}
+    elif kind == "cloth":
+        solve_spacing = spacing
+    cfg = _solver(kind, solver, solve_spacing)
     goal = np.asarray(goal_q, dtype=np.float64)
     start = rest_q.copy() if start_q is None else np.asarray(start_q, dtype=np.float64)
     sub = [Subgoal("custom", goal, lambda s0: MeanParticleDistance(goal))]
