@@ -22,7 +22,7 @@ def _plt():
     return plt
 
 
-def _draw(ax, q: np.ndarray, kind: str, title: str, key: np.ndarray | None = None, lim=None):
+def draw_top(ax, q: np.ndarray, kind: str, title: str, key: np.ndarray | None = None, lim=None):
     """Top view (x right, z down the page) coloured by height y."""
     if kind == "rope":
         ax.plot(q[:, 0], q[:, 2], "-", color="0.6", lw=1, zorder=1)
@@ -41,7 +41,7 @@ def _draw(ax, q: np.ndarray, kind: str, title: str, key: np.ndarray | None = Non
     return sc
 
 
-def _limits(*qs):
+def view_limits(*qs):
     q = np.concatenate([np.asarray(x).reshape(-1, 3) for x in qs])
     q = q[np.all(np.isfinite(q), axis=1)]
     lo, hi = q.min(0), q.max(0)
@@ -89,11 +89,11 @@ def plot_snapshots(start: np.ndarray, goal: np.ndarray, final: np.ndarray, kind:
     """Start, goal (with key particles) and final configurations: top views coloured by
     height, and under each a side view (height in mm, colour the depth z)."""
     plt = _plt()
-    lim = _limits(start, goal, final)
+    lim = view_limits(start, goal, final)
     fig, axes = plt.subplots(2, 3, figsize=(12, 6.2), layout="constrained", height_ratios=[3, 1.3])
-    _draw(axes[0, 0], start, kind, "start", lim=lim)
-    _draw(axes[0, 1], goal, kind, "goal", key=key, lim=lim)
-    sc = _draw(axes[0, 2], final, kind, "final", lim=lim)
+    draw_top(axes[0, 0], start, kind, "start", lim=lim)
+    draw_top(axes[0, 1], goal, kind, "goal", key=key, lim=lim)
+    sc = draw_top(axes[0, 2], final, kind, "final", lim=lim)
     top = max(0.03, float(np.nanmax(np.concatenate([start[:, 1], goal[:, 1], final[:, 1]]))))
     for ax, q, name in zip(axes[1], (start, goal, final), ("start", "goal", "final")):
         draw_side(ax, q, kind, f"{name}, from the side", xlim=lim[0], top=top)
@@ -110,7 +110,7 @@ def write_gif(states: np.ndarray, kind: str, path: Path, goal: np.ndarray | None
     import imageio.v2 as imageio
 
     plt = _plt()
-    lim = _limits(states, goal if goal is not None else states[0])
+    lim = view_limits(states, goal if goal is not None else states[0])
     frames = []
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     for t, q in enumerate(states):
@@ -120,7 +120,7 @@ def write_gif(states: np.ndarray, kind: str, path: Path, goal: np.ndarray | None
         held = None
         if picks is not None and t < len(picks) and picks[t] >= 0:
             held = np.array([picks[t]])
-        _draw(ax, q, kind, f"action {t}/{len(states) - 1}", key=held, lim=lim)
+        draw_top(ax, q, kind, f"action {t}/{len(states) - 1}", key=held, lim=lim)
         fig.canvas.draw()
         frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
     plt.close(fig)

@@ -3,7 +3,7 @@
 
     python -m experiments.studies.cloud_plans [preset=sweep] [dir=sweeps/cloud_plans] [seeds=2|0,3]
         [tasks=cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple]
-        [arms=indexed,fitted,chamfer] [points=2000] [noise=0.002] [report_only=false]
+        [arms=indexed,fitted,chamfer] [points=2000] [noise=0.002] [plot=true] [report_only=false]
         [HYDRA_OVERRIDE ...]
 
 Every task x arm x seed runs ``experiments.run`` in-process with the same planner and
@@ -25,6 +25,8 @@ markdown table: per task and arm the final cost on the true metric, its ratio to
 indexed arm's of the same seed (target: within 1.2x), the folds (at most 5% of the side,
 layers in order), the fit's error against the true goal, and how far the cloud arm's key
 particles lie from the indexed arm's on the rest cloth.
+With ``plot=true``, ``DIR/figures/cloud_plans_seedS.png`` shows each run's true goal with its
+key particles and its final state from above and from the side (replayed from its actions).
 ``report_only=true`` runs nothing and reports the cell files under ``DIR/cells``.
 Any argument that is not a key above is a Hydra override for every run.
 """
@@ -36,14 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import TASKS, cpu_name, git, names, seed_list, split_options
+from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list, split_options
 from experiments.studies.cells import Cell, finish, fmt, run_or_read, write_csv
 from kp_warp.tasks.metrics import fold_success
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/cloud_plans", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
     "planner": "cem_simple", "arms": "indexed,fitted,chamfer", "points": "2000", "noise": "0.002",
-    "report_only": "false",
+    "plot": "true", "report_only": "false",
 }
 """The study's own keys and their defaults."""
 ARMS = ("indexed", "fitted", "chamfer")
@@ -166,6 +168,36 @@ def write_report(path: Path, rows: list[dict], records: list[dict]) -> Path:
     return atomic_write_bytes(path, "\n".join(lines).encode())
 
 
+def plot_runs(records: list[dict], path: Path, seed: int) -> Path | None:
+    """One row per task and arm of ``seed``: the true goal with the arm's key particles,
+    the executed final state from above and from the side (replayed from the actions,
+    :func:`experiments.studies.reference_plans.replay`, which checks the recorded cost)."""
+    from experiments.plot import _plt, _save
+    from experiments.studies.reference_plans import replay
+    from kp_warp import viz
+
+    sel = [r for r in records if r["seed"] == seed]
+    if not sel:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(len(sel), 3, figsize=(12, 3.4 * len(sel)), squeeze=False,
+                             gridspec_kw={"width_ratios": [1, 1, 1.5]})
+    for row, rec in zip(axes, sel):
+        rep = replay({**rec, "source": rec.get("source", rec["task"])})
+        task, final = rep["task"], rep["states"][-1]
+        goal = task.subgoals[-1].goal_q
+        lim = viz.view_limits(task.start_q, goal, final)
+        r = rec["results"]
+        viz.draw_top(row[0], goal, "cloth", f"{rec['task']}: true goal, {rec['arm']}'s keys",
+                     key=np.asarray(r["key_particles"]), lim=lim)
+        viz.draw_top(row[1], final, "cloth", f"{rec['arm']}: final {r['final_cost']:.4f} m "
+                     f"({100 * r['final_cost'] / r['object_size_m']:.1f}%)", lim=lim)
+        viz.draw_side(row[2], final, "cloth", f"{rec['arm']}: final from the side, layer order "
+                      f"{r.get('layer_order') or 0:.2f}", xlim=lim[0])
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def main(argv: list[str] | None = None) -> int:
     opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
     out_dir = Path(opts["dir"]).resolve()
@@ -178,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     if rows:
         print(markdown_table(rows))
         write_report(out_dir / "cloud_plans.md", rows, records)
+        if parse_bool(opts["plot"]):
+            for seed in sorted({r["seed"] for r in rows}):
+                plot_runs(records, out_dir / "figures" / f"cloud_plans_seed{seed}.png", seed)
     return finish(records, cells, failed, out_dir)
 
 
