@@ -330,8 +330,13 @@ def config_hash(cfg: DictConfig) -> str:
     c = OmegaConf.to_container(cfg, resolve=True)
     for k in ("progress", "gif", "workers", "resume", "hydra"):
         c.pop(k, None)
+    # options at their defaults that runs made before them did not have: left out, so that
+    # those runs keep their hash (a sweep resumes on it)
     if (c.get("cloud") or {}).get("cost") is None:
-        c.pop("cloud", None)      # planning to the indexed goal: the hash of the runs before cloud goals
+        c.pop("cloud", None)
+    cem = (c.get("planner") or {}).get("cem") or {}
+    if "stop_cost" in cem and cem["stop_cost"] is None:
+        cem.pop("stop_cost")
     return hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

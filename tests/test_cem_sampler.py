@@ -146,7 +146,28 @@ def test_population_decay_and_mean_last():
     np.testing.assert_allclose(b3[1], np.clip(e.mean(axis=0), -1, 1))
 
 
+def test_stop_cost_ends_the_plan_at_the_first_iteration_that_reaches_it():
+    """``stop_cost``: the iterations up to the stop are those of the full plan, draw for
+    draw; none after it runs."""
+    metric = quad_metric(np.full((3, 3), 0.2))
+    full_sim = RecordingSim()
+    full = cem_plan(full_sim, None, np.arange(2), metric, 3, CEMConfig(population=30, elites=5, iterations=8), seed=3)
+    stop = full.cost_history[3]
+    k = next(i for i, c in enumerate(full.cost_history) if c <= stop)
+    sim = RecordingSim()
+    res = cem_plan(sim, None, np.arange(2), metric, 3,
+                   CEMConfig(population=30, elites=5, iterations=8, stop_cost=stop), seed=3)
+    assert len(res.cost_history) == k + 1 < 8 and res.cost <= stop
+    assert res.cost_history == full.cost_history[:k + 1] and len(sim.batches) == k + 1
+    for x, y in zip(sim.batches, full_sim.batches):
+        np.testing.assert_array_equal(x, y)
+    # a stop no plan reaches runs every iteration
+    assert len(cem_plan(RecordingSim(), None, np.arange(2), metric, 3,
+                        CEMConfig(population=30, elites=5, iterations=8, stop_cost=0.0), seed=3).cost_history) == 8
+
+
 @pytest.mark.parametrize("field,value,match", [
+    ("stop_cost", -0.01, "stop_cost"), ("stop_cost", "0.1", "stop_cost"),
     ("init_var", -0.5, "init_var"), ("iterations", 2.5, "iterations"), ("population", "20", "population"),
     ("elites", 0, "elites"), ("sampler", "gaussian", "sampler"), ("noise_beta", -1.0, "noise_beta"),
     ("keep_elites", 1.5, "keep_elites"), ("population_decay", 0.5, "population_decay"),

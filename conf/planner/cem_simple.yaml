@@ -22,6 +22,7 @@ cem:
   population_decay: null  # gamma: iteration i draws population / gamma^i samples (both 1)
   mean_last: null         # the last iteration also evaluates the mean (both false)
   pick_segment: 1         # S > 1: the pick value is redrawn once per S actions (1: noised like the deltas)
+  stop_cost: null         # metres: stop planning after the first iteration whose best cost is at most this (null: all iterations)
 simplify: {}         # reduce_action_space overrides, e.g. {threshold: 0.01}
 mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every actions from the state reached
 replan_every: null  # K, actions executed between replans (mode=mpc)

@@ -70,6 +70,10 @@ class CEMConfig:
             of S actions (the held particle then changes only at segment boundaries,
             unless the mean does), the deltas' noise as above. 1: the pick is noised like
             the deltas.
+        stop_cost: metres of the planner's metric; the plan stops after the first
+            iteration whose best cost is at most this (None: every iteration runs, as the
+            paper). What a user who only needs a fold waits for
+            (``experiments.bench.fold``).
     """
 
     population: int = 200
@@ -85,6 +89,7 @@ class CEMConfig:
     population_decay: float | None = None
     mean_last: bool | None = None
     pick_segment: int = 1
+    stop_cost: float | None = None
 
     def __post_init__(self):
         _check_number("population", self.population, int, 2)
@@ -111,6 +116,9 @@ class CEMConfig:
             raise ValueError(f"cem.mean_last must be true or false, got {self.mean_last!r}")
         _check_number("pick_segment", self.pick_segment, int, 1)
         self.pick_segment = int(self.pick_segment)
+        if self.stop_cost is not None:
+            _check_number("stop_cost", self.stop_cost, float, 0.0)
+            self.stop_cost = float(self.stop_cost)
 
     def population_at(self, iteration: int) -> int:
         """Samples drawn at ``iteration`` (0-based): population / gamma^i, at least 2 x elites
@@ -128,7 +136,7 @@ class CEMConfig:
                 "keep_elites": float(self.keep_elites), "population_decay": float(self.population_decay),
                 "mean_last": bool(self.mean_last), "pick_segment": self.pick_segment,
                 "init_var": float(self.init_var),
-                "cost_mode": self.cost_mode}
+                "cost_mode": self.cost_mode, "stop_cost": self.stop_cost}
 
 
 def powerlaw_noise(rng: np.random.Generator, beta: float, shape: tuple) -> np.ndarray:
@@ -285,6 +293,8 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
         seconds.append(time.perf_counter() - t0)
         if progress is not None:
             progress(it, best_c)
+        if config.stop_cost is not None and best_c <= config.stop_cost:
+            break
     if best_a is None:
         raise RuntimeError("every CEM rollout went non-finite; no plan to return")
     return PlanResult(best_a, np.asarray(candidates), best_c, history, seconds, rollouts, best_steps,
