@@ -171,7 +171,9 @@ def write_report(path: Path, rows: list[dict], records: list[dict]) -> Path:
 def plot_runs(records: list[dict], path: Path, seed: int) -> Path | None:
     """One row per task and arm of ``seed``: the true goal with the arm's key particles,
     the executed final state from above and from the side (replayed from the actions,
-    :func:`experiments.studies.reference_plans.replay`, which checks the recorded cost)."""
+    :func:`experiments.studies.reference_plans.replay`, which checks the recorded cost to
+    2 mm: results.json keeps the actions in float32, and the replay of a crumpled side fold
+    from them has differed from the executed one by 0.3 mm, the diagonal's by 7 um)."""
     from experiments.plot import _plt, _save
     from experiments.studies.reference_plans import replay
     from kp_warp import viz
@@ -183,7 +185,7 @@ def plot_runs(records: list[dict], path: Path, seed: int) -> Path | None:
     fig, axes = plt.subplots(len(sel), 3, figsize=(12, 3.4 * len(sel)), squeeze=False,
                              gridspec_kw={"width_ratios": [1, 1, 1.5]})
     for row, rec in zip(axes, sel):
-        rep = replay({**rec, "source": rec.get("source", rec["task"])})
+        rep = replay({**rec, "source": rec.get("source", rec["task"])}, tol=2e-3)
         task, final = rep["task"], rep["states"][-1]
         goal = task.subgoals[-1].goal_q
         lim = viz.view_limits(task.start_q, goal, final)

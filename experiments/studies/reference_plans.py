@@ -62,12 +62,13 @@ def _config(record: dict):
         return compose(record["overrides"])
 
 
-def replay(record: dict) -> dict:
+def replay(record: dict, tol: float = 1e-6) -> dict:
     """Rebuild the run's task from its config, roll its executed actions out in one go,
     and score the last subgoal as the pipeline did.
 
     Raises:
-        ValueError: the replayed cost differs from the recorded one by more than 1e-6 m.
+        ValueError: the replayed cost differs from the recorded one by more than ``tol``
+            metres.
     """
     from experiments.run import build_task, read_custom_goal
     from kp_warp.sim.actions import over_all_particles
@@ -86,7 +87,7 @@ def replay(record: dict) -> dict:
     steps = np.cumsum([0] + [s["executed_actions"] for s in r["subgoals"]])
     metric = task.subgoals[-1].make_metric(states[steps[-2]].astype(np.float64))
     cost = float(metric(states[-1:])[0])
-    if abs(cost - r["final_cost"]) > 1e-6:
+    if abs(cost - r["final_cost"]) > tol:
         raise ValueError(f"{record['source']}: replayed cost {cost:.6f} m differs from the recorded "
                          f"{r['final_cost']:.6f} m")
     order = final_layer_order(metric, states[-1])
