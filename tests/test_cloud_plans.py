@@ -14,8 +14,9 @@ from hydra import compose, initialize_config_dir
 
 from kp_warp.simplify.cloud import height_map, top_view_cloud
 from kp_warp.tasks import make_task
-from kp_warp.tasks.cloud_goals import chamfer_toward, cloud_metric, rest_edge, toward_clouds
+from kp_warp.tasks.cloud_goals import chamfer_toward, cloud_metric, toward_clouds
 from kp_warp.tasks.metrics import FoldDistance, MeanParticleDistance, VisibleChamfer
+from kp_warp.tasks.validate import rest_spacing
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -40,7 +41,7 @@ def _reference_chamfer(q, faces, points, spacing, tol):
 
 def test_visible_chamfer_against_brute_force(side16):
     t = side16
-    goal, faces, sp = t.subgoals[-1].goal_q, t.faces, rest_edge(t)
+    goal, faces, sp = t.subgoals[-1].goal_q, t.faces, rest_spacing(t.rest_q, t.faces)
     cloud = top_view_cloud(goal, faces, 600, noise=0.002, seed=1)
     m = VisibleChamfer(cloud, faces, sp, 0.5 * sp)
     batch = np.stack([goal, t.rest_q, goal + np.array([0.03, 0.0, 0.0])])

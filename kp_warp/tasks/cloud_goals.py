@@ -24,6 +24,7 @@ import numpy as np
 
 from kp_warp.tasks.metrics import MeanParticleDistance, VisibleChamfer
 from kp_warp.tasks.tasks import Subgoal, Task
+from kp_warp.tasks.validate import rest_spacing
 
 CLOUD_COSTS = ("fitted", "chamfer")
 
@@ -37,15 +38,6 @@ def cloud_metric(cost: str, points: np.ndarray, fitted_q: np.ndarray, faces: np.
         return VisibleChamfer(np.asarray(points, np.float64), np.asarray(faces, np.int64), float(spacing),
                               0.5 * float(spacing))
     raise ValueError(f"cloud cost must be one of {list(CLOUD_COSTS)}, got {cost!r}")
-
-
-def rest_edge(task: Task) -> float:
-    """Median rest edge of the task's cloth mesh, metres."""
-    from kp_warp.simplify.cloud import mesh_edges
-
-    e = mesh_edges(task.faces)
-    q = task.rest_q
-    return float(np.median(np.linalg.norm(q[e[:, 0]] - q[e[:, 1]], axis=1)))
 
 
 def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.002, seed: int = 0):
@@ -74,7 +66,7 @@ def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.00
         raise ValueError(f"planning toward a point cloud needs a cloth task; {task.name!r} is a {task.kind}")
     if cost not in CLOUD_COSTS:
         raise ValueError(f"cloud cost must be one of {list(CLOUD_COSTS)}, got {cost!r}")
-    spacing = rest_edge(task)
+    spacing = rest_spacing(task.rest_q, task.faces)
     subgoals, records = [], []
     for k, sg in enumerate(task.subgoals):
         cloud = top_view_cloud(sg.goal_q, task.faces, points, noise, seed + k)
@@ -98,6 +90,6 @@ def chamfer_toward(task: Task, points: np.ndarray) -> Task:
     if task.kind != "cloth" or len(task.subgoals) != 1:
         raise ValueError("the Chamfer cost to a goal cloud needs a one-subgoal cloth task")
     sg = task.subgoals[0]
-    metric = cloud_metric("chamfer", points, sg.goal_q, task.faces, rest_edge(task))
+    metric = cloud_metric("chamfer", points, sg.goal_q, task.faces, rest_spacing(task.rest_q, task.faces))
     info = {**task.info, "cloud": {"cost": "chamfer", "points": int(len(points))}}
     return dataclasses.replace(task, subgoals=[Subgoal(sg.name, sg.goal_q, lambda s0: metric)], info=info)
