@@ -258,6 +258,39 @@ def rollouts_to_fold_section(rows) -> list[str]:
     return out + [""]
 
 
+def reference_section(rows, docs: Path, out_parent: Path) -> list[str]:
+    """Each task's reachable bound, ``docs/reference/reference_plans.json``
+    (``experiments.studies.reference_plans``, ``experiments.studies.hand_plans``): the best
+    15-action plan seen by any means, replayed; beside it each planner's best and mean run
+    of the sweep as multiples of it."""
+    path = docs / "reference" / "reference_plans.json"
+    if not path.exists():
+        return []
+    index = json.loads(path.read_text())
+    tasks = [t for t in tasks_of(rows) if t in index]
+    if not tasks:
+        return []
+    ps = planners_of(rows)
+    out = ["### Reachable bound: the best plan seen", "",
+           f"The best {index[tasks[0]].get('horizon', 15)}-action plan found for each task by any means "
+           f"([reference_plans.json]({os.path.relpath(path, out_parent)}), replayed from its actions): what a plan "
+           "with one picker has been seen to reach, not what is reachable at best. Beside it, each planner's best "
+           "and mean final cost in the sweep as multiples of it.", "",
+           "| task | bound (m) | % of size | layer order | found by | " + " | ".join(planner_label(p) for p in ps) + " |",
+           "|---|---|---|---|---|" + "---|" * len(ps)]
+    for t in tasks:
+        ref = index[t]
+        cells = []
+        for p in ps:
+            c = costs(rows, t, p)
+            cells.append(f"best {_g(c.min() / ref['cost_m'])}x, mean {_g(c.mean() / ref['cost_m'])}x" if len(c) else "–")
+        order = ref.get("layer_order")
+        found = f"{ref['planner']}, {ref['rollouts']} rollouts" if ref.get("rollouts") else str(ref["planner"])
+        out.append(f"| {t} | {_f(ref['cost_m'])} | {_g(100 * ref['fraction_of_side'])}% | "
+                   f"{'–' if order is None else _g(order)} | {found} | " + " | ".join(cells) + " |")
+    return out + [""]
+
+
 def planner_section(rows) -> tuple[list[str], list[str]]:
     out = ["## Planners: final cost (paper Sec. IV-C.2, Fig. 7)", "",
            "Executed final cost in metres (the task metric after running the plan), mean over seeds with a "
@@ -580,6 +613,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
               "`python -m experiments.studies.simplify_paper sweeps/NAME/simplify_paper.csv` and "
               "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
     lines += scale_section(rows) + summary_section(rows) + success_section(rows)
+    lines += reference_section(rows, docs, out.parent)
     key_lines, key_dis = key_section(rows, paper_rows)
     plan_lines, plan_dis = planner_section(rows)
     dis = key_dis + plan_dis

@@ -65,3 +65,25 @@ def test_rollouts_to_fold_table_and_column():
     assert "| cloth_diagonal_fold | 700 (2/3; of 1001) |" in table
     assert "Scripted" not in table and rollouts_to_fold_section([{k: v for k, v in rows[0].items()
                                                                   if k != "rollouts_to_fold"}]) == []
+
+
+def test_results_reachable_bound_table(tmp_path):
+    """RESULTS.md's reachable-bound table: each task's reference plan beside each planner's
+    best and mean final cost as multiples of it; nothing without a reference file."""
+    import json
+
+    from experiments.make_results import reference_section
+
+    row = dict(task="cloth_side_fold", object_size_m="0.6")
+    rows = [dict(row, planner="cem_simple", final_cost="0.03"), dict(row, planner="cem_simple", final_cost="0.05"),
+            dict(row, planner="scripted", final_cost="0.1"), dict(row, task="rope_fold", planner="scripted",
+                                                                final_cost="0.01")]
+    assert reference_section(rows, tmp_path, tmp_path) == []
+    (tmp_path / "reference").mkdir()
+    (tmp_path / "reference" / "reference_plans.json").write_text(json.dumps({"cloth_side_fold": {
+        "cost_m": 0.02, "fraction_of_side": 0.02 / 0.6, "layer_order": 1.0, "planner": "hand plans + cem_simple",
+        "rollouts": 764, "horizon": 15}}))
+    table = "\n".join(reference_section(rows, tmp_path, tmp_path))
+    assert ("| cloth_side_fold | 0.0200 | 3.33% | 1 | hand plans + cem_simple, 764 rollouts | best 1.5x, mean 2x | "
+            "best 5x, mean 5x |") in table
+    assert "rope_fold" not in table
