@@ -14,7 +14,9 @@ The grid: :data:`SEQUENCES` (or the ``--orders`` given) x their action splits x
 first-carry lifts x later lifts x overshoots; the report gives the best plan of each order.
 
 The best plan of the grid is then the first mean (and first elite) of a CEM run over the
-same three particles (iCEM's sampler, a narrow first spread). The better of the two is
+same three particles (iCEM's sampler, a narrow first spread); with ``--candidates key``
+both pick among the subgoal's key particles instead, as CEM(Simple) does, with the pick
+orders that need only those. The better of the two is
 replayed whole, as one open-loop rollout, and its cost checked against the stepped one;
 if it beats the task's plan in ``OUT/reference_plans.json`` it replaces it
 (:func:`experiments.studies.reference_plans.write_reference`).
@@ -82,20 +84,25 @@ def role_particles(dim: int) -> dict[str, int]:
     return {"A": 0, "B": (dim - 1) * dim, "M": (dim // 2) * dim}
 
 
-def candidates(task) -> np.ndarray:
-    """(3,) the particles of roles A, B and M, the pick slots 0, 1 and 2 of every plan."""
+def candidates(task, which: str, seed: int = 0) -> np.ndarray:
+    """(K,) the particles the plans pick among: ``roles``, those of A, B and M; ``key``, the
+    subgoal's key particles (Alg. 1 with the planner's defaults), as CEM(Simple) has them."""
     roles = role_particles(int(round(np.sqrt(task.model.particle_count))))
-    return np.array([roles["A"], roles["B"], roles["M"]])
+    if which == "roles":
+        return np.array([roles["A"], roles["B"], roles["M"]])
+    from kp_warp.simplify import reduce_action_space
+
+    sg = task.subgoals[-1]
+    return np.asarray(reduce_action_space(task.rest_q, sg.goal_q, task.faces, seed=seed).key_particles)
 
 
-def run_grid(sim, task, plans: list[dict], horizon: int, step: float) -> tuple[np.ndarray, np.ndarray]:
+def run_grid(sim, task, plans: list[dict], horizon: int, step: float, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Step every plan one action at a time; returns ((B, T, 4) normalised actions over the
-    candidates A, B, M, (B,) final costs)."""
+    candidates ``cand``, which hold every role the plans use, (B,) final costs)."""
     from kp_warp.sim.actions import encode_pick
 
     roles = role_particles(int(round(np.sqrt(task.model.particle_count))))
-    cand = candidates(task)
-    slot = {"A": 0, "B": 1, "M": 2}
+    slot = {r: int(np.flatnonzero(cand == p)[0]) for r, p in roles.items() if p in cand}
     goal = task.subgoals[-1].goal_q
     b = len(plans)
     q = np.repeat(task.start_q[None].astype(np.float32), b, axis=0)
@@ -110,7 +117,7 @@ def run_grid(sim, task, plans: list[dict], horizon: int, step: float) -> tuple[n
                 part = roles[p["roles"][k]]
                 moves = arc(q[i, part].astype(np.float64), goal[part], p["split"][k], p["lifts"][k], p["overshoot"])
                 for j, d in enumerate(moves):
-                    actions[i, t + j] = np.concatenate([[encode_pick(slot[p["roles"][k]], 3)], np.clip(d / step, -1, 1)])
+                    actions[i, t + j] = np.concatenate([[encode_pick(slot[p["roles"][k]], len(cand))], np.clip(d / step, -1, 1)])
         res = sim.rollout(q, actions[:, t:t + 1], cand, start_qd=qd)
         q, qd, finite = res.final_q, res.final_qd, finite & res.finite
     metric = task.subgoals[-1].make_metric(task.start_q.astype(np.float64))
@@ -136,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--orders", default=None,
                     help="comma list of pick orders to try (default all: " + ",".join(
                         "".join(r) for seqs in SEQUENCES.values() for r in seqs) + ")")
+    ap.add_argument("--candidates", choices=("roles", "key"), default="roles",
+                    help="what the plans and CEM pick among: the three roles, or the key particles (CEM(Simple)'s; "
+                         "then every pick order must use key particles only)")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", type=Path, default=Path("docs/reference"))
     ap.add_argument("--report", type=Path, default=Path("docs/results/hand_plans.json"))
@@ -165,13 +175,21 @@ def main(argv: list[str] | None = None) -> int:
         cfg = compose([f"task={args.task}", "planner=cem_simple", f"preset={args.preset}",
                        f"task.horizon={args.horizon}"])
     task = build_task(cfg, "cpu")
+    size = task.object_size_m
+    cand = candidates(task, args.candidates)
+    roles = role_particles(int(round(np.sqrt(task.model.particle_count))))
+    usable = [o for o in (orders or known) if all(roles[r] in cand for r in o)]
+    if not usable:
+        print(f"error: --candidates {args.candidates}: none of the pick orders {', '.join(orders or known)} uses only "
+              f"the candidates {cand.tolist()} (roles: {roles})", file=sys.stderr)
+        return 2
+    orders = usable
+    plans = plan_grid(args.horizon, orders)
     sim = task.simulator(args.workers)
     step = sim.max_delta * sim.action_repeat
-    size = task.object_size_m
     t0 = time.perf_counter()
-    plans = plan_grid(args.horizon, orders)
     try:
-        actions, costs = run_grid(sim, task, plans, args.horizon, step)
+        actions, costs = run_grid(sim, task, plans, args.horizon, step, cand)
         grid_s = time.perf_counter() - t0
         order = np.argsort(costs)
         best = int(order[0])
@@ -182,7 +200,6 @@ def main(argv: list[str] | None = None) -> int:
         print("best hand plan by pick order: " + ", ".join(f"{k} {v:.4f} m" for k, v in by_order.items()), flush=True)
         print(f"{len(plans)} hand plans in {grid_s:.0f} s; best {costs[best]:.4f} m ({100 * costs[best] / size:.1f}% "
               f"of the side): {plans[best]}", flush=True)
-        cand = candidates(task)
         metric = task.subgoals[-1].make_metric(task.start_q.astype(np.float64))
         t1 = time.perf_counter()
         refined_cost, final = float(costs[best]), actions[best]
@@ -209,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: the plan replayed whole costs {cost:.6f} m, stepped {refined_cost:.6f} m", file=sys.stderr)
         return 1
     report = {"task": args.task, "horizon": args.horizon, "preset": args.preset, "object_size_m": size,
-              "orders": orders or known,
+              "orders": orders, "candidates": cand.tolist(),
               "plans": len(plans), "grid_seconds": grid_s, "best_hand_plan": {**plans[best], "cost_m": float(costs[best])},
               "hand_costs_m": {"min": float(costs[order[0]]), "median": float(np.median(costs[np.isfinite(costs)])),
                                "best10": [float(c) for c in costs[order[:10]]]},
@@ -221,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     index_path = args.out / "reference_plans.json"
     index = json.loads(index_path.read_text()) if index_path.exists() else {}
     old = index.get(args.task)
-    if args.horizon == 15 and (old is None or cost < old["cost_m"]):
+    if args.horizon == 15 and args.candidates == "roles" and (old is None or cost < old["cost_m"]):
         rec = {"results": {"object_size_m": size, "planner": "hand plans + cem_simple", "cem": report["cem"],
                            "population": 100, "iterations": args.refine_iterations,
                            "rollouts": len(plans) + 100 * args.refine_iterations, "actions": acts,
