@@ -80,7 +80,8 @@ def planners_of(rows):
 def _grid(n: int, plt, w: float = 4.2, h: float = 3.2):
     cols = min(3, n)
     rows = -(-n // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(w * cols, h * rows), squeeze=False)
+    # at least 6.5 inches wide, so that the figure's title fits above a single panel
+    fig, axes = plt.subplots(rows, cols, figsize=(max(w * cols, 6.5), h * rows), squeeze=False)
     for ax in axes.flat[n:]:
         ax.set_visible(False)
     return fig, list(axes.flat[:n])
@@ -213,7 +214,7 @@ def plot_simplification(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
         picked.append((task, tr[0], plan))
     if all(p[2] is None for p in picked):
         return None
-    fig, axes = plt.subplots(3, len(tasks), figsize=(3.1 * len(tasks), 8.4), squeeze=False)
+    fig, axes = plt.subplots(3, len(tasks), figsize=(max(3.1 * len(tasks), 7.5), 8.4), squeeze=False)
     for j, (task, row, plan) in enumerate(picked):
         ax = axes[0, j]
         err = floats(row["error_history"])
