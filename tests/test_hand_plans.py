@@ -54,3 +54,19 @@ def test_orders_keep_only_their_plans():
     plans = hp.plan_grid(15, ["AB", "MAB"])
     assert {"".join(p["roles"]) for p in plans} == {"AB", "MAB"}
     assert len(plans) == 48 + 48            # 4 splits x 3 first lifts x 2 later lifts x 2 overshoots, each
+
+
+def test_the_study_runs_end_to_end_at_the_tiny_preset(tmp_path):
+    """The whole study on the tiny cloth: the grid, one CEM iteration from its best plan,
+    the replay whole (its cost must match the stepped one, or main returns 1), the report
+    and a reference plan written where none was."""
+    import json
+
+    out, report = tmp_path / "ref", tmp_path / "r.json"
+    assert hp.main(["--preset", "tiny", "--refine-iterations", "1", "--out", str(out), "--report", str(report)]) == 0
+    r = json.loads(report.read_text())
+    assert r["plans"] == 264 and r["cem_refined_cost_m"] <= r["best_hand_plan"]["cost_m"]
+    assert abs(r["replayed_cost_m"] - r["cem_refined_cost_m"]) <= 1e-6
+    index = json.loads((out / "reference_plans.json").read_text())
+    assert index["cloth_side_fold"]["cost_m"] == pytest.approx(r["replayed_cost_m"])
+    assert (out / "cloth_side_fold.png").exists() and (out / "cloth_side_fold.npz").exists()

@@ -84,10 +84,15 @@ def role_particles(dim: int) -> dict[str, int]:
     return {"A": 0, "B": (dim - 1) * dim, "M": (dim // 2) * dim}
 
 
+def task_roles(task) -> dict[str, int]:
+    """:func:`role_particles` of the task's cloth grid."""
+    return role_particles(int(task.model.grid_shape[1]))
+
+
 def candidates(task, which: str, seed: int = 0) -> np.ndarray:
     """(K,) the particles the plans pick among: ``roles``, those of A, B and M; ``key``, the
     subgoal's key particles (Alg. 1 with the planner's defaults), as CEM(Simple) has them."""
-    roles = role_particles(int(round(np.sqrt(task.model.particle_count))))
+    roles = task_roles(task)
     if which == "roles":
         return np.array([roles["A"], roles["B"], roles["M"]])
     from kp_warp.simplify import reduce_action_space
@@ -96,12 +101,15 @@ def candidates(task, which: str, seed: int = 0) -> np.ndarray:
     return np.asarray(reduce_action_space(task.rest_q, sg.goal_q, task.faces, seed=seed).key_particles)
 
 
-def run_grid(sim, task, plans: list[dict], horizon: int, step: float, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def run_grid(sim, task, plans: list[dict], horizon: int, step: float, cand: np.ndarray,
+             metric) -> tuple[np.ndarray, np.ndarray]:
     """Step every plan one action at a time; returns ((B, T, 4) normalised actions over the
-    candidates ``cand``, which hold every role the plans use, (B,) final costs)."""
+    candidates ``cand``, which hold every role the plans use, (B,) final costs by
+    ``metric``)."""
     from kp_warp.sim.actions import encode_pick
+    from kp_warp.tasks.metrics import finite_costs
 
-    roles = role_particles(int(round(np.sqrt(task.model.particle_count))))
+    roles = task_roles(task)
     slot = {r: int(np.flatnonzero(cand == p)[0]) for r, p in roles.items() if p in cand}
     goal = task.subgoals[-1].goal_q
     b = len(plans)
@@ -120,9 +128,6 @@ def run_grid(sim, task, plans: list[dict], horizon: int, step: float, cand: np.n
                     actions[i, t + j] = np.concatenate([[encode_pick(slot[p["roles"][k]], len(cand))], np.clip(d / step, -1, 1)])
         res = sim.rollout(q, actions[:, t:t + 1], cand, start_qd=qd)
         q, qd, finite = res.final_q, res.final_qd, finite & res.finite
-    metric = task.subgoals[-1].make_metric(task.start_q.astype(np.float64))
-    from kp_warp.tasks.metrics import finite_costs
-
     return actions, finite_costs(metric(q), finite)
 
 
@@ -177,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     task = build_task(cfg, "cpu")
     size = task.object_size_m
     cand = candidates(task, args.candidates)
-    roles = role_particles(int(round(np.sqrt(task.model.particle_count))))
+    roles = task_roles(task)
     usable = [o for o in (orders or known) if all(roles[r] in cand for r in o)]
     if not usable:
         print(f"error: --candidates {args.candidates}: none of the pick orders {', '.join(orders or known)} uses only "
@@ -185,11 +190,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     orders = usable
     plans = plan_grid(args.horizon, orders)
+    metric = task.subgoals[-1].make_metric(task.start_q.astype(np.float64))
     sim = task.simulator(args.workers)
     step = sim.max_delta * sim.action_repeat
     t0 = time.perf_counter()
     try:
-        actions, costs = run_grid(sim, task, plans, args.horizon, step, cand)
+        actions, costs = run_grid(sim, task, plans, args.horizon, step, cand, metric)
         grid_s = time.perf_counter() - t0
         order = np.argsort(costs)
         best = int(order[0])
@@ -200,7 +206,6 @@ def main(argv: list[str] | None = None) -> int:
         print("best hand plan by pick order: " + ", ".join(f"{k} {v:.4f} m" for k, v in by_order.items()), flush=True)
         print(f"{len(plans)} hand plans in {grid_s:.0f} s; best {costs[best]:.4f} m ({100 * costs[best] / size:.1f}% "
               f"of the side): {plans[best]}", flush=True)
-        metric = task.subgoals[-1].make_metric(task.start_q.astype(np.float64))
         t1 = time.perf_counter()
         refined_cost, final = float(costs[best]), actions[best]
         if args.refine_iterations > 0:
