@@ -267,7 +267,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
         "cem": spec.cem.record() if spec.name != "scripted" else None,
         "mode": spec.mode, "replan_every": spec.replan_every,
-        "planner_model": spec.model, "coarse_dim": spec.coarse_dim,
+        "planner_model": spec.model, "coarse_dim": spec.coarse_dim, "warm_start": spec.warm_start,
         "planning_particles": int((run.coarse_task or task).model.particle_count),
         "mismatch": mismatch.active, "execute": mismatch.record(),
         "key_particles": subs[-1]["key_particles"],
@@ -337,6 +337,8 @@ def config_hash(cfg: DictConfig) -> str:
     cem = (c.get("planner") or {}).get("cem") or {}
     if "stop_cost" in cem and cem["stop_cost"] is None:
         cem.pop("stop_cost")
+    if (c.get("planner") or {}).get("warm_start") == "none":
+        c["planner"].pop("warm_start")
     return hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from kp_warp.planners.base import PlanResult
 from kp_warp.planners.cem import CEMConfig, cem_plan
 from kp_warp.planners.coarse import CoarseMap
-from kp_warp.planners.scripted import scripted_plan
+from kp_warp.planners.scripted import scripted_plan, sim_scripted_actions
 from kp_warp.sim.rollout import RolloutResult
 from kp_warp.tasks import Task
 
@@ -49,6 +49,10 @@ class PlannerSpec:
             the same physical size, execute on the task's; a named cloth task only).
         coarse_dim: M, the coarse cloth's side in particles (model="coarse"; >= 4 and
             fewer than the task's).
+        warm_start: "none" (the first CEM mean is 0, as the authors) or "scripted": each
+            subgoal's first plan starts from the scripted policy over the planner's own
+            candidates (pick each, lift it, carry it above its goal position, release;
+            ``kp_warp.planners.scripted``), as its first mean and first sample.
     """
 
     name: str
@@ -60,12 +64,17 @@ class PlannerSpec:
     replan_every: int | None = None
     model: str = "full"
     coarse_dim: int | None = None
+    warm_start: str = "none"
 
     def __post_init__(self):
         if self.name not in PLANNER_KINDS:
             raise ValueError(f"unknown planner {self.name!r}; expected one of {list(PLANNER_KINDS)}")
         if self.candidates not in ("key", "all", "random"):
             raise ValueError(f"candidates must be 'key', 'all' or 'random', got {self.candidates!r}")
+        if self.warm_start not in ("none", "scripted"):
+            raise ValueError(f"planner.warm_start must be 'none' or 'scripted', got {self.warm_start!r}")
+        if self.warm_start != "none" and self.name == "scripted":
+            raise ValueError("planner.warm_start starts a CEM plan; the scripted planner does not plan")
         if self.mode not in ("open_loop", "mpc"):
             raise ValueError(f"mode must be 'open_loop' or 'mpc', got {self.mode!r}")
         if not isinstance(self.cem, CEMConfig):
@@ -240,7 +249,8 @@ class Scene:
 
 def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horizon: int, spec: PlannerSpec,
                      seed: int, start_qd: np.ndarray | None = None, progress=None,
-                     make_refine: Callable | None = None) -> tuple[PlanResult, RolloutResult]:
+                     make_refine: Callable | None = None,
+                     init_plan: np.ndarray | None = None) -> tuple[PlanResult, RolloutResult]:
     """CEM for one subgoal (paper Sec. III-D), open loop or closed loop.
 
     Open loop (``spec.mode="open_loop"``, the paper): one plan over the horizon, made on
@@ -265,6 +275,8 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
         progress: ``callback(iteration, best_cost)`` of the first plan.
         make_refine: ``f(planning_start_q, start_qd=planning_start_qd) -> refine`` hook for
             ``cem_plan`` (cem_grad), built for every plan from that plan's own start.
+        init_plan: (horizon, 4) warm start of the first plan (``cem_plan``'s
+            ``init_plan``); None: the first mean is 0.
 
     Returns:
         The :class:`PlanResult` over ``execution.candidates`` (open loop: the plan itself,
@@ -287,7 +299,7 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
         refine = None if make_refine is None else make_refine(p_start, start_qd=moving.get("start_qd"))
         plan = cem_plan(planning.sim, p_start, planning.candidates, planning.metric, horizon - done, spec.cem,
                         seed=seed + 7 * r, progress=progress if r == 0 else None, refine=refine,
-                        init_mean=mean, init_elites=kept, **moving)
+                        init_mean=mean, init_elites=kept, init_plan=init_plan if r == 0 else None, **moving)
         if refine is not None:
             refined += refine.history
         k = min(k_exec, horizon - done) if mpc else (plan.steps or horizon)
@@ -461,10 +473,14 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                     make_refine = functools.partial(make_refiner, plan_task, plan_sim, candidates=p_cand,
                                                     metric=p_metric, settings=spec.refine)
                 planning = Scene(plan_sim, p_cand, p_metric, (lambda q: q) if cmap is None else cmap.restrict)
+                # the scripted policy over the executed candidates; a pick slot means the
+                # same particle on both scenes
+                init_plan = None if spec.warm_start == "none" else \
+                    sim_scripted_actions(sim, start, sg.goal_q, x_cand, task.horizon)
                 try:
                     plan, ex = plan_and_execute(planning, Scene(ex_sim, x_cand, metric), start, task.horizon, spec,
                                                 seed + 1000 * k, start_qd=start_qd, progress=cb,
-                                                make_refine=make_refine)
+                                                make_refine=make_refine, init_plan=init_plan)
                 finally:
                     close()
                 if cmap is not None:

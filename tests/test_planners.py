@@ -216,3 +216,72 @@ def test_tape_gap_summarises_the_refinements():
     assert g["tape_gain_m"] == pytest.approx((0.08 + 0.01) / 2)
     assert g["full_gain_m"] == pytest.approx((0.05 - 0.02) / 2)
     assert g["refined_samples"] == 3 and tape_gap([]) == {}
+
+
+class RecordingQuadraticSim(QuadraticSim):
+    """QuadraticSim that keeps every batch of actions it is asked to roll out."""
+
+    def __init__(self):
+        super().__init__()
+        self.batches = []
+
+    def rollout(self, start_q, actions, candidates, record=False, cost_fn=None):
+        self.batches.append(np.array(actions))
+        return super().rollout(start_q, actions, candidates, record, cost_fn)
+
+
+@pytest.mark.parametrize("sampler", ["paper", "icem"])
+def test_warm_start_plan_is_the_first_mean_and_first_sample(sampler):
+    """With ``init_plan`` the first population holds the plan itself (clipped) as sample 0,
+    the rest is drawn around it, and the plan returned costs at most what it does."""
+    target = np.array([[0.3, -0.5, 0.2], [-0.7, 0.1, 0.6], [0.2, 0.2, 0.2]])
+    plan = np.zeros((3, 4))
+    plan[:, 1:] = target + 0.05
+    plan[0, 0] = 1.7                       # out of bounds: clipped to 1 like any sample
+    sim = RecordingQuadraticSim()
+    cfg = CEMConfig(population=40, elites=4, iterations=2, sampler=sampler, init_var=1e-4)
+    res = cem_plan(sim, None, np.arange(3), quad_metric(target), 3, cfg, seed=0, init_plan=plan)
+    first = sim.batches[0]
+    clipped = np.clip(plan, -1, 1)
+    np.testing.assert_array_equal(first[0], clipped)
+    # drawn around the plan (std 0.01), not around 0
+    assert np.abs(first[1:, :, 1:] - clipped[None, :, 1:]).max() < 0.1
+    plan_cost = float(quad_metric(target)(clipped[None, :, 1:])[0])
+    assert res.cost <= plan_cost + 1e-12
+    # without it, the first mean is 0 and no sample is the plan
+    cold = RecordingQuadraticSim()
+    cem_plan(cold, None, np.arange(3), quad_metric(target), 3, cfg, seed=0)
+    assert np.abs(cold.batches[0][:, :, 1:]).max() < 0.1
+
+
+def test_warm_start_arguments_are_checked():
+    from kp_warp.pipeline import PlannerSpec
+
+    cfg = CEMConfig(population=4, elites=2, iterations=1)
+    with pytest.raises(ValueError, match="init_plan must have shape"):
+        cem_plan(QuadraticSim(), None, np.arange(2), quad_metric(np.zeros((2, 3))), 2, cfg, init_plan=np.zeros((3, 4)))
+    with pytest.raises(ValueError, match="not both"):
+        cem_plan(QuadraticSim(), None, np.arange(2), quad_metric(np.zeros((2, 3))), 2, cfg,
+                 init_plan=np.zeros((2, 4)), init_mean=np.zeros((2, 4)))
+    with pytest.raises(ValueError, match="warm_start must be"):
+        PlannerSpec("cem_simple", warm_start="hand")
+    with pytest.raises(ValueError, match="scripted planner does not plan"):
+        PlannerSpec("scripted", warm_start="scripted")
+
+
+def test_warm_started_rope_plan_is_no_worse_than_the_scripted_one():
+    """The pipeline's warm start is the scripted policy over the planner's candidates: on the
+    rope fold CEM(Simple) started from it ends at or below the scripted run's cost (the
+    simulator is deterministic, so the first sample reproduces it), and a cold start with
+    the same seed plans something else (on this rope, 6 cold samples happen to beat the
+    scripted policy: it carries the key particles in turn and undoes earlier moves)."""
+    from kp_warp.pipeline import PlannerSpec, run_pipeline
+    from kp_warp.tasks import make_task
+
+    task = make_task("rope_fold", settle_steps=5, horizon=8)
+    cem = CEMConfig(population=6, elites=2, iterations=1)
+    scripted = run_pipeline(task, PlannerSpec("scripted"), seed=0, workers=1)
+    warm = run_pipeline(task, PlannerSpec("cem_simple", cem=cem, warm_start="scripted"), seed=0, workers=1)
+    cold = run_pipeline(task, PlannerSpec("cem_simple", cem=cem), seed=0, workers=1)
+    assert warm.final_cost <= scripted.final_cost + 1e-6
+    assert not np.array_equal(warm.actions, cold.actions)

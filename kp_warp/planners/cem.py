@@ -216,7 +216,7 @@ def draw_samples(rng: np.random.Generator, mean: np.ndarray, std: np.ndarray, co
 def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: int, config: CEMConfig,
              seed: int = 0, progress: ProgressFn | None = None, refine=None,
              init_mean: np.ndarray | None = None, start_qd: np.ndarray | None = None,
-             init_elites: np.ndarray | None = None) -> PlanResult:
+             init_elites: np.ndarray | None = None, init_plan: np.ndarray | None = None) -> PlanResult:
     """Plan with CEM.
 
     Args:
@@ -238,6 +238,9 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
         init_elites: (E, horizon, 4) elites of an earlier plan (MPC's, shifted by the
             executed actions); with ``config.keep_elites`` > 0 the first iteration
             carries them like its own.
+        init_plan: (horizon, 4) a plan to start from (a warm start, e.g. the scripted
+            policy's): the first sampling mean (in place of ``init_mean``), and sample 0 of
+            the first iteration, so the plan returned costs at most what it does.
 
     Returns:
         A :class:`PlanResult` with the best plan found; ``extra["mean"]`` holds the
@@ -250,6 +253,12 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
         raise ValueError(f"init_mean must have shape {dim}, got {np.shape(init_mean)}")
     if init_elites is not None and (np.ndim(init_elites) != 3 or np.shape(init_elites)[1:] != dim):
         raise ValueError(f"init_elites must have shape (E, {horizon}, 4), got {np.shape(init_elites)}")
+    if init_plan is not None:
+        if init_mean is not None:
+            raise ValueError("give init_mean or init_plan, not both: init_plan is the first mean")
+        if np.shape(init_plan) != dim:
+            raise ValueError(f"init_plan must have shape {dim}, got {np.shape(init_plan)}")
+        init_mean = np.clip(np.asarray(init_plan, dtype=np.float64), -1.0, 1.0)
     mean = np.zeros(dim) if init_mean is None else np.array(init_mean, dtype=np.float64)
     std = np.full(dim, np.sqrt(config.init_var))
     best_a, best_c, best_steps = None, np.inf, horizon
@@ -268,6 +277,8 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
             samples[min(1, pop - 1)] = np.clip(mean, -1.0, 1.0)
         if config.elitism and best_a is not None:
             samples[0] = best_a
+        elif it == 0 and init_plan is not None:
+            samples[0] = init_mean
         cost, steps = evaluate(sim, start_q, samples, candidates, metric, config.cost_mode, start_qd)
         rollouts += len(samples)
         order = np.argsort(cost, kind="stable")

@@ -50,6 +50,17 @@ def scripted_actions(start_q: np.ndarray, goal_q: np.ndarray, key_particles: np.
     return actions
 
 
+def sim_scripted_actions(sim, start_q, goal_q, candidates, horizon: int, lift: float | None = None) -> np.ndarray:
+    """:func:`scripted_actions` at ``sim``'s action scale: (horizon, 4) normalised actions
+    over ``candidates``. ``lift`` defaults to one action's largest move, capped at 0.05 m
+    (:func:`scripted_plan`). Also the warm start of a CEM planner with
+    ``warm_start="scripted"`` (``kp_warp.pipeline.PlannerSpec``), over its own candidates."""
+    if lift is None:
+        lift = min(0.05, sim.max_delta * sim.action_repeat)
+    return scripted_actions(start_q, goal_q, np.asarray(candidates), horizon, sim.action_repeat, lift,
+                            max_delta=sim.max_delta)
+
+
 def scripted_plan(sim, start_q, goal_q, key_particles, metric, horizon: int, lift: float | None = None,
                   start_qd=None) -> PlanResult:
     """Run the scripted policy once on the batched simulator and score it.
@@ -60,10 +71,7 @@ def scripted_plan(sim, start_q, goal_q, key_particles, metric, horizon: int, lif
     velocities (N, 3), m/s (None: at rest).
     """
     t0 = time.perf_counter()
-    if lift is None:
-        lift = min(0.05, sim.max_delta * sim.action_repeat)
-    actions = scripted_actions(start_q, goal_q, np.asarray(key_particles), horizon, sim.action_repeat, lift,
-                               max_delta=sim.max_delta)
+    actions = sim_scripted_actions(sim, start_q, goal_q, key_particles, horizon, lift)
     res = sim.rollout(start_q, actions[None], key_particles, start_qd=start_qd)
     from kp_warp.tasks.metrics import finite_costs
 
