@@ -25,7 +25,7 @@ from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION
 
 COLUMNS = [
     "task", "planner", "seed", "status", "preset", "kind", "device", "particles", "object_size_m", "population",
-    "elites", "iterations", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
+    "elites", "iterations", "warm_start", "horizon", "n_subgoals", "n_key_particles", "key_particles", "key_particles_per_subgoal",
     "n_candidates", "n_elements", "final_cost", "plan_cost", "layer_order", "subgoal_final_costs", "rollouts",
     "rollouts_to_fold",
     "wall_seconds", "mean_iteration_seconds", "simplify_seconds", "cost_history", "error_history",
@@ -149,6 +149,7 @@ def run_row(run_dir: Path, sweep_dir: Path) -> dict:
         kind=r.get("kind", ""), device=r.get("device", ""), particles=r.get("particles", ""),
         object_size_m=_num(r.get("object_size_m")), population=r.get("population", ""),
         iterations=r.get("iterations", ""), n_subgoals=len(subs),
+        warm_start=r.get("warm_start", "none") if r.get("planner") != "scripted" else "",
         n_key_particles=len(r.get("key_particles", [])), key_particles=_ints(r.get("key_particles", [])),
         key_particles_per_subgoal="|".join(_ints(k) for k in r.get("key_particles_per_subgoal", [])),
         n_candidates=last.get("n_candidates", ""), n_elements=last.get("n_elements", ""),

@@ -26,6 +26,9 @@ from experiments.aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
 from experiments.common import REPO, cpu_name, git
 from experiments.plot import planner_label, planners_of, tasks_of
 
+WARM_LABEL = {"none": "mean 0", "scripted": "scripted"}
+"""The scale table's 'first plan' column: a CEM run's first sampling mean (``planner.warm_start``)."""
+
 PAPER_ELEMENTS = {
     "rope_straighten": (2, "key particles"),
     "rope_fold": (4, "key particles"),
@@ -111,8 +114,8 @@ def _counts(values, empty: str = "n/a") -> str:
 
 
 def scale_section(rows) -> list[str]:
-    out = ["## Scale", "", "| task | particles | planner | population | elites | iterations | rollouts per run "
-           "| seeds | preset | device |", "|---|---|---|---|---|---|---|---|---|---|"]
+    out = ["## Scale", "", "| task | particles | planner | population | elites | iterations | first plan "
+           "| rollouts per run | seeds | preset | device |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for t in tasks_of(rows):
         for p in planners_of([r for r in rows if r["task"] == t]):
             pr = [r for r in rows if r["task"] == t and r["planner"] == p]
@@ -121,6 +124,7 @@ def scale_section(rows) -> list[str]:
             out.append(f"| {t} | {_counts([x['particles'] for x in pr])} | {planner_label(p)} | "
                        f"{r['population'] if cem else '–'} | {(r['elites'] or 'n/a') if cem else '–'} | "
                        f"{r['iterations'] if cem else '–'} | "
+                       f"{_counts([WARM_LABEL.get(x.get('warm_start') or 'none', x.get('warm_start')) for x in pr]) if cem else '–'} | "
                        f"{_counts([x['rollouts'] for x in pr])} | {len(pr)} | {r['preset']} | {r['device']} |")
     return out + [""]
 

@@ -106,6 +106,9 @@ def test_aggregate_one_row_per_run(tmp_path):
     assert failed["error"] == "RuntimeError: went non-finite" and failed["seed"] == "99"
     ok = agg.ok_rows(rows)
     assert len(ok) == 32
+    # runs made before planner.warm_start existed started from mean 0; the scripted policy has no first mean
+    assert {r["warm_start"] for r in ok if r["planner"] != "scripted"} == {"none"}
+    assert {r["warm_start"] for r in ok if r["planner"] == "scripted"} == {""}
     r = next(r for r in ok if r["task"] == "rope_fold" and r["planner"] == "cem_random" and r["seed"] == "2")
     res = json.loads((sd / r["run_dir"] / "results.json").read_text())
     np.testing.assert_allclose(agg.floats(r["cost_history"]), res["cost_history"], rtol=1e-7)
