@@ -6,6 +6,8 @@ Layout: a population of B instances of one object is stored as ``wp.array2d`` of
 
 Modules:
     springs: stretch / shear / bend distance constraints (position-based, Jacobi).
+    springs_soa: the grid springs over flat x / y / z arrays, the CPU's vectorised path
+        (bit-identical to springs' fused kernel; launched with dim = B * N).
     integration: prediction under gravity and damping, velocity update.
     contact: ground plane with friction, particle self-collision over a hash grid.
     picking: the held (kinematic) particle of each instance.

@@ -3,25 +3,29 @@
 import math
 
 import numpy as np
+import pytest
 
 
-def test_roofline_counts_the_launches_the_solver_makes(monkeypatch):
+@pytest.mark.parametrize("soa", [True, False])
+def test_roofline_counts_the_launches_the_solver_makes(monkeypatch, soa):
     """The roofline's launches per substep against a counted Solver.step of the paper's
-    cloth settings, so that a change of schedule (contacts every k-th substep, fused
-    springs) cannot leave the roofline's sums behind."""
+    cloth settings, on the default vectorised spring path and on the fused one, so that a
+    change of schedule (contacts every k-th substep, another spring path) cannot leave the
+    roofline's sums behind."""
     import warp as wp
 
     from experiments.bench.roofline import step_counts
-    from kernels import contact, integration, springs
+    from kernels import contact, integration, springs, springs_soa
     from kp_warp.sim.model import build_cloth
     from kp_warp.sim.solver import Solver, cloth_solver_config
     from kp_warp.sim.state import Control, State
 
     model = build_cloth(8, 8)
-    config = cloth_solver_config()
+    config = cloth_solver_config(soa_springs=soa)
     seen = {}
     for module, name, key in ((integration, "launch_integrate", "integrate_particles"),
                               (springs, "launch_solve_springs_fused", "solve_grid_springs_fused"),
+                              (springs_soa, "launch_solve_springs_soa", "springs_soa"),
                               (contact, "launch_self_collision", "self_collision"),
                               (integration, "launch_update_velocities", "update_velocities")):
         def counted(*args, _f=getattr(module, name), _k=key, **kwargs):
@@ -33,6 +37,7 @@ def test_roofline_counts_the_launches_the_solver_makes(monkeypatch):
     Solver(model, config).step(s0, s1, Control.zeros(1, "cpu"), 0.01)
     wp.synchronize()
     counts = step_counts(model, config)["kernels"]
+    assert ("springs_soa" in seen) == soa and ("solve_grid_springs_fused" in seen) != soa
     assert {k: r["launches"] * config.substeps for k, r in counts.items()} == seen
 
 

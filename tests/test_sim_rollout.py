@@ -101,14 +101,24 @@ def test_non_finite_instance_is_flagged_and_others_unaffected(name, request):
 
 
 @pytest.mark.parametrize("name", ["rope_sim", "cloth_sim"])
-def test_fused_springs_are_bit_identical(name, request):
-    """One launch for all spring iterations (CPU) gives exactly the per-iteration result."""
+def test_fused_and_soa_springs_are_bit_identical(name, request):
+    """The CPU's two faster spring paths, one launch for all iterations (fused) and the
+    vectorised flat arrays (soa, the default), give exactly the per-iteration result."""
     sim = request.getfixturevalue(name)
     actions = random_actions(3, 4, 3)
-    plain = BatchedSimulator(sim.model, type(sim.config)(**{**sim.config.__dict__, "fused_springs": False}),
-                             sim.action_repeat, workers=1)
-    np.testing.assert_array_equal(plain.rollout(sim.model.rest_q_np, actions).final_q,
-                                  sim.rollout(sim.model.rest_q_np, actions).final_q)
+
+    def run(**flags):
+        other = BatchedSimulator(sim.model, type(sim.config)(**{**sim.config.__dict__, **flags}),
+                                 sim.action_repeat, workers=1)
+        return other.rollout(sim.model.rest_q_np, actions).final_q
+
+    plain = run(fused_springs=False, soa_springs=False)
+    fused = run(fused_springs=True, soa_springs=False)
+    assert sim.config.soa_springs
+    soa = sim.rollout(sim.model.rest_q_np, actions).final_q
+    assert np.abs(plain - sim.model.rest_q_np).max() > 0.01  # the actions moved the object
+    np.testing.assert_array_equal(fused, plain)
+    np.testing.assert_array_equal(soa, plain)
 
 
 def test_picker_stays_in_its_workspace_box():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels import springs
+from kernels import springs, springs_soa
 from kp_warp.sim.model import build_cloth, build_rope
 from kp_warp.sim.solver import Solver, SolverConfig
 from kp_warp.sim.state import Control, State
@@ -72,6 +72,71 @@ def test_solve_springs_matches_numpy(kind):
     assert np.abs(expected - q).max() > 1e-4
     # held particles do not move
     assert np.array_equal(got[1, 3], q[1, 3]) and np.array_equal(got[2, 0], q[2, 0])
+
+
+@pytest.mark.parametrize("kind", ["rope", "cloth"])
+def test_soa_springs_match_numpy_and_the_fused_kernel(kind):
+    """The vectorised flat-array path: one iteration within float32 rounding of the NumPy
+    formula, and 3 iterations bit-identical to the fused kernel, on a non-square grid with
+    compliant bend springs, a held particle per instance and instances side by side."""
+    rng = np.random.default_rng(2)
+    model = build_rope(9, bend=0.0) if kind == "rope" else build_cloth(5, 7, bend_compliance=1e-4)
+    pick = np.array([-1, 3, 0, model.particle_count - 1], dtype=np.int32)
+    q = perturbed(model, 4, rng)
+    solver = Solver(model, SolverConfig(relaxation=1.3))
+    control = Control.zeros(4, "cpu")
+    control.pick_index.assign(pick)
+    g = model.grid_springs
+    bufs = springs_soa.SoaSpringBuffers(4, g.rows, g.cols, "cpu")
+    q_in = wp.array(q, dtype=wp.vec3)
+    h = 0.0025
+    one = wp.zeros_like(q_in)
+    springs_soa.launch_solve_springs_soa(model, solver, q_in, control, bufs, one, h, 1)
+    expected = numpy_spring_iteration(model, q, pick, 1.3, h)
+    np.testing.assert_allclose(one.numpy(), expected, rtol=0, atol=2e-7)
+    assert np.abs(expected - q).max() > 1e-4
+    soa, fused, scratch = wp.zeros_like(q_in), wp.zeros_like(q_in), wp.zeros_like(q_in)
+    springs_soa.launch_solve_springs_soa(model, solver, q_in, control, bufs, soa, h, 3)
+    springs.launch_solve_springs_fused(model, solver, q_in, control, scratch, fused, h, 3)
+    np.testing.assert_array_equal(soa.numpy(), fused.numpy())
+
+
+def test_soa_springs_keep_instances_apart():
+    """Neighbouring instances share the flat arrays: a NaN instance must not leak into the
+    border particles of the instances beside it (masked by a select, not a product)."""
+    model = build_cloth(4, 4)
+    q = perturbed(model, 3, np.random.default_rng(3))
+    solver = Solver(model, SolverConfig())
+    control = Control.zeros(3, "cpu")
+    g = model.grid_springs
+    bufs = springs_soa.SoaSpringBuffers(3, g.rows, g.cols, "cpu")
+
+    def run(q_np):
+        out = wp.zeros((3, model.particle_count), dtype=wp.vec3)
+        springs_soa.launch_solve_springs_soa(model, solver, wp.array(q_np, dtype=wp.vec3), control, bufs, out,
+                                             0.0025, 2)
+        return out.numpy()
+
+    clean = run(q)
+    bad = q.copy()
+    bad[1] = np.nan
+    dirty = run(bad)
+    assert np.isnan(dirty[1]).all()
+    np.testing.assert_array_equal(dirty[[0, 2]], clean[[0, 2]])
+
+
+def test_grid_spring_mask_counts_the_springs():
+    """Each particle's mask has one bit per spring it has; over the grid every spring is
+    counted twice (once from each end)."""
+    rows, cols = 5, 7
+    mask = springs_soa.grid_spring_mask(rows, cols)
+    bits = np.array([[(m >> k) & 1 for k in range(12)] for m in mask])
+    stretch = rows * (cols - 1) + (rows - 1) * cols
+    shear = 2 * (rows - 1) * (cols - 1)
+    bend = rows * (cols - 2) + (rows - 2) * cols
+    fam = np.array([f for _, f in springs_soa.GRID_SPRINGS])
+    assert [int(bits[:, fam == f].sum()) for f in range(3)] == [2 * stretch, 2 * shear, 2 * bend]
+    assert mask[0] == (1 << 1) | (1 << 5) | (1 << 7) | (1 << 9) | (1 << 11)  # corner (0, 0): right, down, down-right, 2 right, 2 down
 
 
 def test_eval_spring_forces_matches_hooke_and_damping():

@@ -79,6 +79,25 @@ def spring_counts(springs_per_particle: float, compliant_kinds: int, iterations:
             "touched": iterations * (12 + 16 * springs_per_particle + 4 + 12)}
 
 
+def soa_spring_counts(iterations: int) -> dict:
+    """:func:`kernels.springs_soa.launch_solve_springs_soa`, one call: the pack, ``iterations``
+    launches of :func:`kernels.springs_soa.solve_grid_springs_soa`, the unpack.
+
+    The vectorised kernel evaluates all 12 grid springs of every particle and masks the
+    missing ones with selects, so it does :func:`spring_counts`'s 23 flops, 1 sqrt and 1
+    div for each of the 12 (not the 11.8 a 100 x 100 grid has on average). Per particle:
+    the three alpha (3), every family's count share computed and selected (3 each: 9, and
+    3 div), relaxation / count (1 div), g * r (3), xi + (3): 19 flops, 4 div.
+
+    Bytes: the pack reads the vec3 and the inverse mass and writes x, y, z, w (32); each
+    iteration reads x, y, z, w and the mask and writes x, y, z (32); the unpack reads 12 and
+    writes 12. The neighbours' reads (16 B a spring) are cache hits ("touched").
+    """
+    per_iteration = 23 * 12 + 19
+    return {"flops": iterations * per_iteration, "sqrt": iterations * 12.0, "div": iterations * 16.0,
+            "bytes": 32.0 + 24.0 + 32.0 * iterations, "touched": 56.0 + iterations * (32 + 16 * 12)}
+
+
 INTEGRATE = {"flops": 17, "sqrt": 0, "div": 0, "bytes": 40, "touched": 40}
 """:func:`kernels.integration.integrate_particles`: g h (3), v + (3), damping h (1), 1 - (1),
 * (3), v h (3), x + (3); reads q, qd and the inverse mass, writes the prediction."""
@@ -121,15 +140,21 @@ def contact_passes(config) -> int:
 
 
 def step_counts(model, config) -> dict:
-    """Per-launch counts (per particle) of every kernel of a substep, with launches per
-    substep, and their sum per particle-substep (key ``"substep"``)."""
+    """Per-launch counts (per particle) of every kernel of a substep on the CPU, with launches
+    per substep, and their sum per particle-substep (key ``"substep"``). The springs are
+    one launcher call per substep: the vectorised flat-array path (``springs_soa``) when
+    ``config.soa_springs``, else the fused kernel."""
     g = model.grid_springs
     adj = model.adj_offset.numpy()
     per_particle = float(np.mean(np.diff(adj)))
     compliant = sum(1 for k, a in zip(g.stiffness, g.compliance) if k > 0 and a > 0)
+    if config.soa_springs:  # the CPU's default spring path (kp_warp.sim.solver.Solver.step)
+        spring_row = ("springs_soa", soa_spring_counts(config.iterations))
+    else:
+        spring_row = ("solve_grid_springs_fused", spring_counts(per_particle, compliant, config.iterations))
     rows = {
         "integrate_particles": dict(INTEGRATE, launches=1.0),
-        "solve_grid_springs_fused": dict(spring_counts(per_particle, compliant, config.iterations), launches=1.0),
+        spring_row[0]: dict(spring_row[1], launches=1.0),
         "self_collision": dict(contact_counts(model, config), launches=contact_passes(config) / config.substeps),
         "update_velocities": dict(UPDATE, launches=1.0),
     }
@@ -257,23 +282,27 @@ def _median_best(fn, trials: int, reps: int) -> tuple[float, float]:
 
 def kernel_times(model, config, q, qd, batch: int, trials: int, budget_s: float) -> dict:
     """CPU seconds per launch (median, best) of each kernel of a substep at ``batch``
-    instances of the state (q, qd), each launch on its own; plus the spring iterations as
-    ``iterations`` separate launches (``fused_springs=False``'s path)."""
+    instances of the state (q, qd), each launch on its own; the springs by each of their
+    three paths: vectorised flat arrays (the default), fused, and ``iterations`` separate
+    launches (``fused_springs=False, soa_springs=False``)."""
     import warp as wp
 
-    from kernels import contact, integration, springs
+    from kernels import contact, integration, springs, springs_soa
     from kp_warp.sim.solver import Solver
     from kp_warp.sim.state import Control, State
 
     n = model.particle_count
     solver = Solver(model, config)
     (a, b, scratch), collider = solver._buffers(batch)  # the step's own scratch and hash grid
+    soa = solver._soa_buffers(batch)
     s0 = State.from_numpy(np.broadcast_to(q, (batch, n, 3)), model.device, np.broadcast_to(qd, (batch, n, 3)))
     s1 = State.zeros(batch, n, model.device)
     control = Control.zeros(batch, model.device)
     h = 0.01 / config.substeps
     launches = {
         "integrate_particles": lambda: integration.launch_integrate(model, solver, s0, control, a, h, 1.0 / config.substeps),
+        "springs_soa": lambda: springs_soa.launch_solve_springs_soa(model, solver, s0.particle_q, control, soa, b, h,
+                                                                     config.iterations),
         "solve_grid_springs_fused": lambda: springs.launch_solve_springs_fused(model, solver, s0.particle_q, control,
                                                                                scratch, b, h, config.iterations),
         "self_collision": lambda: contact.launch_self_collision(model, solver, collider, s0.particle_q,
@@ -518,6 +547,10 @@ def main(argv=None):
     rows += [(k, f"{v / 1e9:.1f} GB/s", "") for k, v in bandwidth.items()]
     print_table("Peaks of one core (per CPU second)" + ("" if peaks else ": no cc, flop peaks skipped"), rows)
 
+    import dataclasses
+
+    fused_row = "solve_grid_springs_fused"
+    fused_counts = step_counts(model, dataclasses.replace(config, soa_springs=False))["kernels"][fused_row]
     achieved = {}
     rows = []
     for b, times in measured.items():
@@ -526,8 +559,9 @@ def main(argv=None):
         achieved[b] = {"particle_substeps_per_s": 1.0 / per_ps, "best_particle_substeps_per_s": 1.0 / best_ps,
                        "flops_per_s": sub["flops"] / per_ps, "bytes_per_s": sub["bytes"] / per_ps, "kernels": {}}
         for k, (med, best) in times.items():
-            # the unfused springs do the fused kernel's arithmetic; their bytes are not counted
-            r = counts["kernels"].get(k, dict(counts["kernels"]["solve_grid_springs_fused"], bytes=float("nan")))
+            # the springs' other paths: the fused kernel's counts (the unfused launches do its
+            # arithmetic; their bytes are not counted)
+            r = counts["kernels"].get(k, dict(fused_counts, bytes=fused_counts["bytes"] if k in fused_row else float("nan")))
             share = r["launches"] * med / (b * n) / per_ps if k in counts["kernels"] else None
             achieved[b]["kernels"][k] = {"ns_per_particle": 1e9 * med / (b * n),
                                          "best_ns_per_particle": 1e9 * best / (b * n),

@@ -20,6 +20,10 @@ is doing: compare only ratios taken within one run. One function per figure:
   from the flat start, actions drawn as CEM's first iteration draws them (N(0, 0.5)
   clipped to [-1, 1]), self-collision on. Nothing is scaled.
 - :func:`two_core_speedup`: the same 16 cloth rollouts on 1 vs 2 workers.
+- :func:`soa_speedup` (CPU): the same cloth rollouts (the mid-fold 100 x 100 cloth, and the
+  sweep preset's 40 x 40) on one worker with the vectorised flat-array springs
+  (``soa_springs``, the default) against the fused kernel, trials interleaved, CPU time;
+  and whether the two agree bit for bit.
 - :func:`numpy_speedup`: Warp's sim step over NumPy's (``kp_warp.sim.numpy_ref``: same
   algorithm and counts), cloth B = 32, one core each, with and without self-collision.
 - :func:`start_times`: ``cold_start_s`` / ``warm_start_s``, a subprocess with an empty /
@@ -191,6 +195,37 @@ def two_core_speedup(cloth, start, rng, quick, out, rows):
                  "target >= 1.7"))
 
 
+def soa_speedup(cloth, start, rng, quick, out, rows):
+    import dataclasses
+
+    from kp_warp.sim.rollout import BatchedSimulator
+    from kp_warp.sim.solver import cloth_solver_config
+    from kp_warp.tasks import make_task
+
+    small = make_task("cloth_side_fold", dim=40, device=cloth.device)  # the sweep preset's cloth and solve
+    cases = [("100x100", cloth, cloth_solver_config(), start, CANDIDATES),
+             ("40x40", small.model, small.solver, small.start_q, np.array([0, 39, 1560, 1599]))]
+    for tag, model, cfg, q0, cands in cases:
+        acts = rng.uniform(-1, 1, (8 if quick else 32, 1, 4))
+        sims = {flag: BatchedSimulator(model, dataclasses.replace(cfg, soa_springs=flag), action_repeat=8, workers=1)
+                for flag in (True, False)}
+        finals = {flag: s.rollout(q0, acts[:2], candidates=cands).final_q for flag, s in sims.items()}
+        times = {True: [], False: []}
+        for _ in range(1 if quick else 3):
+            for flag, s in sims.items():
+                t = time.process_time()
+                finals[flag] = s.rollout(q0, acts, candidates=cands).final_q
+                times[flag].append(time.process_time() - t)
+        for s in sims.values():
+            s.close()
+        ratio = float(np.median(times[False]) / np.median(times[True]))
+        same = bool(np.array_equal(finals[True], finals[False]))
+        out[f"soa_speedup_{tag}"] = ratio
+        out[f"soa_bit_identical_{tag}"] = same
+        rows.append((f"vectorised springs, whole step ({len(acts)} rollouts x 1 action, {tag}, 1 worker)",
+                     f"{ratio:.2f}x", f"over the fused kernel; bit-identical: {same}"))
+
+
 def numpy_speedup(cloth, device, rng, quick, out, rows):
     import warp as wp
 
@@ -254,6 +289,7 @@ def main(argv=None):
         full_cloth_iteration(device, rng, out, rows)
     if not device.startswith("cuda"):
         two_core_speedup(cloth, start, rng, quick, out, rows)
+        soa_speedup(cloth, start, rng, quick, out, rows)
     numpy_speedup(cloth, device, rng, quick, out, rows)
     out["newton_speedup"] = None
     out["newton_solver"] = "measured by python -m experiments.bench.newton"

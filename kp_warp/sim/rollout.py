@@ -52,9 +52,9 @@ class RolloutResult:
 
 def load_kernels(device: str) -> None:
     """Compile (or load from the kernel cache) every kernel module once, before threads race to."""
-    from kernels import contact, integration, picking, springs
+    from kernels import contact, integration, picking, springs, springs_soa
 
-    for module in (contact, integration, picking, springs):
+    for module in (contact, integration, picking, springs, springs_soa):
         wp.load_module(module, device=device)
 
 

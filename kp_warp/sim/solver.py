@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import contact, integration, springs
+from kernels import contact, integration, springs, springs_soa
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.sim.model import Model
 from kp_warp.sim.state import Control, State
@@ -39,6 +39,10 @@ class SolverConfig:
         collision_relaxation: scale of the self-collision push, (0, 1].
         fused_springs: on the CPU, run a grid model's spring iterations in one launch
             per substep (:func:`kernels.springs.solve_grid_springs_fused`); same result.
+        soa_springs: on the CPU, run a grid model's spring iterations over flat x / y / z
+            arrays that the compiler vectorises (:mod:`kernels.springs_soa`); bit-identical
+            to the fused kernel and 4-5x faster (docs/sim.md, "Roofline"). Takes precedence
+            over ``fused_springs``.
         particle_friction: Coulomb friction between colliding particles (FleX's
             "particle friction"; 1.0 in the authors' cloth scenes).
         collision_every: run self-collision every k-th substep (and always on the last).
@@ -58,6 +62,7 @@ class SolverConfig:
     collision_relaxation: float = 0.5
     particle_friction: float = 0.0
     fused_springs: bool = True
+    soa_springs: bool = True
     collision_every: int = 1
     tethers: bool = True
 
@@ -185,6 +190,13 @@ class Solver:
             self._scratch[key] = (bufs, collider)
         return self._scratch[key]
 
+    def _soa_buffers(self, batch: int) -> springs_soa.SoaSpringBuffers:
+        key = ("soa", batch)
+        if key not in self._scratch:
+            g = self.model.grid_springs
+            self._scratch[key] = springs_soa.SoaSpringBuffers(batch, g.rows, g.cols, self.model.device)
+        return self._scratch[key]
+
     def step(self, state_in: State, state_out: State, control: Control, dt: float,
              requires_grad: bool = False) -> None:
         """Advance ``state_in`` by ``dt`` seconds into ``state_out`` (may not alias)."""
@@ -201,10 +213,13 @@ class Solver:
 
             def other(q):
                 return pair[1] if q is pair[0] else pair[0]
-        # On the CPU, grid models run all spring iterations of a substep in one launch
-        # (bit-identical, 1.2-1.6x faster per step); CUDA needs one thread per particle.
-        fused = (not requires_grad and model.grid_springs is not None and c.fused_springs
-                 and str(model.device).startswith("cpu"))
+        # On the CPU, grid models run the spring iterations of a substep over flat arrays the
+        # compiler vectorises (soa) or in one launch (fused); both bit-identical to the
+        # per-iteration launches. CUDA keeps one thread per particle and iteration.
+        cpu_grid = not requires_grad and model.grid_springs is not None and str(model.device).startswith("cpu")
+        soa = cpu_grid and c.soa_springs
+        fused = cpu_grid and (soa or c.fused_springs)
+        soa_bufs = self._soa_buffers(batch) if soa else None
         cur = state_in
         contact_q = state_in  # positions after the last contact pass: the push directions
         for sub in range(c.substeps):
@@ -212,7 +227,11 @@ class Solver:
                 State.zeros(batch, n, model.device, True) if requires_grad else state_out)
             q = other(None)
             integration.launch_integrate(model, self, cur, control, q, h, 1.0 / c.substeps)
-            if fused:
+            if soa:
+                q2 = other(q)
+                springs_soa.launch_solve_springs_soa(model, self, q, control, soa_bufs, q2, h, c.iterations)
+                q = q2
+            elif fused:
                 q2 = other(q)
                 springs.launch_solve_springs_fused(model, self, q, control, pair[2], q2, h, c.iterations)
                 q = q2
