@@ -167,3 +167,24 @@ def test_a_rest_shape_that_is_not_flat_gets_a_box_around_it():
     res = sim.rollout(task.start_q, a, candidates=[n - 1], record=True)
     sim.close()
     np.testing.assert_allclose(res.states[0, :, n - 1], np.repeat(rest[None, n - 1], 3, axis=0), atol=1e-6)
+
+
+def test_only_cloth_grids_take_the_vectorised_springs(monkeypatch):
+    """The flat-array springs run for a cloth grid on the CPU; a rope (1 x n grid) and an
+    explicit ``soa_springs=False`` keep the fused kernel, and a rope does not load the
+    vectorised module at all (its cold start would pay that compile)."""
+    from kernels import springs_soa
+    from kp_warp.sim import rollout as rollout_mod
+    from kp_warp.sim.solver import uses_soa_springs
+
+    rope, cloth = build_rope(), build_cloth(6, 6)
+    assert not uses_soa_springs(rope, rope_solver_config())
+    assert uses_soa_springs(cloth, cloth_solver_config())
+    assert not uses_soa_springs(cloth, cloth_solver_config(soa_springs=False))
+    loaded = []
+    monkeypatch.setattr(rollout_mod.wp, "load_module", lambda module, device: loaded.append(module))
+    rollout_mod.load_kernels("cpu", rope, rope_solver_config())
+    assert loaded and springs_soa not in loaded
+    loaded.clear()
+    rollout_mod.load_kernels("cpu", cloth, cloth_solver_config())
+    assert springs_soa in loaded

@@ -50,11 +50,17 @@ class RolloutResult:
     final_qd: np.ndarray | None = None
 
 
-def load_kernels(device: str) -> None:
-    """Compile (or load from the kernel cache) every kernel module once, before threads race to."""
+def load_kernels(device: str, model=None, config=None) -> None:
+    """Compile (or load from the kernel cache) the kernel modules once, before threads race
+    to: all of them, or with ``model`` and its solver ``config`` those its steps launch (a
+    rope skips the vectorised cloth springs, and so their compile on a cold start)."""
     from kernels import contact, integration, picking, springs, springs_soa
+    from kp_warp.sim.solver import uses_soa_springs
 
-    for module in (contact, integration, picking, springs, springs_soa):
+    modules = [contact, integration, picking, springs]
+    if model is None or uses_soa_springs(model, config):
+        modules.append(springs_soa)
+    for module in modules:
         wp.load_module(module, device=device)
 
 
@@ -94,7 +100,7 @@ class BatchedSimulator:
         # One solver per worker: each owns its scratch buffers and hash grid.
         self._solvers = [Solver(model, self.config) for _ in range(self.workers)]
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
-        load_kernels(model.device)
+        load_kernels(model.device, model, self.config)
 
     def close(self) -> None:
         if self._pool is not None:

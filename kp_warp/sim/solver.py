@@ -39,10 +39,11 @@ class SolverConfig:
         collision_relaxation: scale of the self-collision push, (0, 1].
         fused_springs: on the CPU, run a grid model's spring iterations in one launch
             per substep (:func:`kernels.springs.solve_grid_springs_fused`); same result.
-        soa_springs: on the CPU, run a grid model's spring iterations over flat x / y / z
-            arrays that the compiler vectorises (:mod:`kernels.springs_soa`); bit-identical
-            to the fused kernel and 4-5x faster (docs/sim.md, "Roofline"). Takes precedence
-            over ``fused_springs``.
+        soa_springs: on the CPU, run a cloth grid's spring iterations over flat x / y / z
+            arrays that the compiler vectorises (:mod:`kernels.springs_soa`,
+            :func:`uses_soa_springs`); bit-identical to the fused kernel, 5-6x faster
+            (docs/sim.md, "The vectorised spring path"). Takes precedence over
+            ``fused_springs``.
         particle_friction: Coulomb friction between colliding particles (FleX's
             "particle friction"; 1.0 in the authors' cloth scenes).
         collision_every: run self-collision every k-th substep (and always on the last).
@@ -69,6 +70,16 @@ class SolverConfig:
     def __post_init__(self):
         if self.substeps < 1 or self.iterations < 1:
             raise ValueError(f"substeps and iterations must be >= 1, got {self.substeps}, {self.iterations}")
+
+
+def uses_soa_springs(model: Model, config: SolverConfig) -> bool:
+    """Whether forward steps of ``model`` run the vectorised flat-array springs
+    (:mod:`kernels.springs_soa`): on the CPU, for a cloth grid (more than one row), when
+    ``config.soa_springs``. A rope (a 1 x n grid) keeps the fused kernel: its launches hold
+    a few thousand particles, where the flat path's extra pack and unpack launches cost
+    more than the vector code saves (the rope CEM iteration went from 0.065 s to 0.18 s)."""
+    g = model.grid_springs
+    return (config.soa_springs and g is not None and g.rows > 1 and str(model.device).startswith("cpu"))
 
 
 def rope_solver_config(**overrides) -> SolverConfig:
@@ -217,7 +228,7 @@ class Solver:
         # compiler vectorises (soa) or in one launch (fused); both bit-identical to the
         # per-iteration launches. CUDA keeps one thread per particle and iteration.
         cpu_grid = not requires_grad and model.grid_springs is not None and str(model.device).startswith("cpu")
-        soa = cpu_grid and c.soa_springs
+        soa = not requires_grad and uses_soa_springs(model, c)
         fused = cpu_grid and (soa or c.fused_springs)
         soa_bufs = self._soa_buffers(batch) if soa else None
         cur = state_in
