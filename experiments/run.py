@@ -339,6 +339,10 @@ def config_hash(cfg: DictConfig) -> str:
         cem.pop("stop_cost")
     if (c.get("planner") or {}).get("warm_start") == "none":
         c["planner"].pop("warm_start")
+    # a preset's per-kind warm start acts through planner.warm_start, hashed above
+    for kind_budget in ((c.get("planner") or {}).get("budget") or {}).values():
+        if isinstance(kind_budget, dict):
+            kind_budget.pop("warm_start", None)
     return hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -304,7 +304,7 @@ def test_sweep_command_is_seed_major_with_a_stable_dir(tmp_path):
         sweep.seed_list("ten")
 
 
-def test_sweep_preset_composes_with_equal_budgets():
+def test_sweep_preset_composes_with_equal_budgets_and_the_cloth_warm_start():
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(str(REPO / "conf"), version_base=None):
@@ -317,7 +317,17 @@ def test_sweep_preset_composes_with_equal_budgets():
                 if kind == "cloth":
                     assert cfg.task.dim == 40
                 budget.add((kind, c.sampler))
-        assert budget == {("rope", 200, 20, 30), ("cloth", 100, 10, 10), ("rope", "paper"), ("cloth", "icem")}
+                budget.add((kind, cfg.planner.warm_start))
+        assert budget == {("rope", 200, 20, 30), ("cloth", 100, 10, 10), ("rope", "paper"), ("cloth", "icem"),
+                          ("rope", "none"), ("cloth", "scripted")}
+        # the scripted planner takes no warm start, and the paper preset keeps mean 0
+        cfg = compose("config", overrides=["task=cloth_side_fold", "planner=scripted", "preset=sweep"])
+        assert "warm_start" not in cfg.planner
+        cfg = compose("config", overrides=["task=cloth_side_fold", "planner=cem_simple", "preset=paper"])
+        assert cfg.planner.warm_start == "none"
+        cfg = compose("config", overrides=["task=cloth_side_fold", "planner=cem_simple", "preset=sweep",
+                                           "planner.warm_start=none"])
+        assert cfg.planner.warm_start == "none"
 
 
 # --- resuming a multirun --------------------------------------------------------------
@@ -367,3 +377,25 @@ def test_resume_reruns_only_unfinished_runs_real(tmp_path):
     sd = tmp_path / "sw"
     _resume_check(sd, ["tasks=rope_straighten", "planners=cem_simple,scripted", "seeds=2", "preset=tiny",
                        "n_jobs=2", f"dir={sd}", "plot=false"], 4)
+
+
+def test_the_preset_warm_start_keeps_run_hashes():
+    """Making the warm start the sweep preset's cloth default left every finished run's
+    hash as it was: a cloth CEM run hashes as one with ``planner.warm_start=scripted``
+    given by hand, a rope run as one made before the preset had the key, and a cold cloth
+    run as one made before the option existed (``planner.warm_start=none`` is left out)."""
+    from hydra import compose, initialize_config_dir
+
+    from experiments.run import config_hash
+
+    with initialize_config_dir(str(REPO / "conf"), version_base=None):
+        def h(*overrides):
+            return config_hash(compose("config", overrides=["preset=sweep", *overrides]))
+
+        cloth = ["task=cloth_diagonal_fold", "planner=cem_simple"]
+        assert h(*cloth) == h(*cloth, "planner.warm_start=scripted")
+        assert h(*cloth) != h(*cloth, "planner.warm_start=none")
+        assert h(*cloth, "planner.warm_start=none") == h(*cloth, "planner.warm_start=none",
+                                                         "~planner.budget.cloth.warm_start")
+        rope = ["task=rope_fold", "planner=cem_random"]
+        assert h(*rope) == h(*rope, "~planner.budget.cloth.warm_start")
