@@ -595,8 +595,10 @@ def main(argv=None):
              f"{total / (2 * v):.0f} s") for k, v in sorted(bounds.items(), key=lambda kv: kv[1])]
     rows.append(("achieved", f"{rate / 1e6:.2f} M/s", f"paper iteration on 2 cores at it: {total / (2 * rate):.0f} s "
                  "(target 171 s)"))
+    vector_note = ("; the springs run as 8-lane vector code (springs_soa), so the scalar rows bound the rest of "
+                   "the step, not the whole" if config.soa_springs else "")
     print_table(f"Limits, particle-substeps per second of one core ({n} particles; a paper iteration is "
-                f"{total:.3g} particle-substeps)", rows)
+                f"{total:.3g} particle-substeps{vector_note})", rows)
 
     out = {"dim": dim, "batches": batches, "config": {"substeps": config.substeps, "iterations": config.iterations,
                                                       "contact_passes_per_step": contact_passes(config)},
