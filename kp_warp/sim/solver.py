@@ -76,8 +76,8 @@ def uses_soa_springs(model: Model, config: SolverConfig) -> bool:
     """Whether forward steps of ``model`` run the vectorised flat-array springs
     (:mod:`kernels.springs_soa`): on the CPU, for a cloth grid (more than one row), when
     ``config.soa_springs``. A rope (a 1 x n grid) keeps the fused kernel: its launches hold
-    a few thousand particles, where the flat path's extra pack and unpack launches cost
-    more than the vector code saves (the rope CEM iteration went from 0.065 s to 0.18 s)."""
+    a few thousand particles, the rope iteration measured no faster on the flat path (0.18 s
+    both ways, docs/sim.md), and its cold start then skips that module's compile."""
     g = model.grid_springs
     return (config.soa_springs and g is not None and g.rows > 1 and str(model.device).startswith("cpu"))
 
