@@ -561,7 +561,7 @@ def main(argv=None):
         for k, (med, best) in times.items():
             # the springs' other paths: the fused kernel's counts (the unfused launches do its
             # arithmetic; their bytes are not counted)
-            r = counts["kernels"].get(k, dict(fused_counts, bytes=fused_counts["bytes"] if k in fused_row else float("nan")))
+            r = counts["kernels"].get(k, dict(fused_counts, bytes=fused_counts["bytes"] if k == fused_row else float("nan")))
             share = r["launches"] * med / (b * n) / per_ps if k in counts["kernels"] else None
             achieved[b]["kernels"][k] = {"ns_per_particle": 1e9 * med / (b * n),
                                          "best_ns_per_particle": 1e9 * best / (b * n),

@@ -227,9 +227,9 @@ class Solver:
         # On the CPU, grid models run the spring iterations of a substep over flat arrays the
         # compiler vectorises (soa) or in one launch (fused); both bit-identical to the
         # per-iteration launches. CUDA keeps one thread per particle and iteration.
-        cpu_grid = not requires_grad and model.grid_springs is not None and str(model.device).startswith("cpu")
         soa = not requires_grad and uses_soa_springs(model, c)
-        fused = cpu_grid and (soa or c.fused_springs)
+        fused = (not soa and not requires_grad and model.grid_springs is not None and c.fused_springs
+                 and str(model.device).startswith("cpu"))
         soa_bufs = self._soa_buffers(batch) if soa else None
         cur = state_in
         contact_q = state_in  # positions after the last contact pass: the push directions
@@ -246,7 +246,7 @@ class Solver:
                 q2 = other(q)
                 springs.launch_solve_springs_fused(model, self, q, control, pair[2], q2, h, c.iterations)
                 q = q2
-            for _ in range(0 if fused else c.iterations):
+            for _ in range(0 if soa or fused else c.iterations):
                 q2 = other(q)
                 if requires_grad and model.grid_springs is None:
                     springs.launch_solve_springs_scatter(model, self, q, control, q2, h)
