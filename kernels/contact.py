@@ -1,11 +1,14 @@
 """Particle self-collision over one hash grid shared by the whole population.
 
 All B instances sit at the origin, so for the spatial index each instance is shifted to
-its own slot of a lattice (:func:`instance_offset`); one ``wp.HashGrid`` over the B x N
-shifted points then serves every instance, and neighbours from another instance fail the
-distance test. The grid's periodic hash is sized so that the slots map to disjoint cells
-(up to K^3 instances, :class:`SelfCollision`): a query then never walks another
-instance's points, which at B = 166 halved the cost. Pairs closer than ``exclusion`` in the rest shape (mesh neighbours)
+its own slot of a lattice in the ground plane (:func:`instance_offset`); one
+``wp.HashGrid`` over the B x N shifted points then serves every instance, and neighbours
+from another instance fail the distance test. The grid's periodic hash is sized so that
+the slots map to disjoint cells (:class:`SelfCollision`): a query then never walks another
+instance's points, which at B = 166 halved the cost. The lattice is flat (K x K slots,
+one cell layer span high) because a rebuild clears every cell of the grid: a K^3 lattice
+a slot high in y cleared 69 MB per pass on the 40 x 40 cloth at B = 100, most of it
+empty sky above the picker. Pairs closer than ``exclusion`` in the rest shape (mesh neighbours)
 never collide, so the springs, not the contacts, hold the rest spacing.
 
 The response is a Jacobi step: each particle is pushed out of every neighbour closer than
@@ -30,13 +33,10 @@ FIXED_SCALE = wp.constant(1099511627776.0)
 
 @wp.func
 def instance_offset(b: int, slots: int, pitch: float):
-    """Shift of instance ``b`` in the hash grid's space: slot (b % K, b / K % K, b / K^2)
-    of a K^3 lattice of pitch ``pitch`` metres, K = ``slots``."""
-    return wp.vec3(
-        float(b % slots) * pitch,
-        float((b / slots) % slots) * pitch,
-        float(b / (slots * slots)) * pitch,
-    )
+    """Shift of instance ``b`` in the hash grid's space: slot (b % K, b / K) of a K x K
+    lattice of pitch ``pitch`` metres in the ground plane (x, z), K = ``slots``; the
+    height (y) is not shifted."""
+    return wp.vec3(float(b % slots) * pitch, 0.0, float(b / slots) * pitch)
 
 
 @wp.func
@@ -246,8 +246,10 @@ per-candidate cost while the cloth is flat (100 x 100, B = 8, M particles/s at 1
 more candidates (1.25 / 1.86 / 1.36), so 2."""
 
 
-MAX_GRID_DIM = 256
-"""Largest hash-grid side, cells (256^3 cells: 128 MiB of cell ranges per grid)."""
+MAX_GRID_CELLS = 1 << 24
+"""Most cells in one hash grid (16.8 M: 128 MiB of cell ranges). A larger lattice is
+narrowed in x and z until it fits, so neighbouring slots share cells: still correct (a
+particle of another instance fails the distance test), only slower."""
 
 
 class SelfCollision:
@@ -257,19 +259,35 @@ class SelfCollision:
         batch: B, instances.
         particle_count: N.
         device: Warp device.
-        extent: metres, bound on the object's size plus drift along any axis (the slot pitch).
+        extent: metres, bound on the object's size plus drift along x and z (the slot pitch).
+        height: metres, bound on the height (y) the object reaches above the ground (the
+            grid's span in y; None: ``extent``). A particle above it wraps onto a lower
+            cell of its own slot: correct, only more candidates there.
     """
 
-    def __init__(self, batch: int, particle_count: int, device, extent: float = 1.0):
+    def __init__(self, batch: int, particle_count: int, device, extent: float = 1.0,
+                 height: float | None = None):
         self.all_pairs = particle_count <= ALL_PAIRS_MAX
         self.device = device
         self.batch = batch
         self.extent = float(extent)
-        self.slots = max(1, int(math.ceil(batch ** (1.0 / 3.0) - 1e-9)))
+        self.height = float(extent if height is None else height)
+        self.slots = max(1, int(math.ceil(math.sqrt(batch) - 1e-9)))
         self.grid = None
         self.cell_width = None
         if not self.all_pairs:
             self.points = wp.zeros(batch * particle_count, dtype=wp.vec3, device=device)
+
+    def grid_dims(self, width: float) -> tuple[int, int, int, float]:
+        """(dim_x, dim_y, dim_z, slot pitch in metres) of the hash grid for cells of
+        ``width`` metres: K slots of a whole number of cells along x and z, the height
+        along y, narrowed to :data:`MAX_GRID_CELLS`."""
+        cells = int(math.ceil(self.extent / width))
+        dim_y = max(1, int(math.ceil(self.height / width)))
+        dim_xz = cells * self.slots
+        if dim_xz * dim_xz * dim_y > MAX_GRID_CELLS:
+            dim_xz = max(1, int(math.sqrt(MAX_GRID_CELLS / dim_y)))
+        return dim_xz, dim_y, dim_xz, cells * width
 
     def build(self, particle_q, query_radius: float) -> None:
         """Index the positions ``particle_q`` (B, N) vec3 (nothing to do for all pairs)."""
@@ -279,10 +297,9 @@ class SelfCollision:
         if self.grid is None or width != self.cell_width:
             # slot pitch: a whole number of cells covering the object (plus its drift);
             # the grid's period is K pitches, so slots hash to disjoint cells
-            cells = int(math.ceil(self.extent / width))
-            dim = min(MAX_GRID_DIM, cells * self.slots)
-            self.grid = wp.HashGrid(dim, dim, dim, device=self.device)
-            self.cell_width, self.pitch = width, cells * width
+            dim_x, dim_y, dim_z, self.pitch = self.grid_dims(width)
+            self.grid = wp.HashGrid(dim_x, dim_y, dim_z, device=self.device)
+            self.cell_width = width
         wp.launch(shift_instances, dim=particle_q.shape, inputs=[particle_q, self.slots, self.pitch],
                   outputs=[self.points], device=self.device)
         self.grid.build(self.points, width)

@@ -197,7 +197,12 @@ class Solver:
             rest = self.model.rest_q_np
             # slot size: the rest shape's diagonal (its largest possible extent) plus 20% drift
             extent = 1.2 * float(np.linalg.norm(rest.max(0) - rest.min(0))) + 0.05
-            collider = contact.SelfCollision(batch, n, dev, extent) if self.config.self_collision else None
+            # grid height: the picker's ceiling plus 5 cm of swing (a held particle stays
+            # below it, the rest hangs from it); an unbounded picker gets the slot's extent
+            top = float(self.model.picker_bounds[1][1])
+            height = top + 0.05 if top < 1.0e5 else extent
+            collider = (contact.SelfCollision(batch, n, dev, extent, height) if self.config.self_collision
+                        else None)
             self._scratch[key] = (bufs, collider)
         return self._scratch[key]
 
