@@ -181,6 +181,58 @@ def solve_self_collision(
     particle_q_out[b, i] = xi + dx * relaxation
 
 
+@wp.func
+def all_pairs_position(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    b: int,
+    particle_q_prev: wp.array2d(dtype=wp.vec3),
+    b_prev: int,
+    rest_q: wp.array(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    i: int,
+    pick: int,
+    distance: float,
+    exclusion: float,
+    relaxation: float,
+    mu: float,
+):
+    """Particle i after :func:`solve_self_collision_all_pairs` (its body, shared with
+    :mod:`kernels.step_fused`): the positions are row ``b`` of ``particle_q``, those of
+    the last contact pass row ``b_prev`` of ``particle_q_prev``."""
+    n = particle_q.shape[1]
+    xi = particle_q[b, i]
+    wi = effective_inv_mass(inv_mass, pick, i)
+    if wi == 0.0:
+        return xi
+    ri = rest_q[i]
+    xi_prev = particle_q_prev[b_prev, i]
+    d2max = distance * distance
+    exclusion2 = exclusion * exclusion
+    dx = wp.vec3(0.0)
+    df = wp.vec3(0.0)
+    normal = float(0.0)
+    contacts = int(0)
+    for j in range(n):
+        d = xi - particle_q[b, j]
+        l2 = wp.dot(d, d)
+        # squared distance first: almost every pair is far, and j == i has l2 = 0
+        if l2 < d2max and l2 > 1.0e-18:
+            dr = rest_q[j] - ri
+            if wp.dot(dr, dr) >= exclusion2:
+                wj = effective_inv_mass(inv_mass, pick, j)
+                dp = xi_prev - particle_q_prev[b_prev, j]
+                p = contact_push(d, dp, distance, wi / (wi + wj))
+                dx = dx + p
+                normal += wp.length(p)
+                f = contact_slip(d, dp, distance, wi / (wi + wj))
+                if wp.length(f) > 0.0:
+                    df = df + f
+                    contacts += 1
+    if contacts > 0:
+        dx = dx + coulomb_limit(df / float(contacts), normal, mu)
+    return xi + dx * relaxation
+
+
 @wp.kernel
 def solve_self_collision_all_pairs(
     particle_q: wp.array2d(dtype=wp.vec3),
@@ -198,40 +250,8 @@ def solve_self_collision_all_pairs(
     """As :func:`solve_self_collision`, testing all N - 1 others: cheaper than a grid query
     for small objects (a 41-particle rope); dim = (B, N)."""
     b, i = wp.tid()
-    n = particle_q.shape[1]
-    pick = pick_index[b]
-    xi = particle_q[b, i]
-    wi = effective_inv_mass(inv_mass, pick, i)
-    if wi == 0.0:
-        particle_q_out[b, i] = xi
-        return
-    ri = rest_q[i]
-    xi_prev = particle_q_prev[b, i]
-    d2max = distance * distance
-    exclusion2 = exclusion * exclusion
-    dx = wp.vec3(0.0)
-    df = wp.vec3(0.0)
-    normal = float(0.0)
-    contacts = int(0)
-    for j in range(n):
-        d = xi - particle_q[b, j]
-        l2 = wp.dot(d, d)
-        # squared distance first: almost every pair is far, and j == i has l2 = 0
-        if l2 < d2max and l2 > 1.0e-18:
-            dr = rest_q[j] - ri
-            if wp.dot(dr, dr) >= exclusion2:
-                wj = effective_inv_mass(inv_mass, pick, j)
-                dp = xi_prev - particle_q_prev[b, j]
-                p = contact_push(d, dp, distance, wi / (wi + wj))
-                dx = dx + p
-                normal += wp.length(p)
-                f = contact_slip(d, dp, distance, wi / (wi + wj))
-                if wp.length(f) > 0.0:
-                    df = df + f
-                    contacts += 1
-    if contacts > 0:
-        dx = dx + coulomb_limit(df / float(contacts), normal, mu)
-    particle_q_out[b, i] = xi + dx * relaxation
+    particle_q_out[b, i] = all_pairs_position(particle_q, b, particle_q_prev, b, rest_q, inv_mass, i, pick_index[b],
+                                              distance, exclusion, relaxation, mu)
 
 
 ALL_PAIRS_MAX = 128

@@ -12,6 +12,46 @@ import warp as wp
 from kernels.picking import held_position
 
 
+@wp.func
+def predict_position(
+    x: wp.vec3,
+    v: wp.vec3,
+    inv_mass: float,
+    held: bool,
+    pick_delta: wp.vec3,
+    substep_fraction: float,
+    gravity: wp.vec3,
+    damping: float,
+    h: float,
+    picker_lower: wp.vec3,
+    picker_upper: wp.vec3,
+):
+    """One particle's predicted position (:func:`integrate_particles`' body, shared with
+    :mod:`kernels.step_fused`)."""
+    if held:
+        return held_position(x, pick_delta, substep_fraction, picker_lower, picker_upper)
+    if inv_mass == 0.0:
+        return x
+    vn = (v + gravity * h) * wp.max(0.0, 1.0 - damping * h)
+    return x + vn * h
+
+
+@wp.func
+def ground_contact(x0: wp.vec3, x: wp.vec3, ground_height: float, friction: float):
+    """A projected position ``x`` (from ``x0`` at the substep's start) kept above the
+    ground with position-based Coulomb friction (:func:`update_velocities`' body)."""
+    pen = ground_height - x[1]
+    if pen >= 0.0:
+        xg = wp.vec3(x[0], ground_height, x[2])
+        dt = wp.vec3(xg[0] - x0[0], 0.0, xg[2] - x0[2])
+        lt = wp.length(dt)
+        lim = friction * pen
+        if lt <= lim:
+            return wp.vec3(x0[0], ground_height, x0[2])
+        return xg - dt * (lim / lt)
+    return x
+
+
 @wp.kernel
 def integrate_particles(
     particle_q: wp.array2d(dtype=wp.vec3),
@@ -36,16 +76,9 @@ def integrate_particles(
     the held particle would make ``wp.Tape`` count its adjoint twice.
     """
     b, i = wp.tid()
-    x = particle_q[b, i]
-    pick = pick_index[b]
-    if i == pick:
-        particle_q_pred[b, i] = held_position(x, pick_delta[b], substep_fraction, picker_lower, picker_upper)
-        return
-    if inv_mass[i] == 0.0:
-        particle_q_pred[b, i] = x
-        return
-    v = (particle_qd[b, i] + gravity * h) * wp.max(0.0, 1.0 - damping * h)
-    particle_q_pred[b, i] = x + v * h
+    particle_q_pred[b, i] = predict_position(particle_q[b, i], particle_qd[b, i], inv_mass[i], i == pick_index[b],
+                                             pick_delta[b], substep_fraction, gravity, damping, h, picker_lower,
+                                             picker_upper)
 
 
 @wp.kernel
@@ -67,17 +100,7 @@ def update_velocities(
     """
     b, i = wp.tid()
     x0 = particle_q_prev[b, i]
-    x = particle_q_proj[b, i]
-    pen = ground_height - x[1]
-    if pen >= 0.0:
-        x = wp.vec3(x[0], ground_height, x[2])
-        dt = wp.vec3(x[0] - x0[0], 0.0, x[2] - x0[2])
-        lt = wp.length(dt)
-        lim = friction * pen
-        if lt <= lim:
-            x = wp.vec3(x0[0], ground_height, x0[2])
-        else:
-            x = x - dt * (lim / lt)
+    x = ground_contact(x0, particle_q_proj[b, i], ground_height, friction)
     particle_q[b, i] = x
     particle_qd[b, i] = (x - x0) / h
 

@@ -365,6 +365,27 @@ def tether(x: wp.vec3, anchor: wp.vec3, max_length: float):
     return x
 
 
+@wp.func
+def tether_position(
+    particle_q: wp.array2d(dtype=wp.vec3),
+    rest_q: wp.array(dtype=wp.vec3),
+    inv_mass: wp.array(dtype=float),
+    b: int,
+    i: int,
+    pick: int,
+    anchor: int,
+):
+    """Particle i of row b of ``particle_q`` after :func:`solve_tether` (its body, shared
+    with :mod:`kernels.step_fused`)."""
+    xi = particle_q[b, i]
+    a = anchor
+    if a < 0:
+        a = pick
+    if a < 0 or effective_inv_mass(inv_mass, pick, i) == 0.0:
+        return xi
+    return tether(xi, particle_q[b, a], wp.length(rest_q[i] - rest_q[a]))
+
+
 @wp.kernel
 def solve_tether(
     particle_q: wp.array2d(dtype=wp.vec3),
@@ -384,15 +405,7 @@ def solve_tether(
     one spring per iteration, far too slowly across a 100-particle cloth hung by corners.
     """
     b, i = wp.tid()
-    pick = pick_index[b]
-    xi = particle_q[b, i]
-    a = anchor
-    if a < 0:
-        a = pick
-    if a < 0 or effective_inv_mass(inv_mass, pick, i) == 0.0:
-        particle_q_out[b, i] = xi
-        return
-    particle_q_out[b, i] = tether(xi, particle_q[b, a], wp.length(rest_q[i] - rest_q[a]))
+    particle_q_out[b, i] = tether_position(particle_q, rest_q, inv_mass, b, i, pick_index[b], anchor)
 
 
 def launch_solve_tethers(model, q_in, control, q_out, fresh: bool = False):

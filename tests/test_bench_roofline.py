@@ -20,7 +20,7 @@ def test_roofline_counts_the_launches_the_solver_makes(monkeypatch, soa):
     from kp_warp.sim.solver import Solver, cloth_solver_config
     from kp_warp.sim.state import Control, State
 
-    model = build_cloth(8, 8)
+    model = build_cloth(12, 12)  # above ALL_PAIRS_MAX: the solver launches, not the one-launch step
     config = cloth_solver_config(soa_springs=soa)
     seen = {}
     for module, name, key in ((integration, "launch_integrate", "integrate_particles"),

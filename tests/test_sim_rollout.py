@@ -181,10 +181,57 @@ def test_only_cloth_grids_take_the_vectorised_springs(monkeypatch):
     assert not uses_soa_springs(rope, rope_solver_config())
     assert uses_soa_springs(cloth, cloth_solver_config())
     assert not uses_soa_springs(cloth, cloth_solver_config(soa_springs=False))
+    from kernels import step_fused
+
     loaded = []
     monkeypatch.setattr(rollout_mod.wp, "load_module", lambda module, device: loaded.append(module))
     rollout_mod.load_kernels("cpu", rope, rope_solver_config())
-    assert loaded and springs_soa not in loaded
+    # the rope's step is one launch: only that module compiles on a cold start
+    assert loaded == [step_fused]
     loaded.clear()
-    rollout_mod.load_kernels("cpu", cloth, cloth_solver_config())
-    assert springs_soa in loaded
+    rollout_mod.load_kernels("cpu", build_cloth(12, 12), cloth_solver_config())
+    assert springs_soa in loaded and step_fused not in loaded
+
+
+@pytest.mark.parametrize("make", [
+    lambda: (build_rope(), rope_solver_config()),
+    # pinned particles: tethers to three anchors, the held one and two pinned
+    lambda: (build_rope(pinned=[0, 40]), rope_solver_config()),
+    # a 10 x 10 cloth: shear springs, compliant bend, four contact passes a step
+    lambda: (build_cloth(10, 10, bend_compliance=1e-4).bound_picker(0.1, 0.3), cloth_solver_config(tethers=True)),
+], ids=["rope", "pinned_rope", "small_cloth"])
+def test_fused_step_is_bit_identical_to_the_solver_launches(make):
+    """A small grid object's step in one launch (kernels/step_fused.py) gives exactly the
+    per-substep launches' positions and velocities, over a rollout long enough for
+    contacts, with picks, tethers and (for the cloth) several contact passes a step."""
+    from kp_warp.sim.solver import uses_fused_step
+
+    model, config = make()
+    assert uses_fused_step(model, config)
+    actions = random_actions(6, 8, 5)
+    # instance 5 holds the first particle throughout (a pick on every action)
+    actions[5, :, 0] = -0.99
+
+    def run(**flags):
+        sim = BatchedSimulator(model, type(config)(**{**config.__dict__, **flags}), 2, workers=1)
+        try:
+            return sim.rollout(model.rest_q_np, actions, record=True)
+        finally:
+            sim.close()
+
+    fused, plain = run(), run(fused_step=False)
+    assert np.abs(plain.final_q - model.rest_q_np).max() > 0.01  # the actions moved the object
+    np.testing.assert_array_equal(fused.states, plain.states)
+    np.testing.assert_array_equal(fused.final_qd, plain.final_qd)
+
+
+def test_only_small_grid_objects_take_the_fused_step():
+    """The one-launch step is for grid objects within the all-pairs contact size on the
+    CPU; a larger cloth and an explicit ``fused_step=False`` keep the solver's launches."""
+    from kernels.contact import ALL_PAIRS_MAX
+    from kp_warp.sim.solver import uses_fused_step
+
+    assert uses_fused_step(build_rope(), rope_solver_config())
+    assert not uses_fused_step(build_rope(), rope_solver_config(fused_step=False))
+    assert build_cloth(12, 12).particle_count > ALL_PAIRS_MAX
+    assert not uses_fused_step(build_cloth(12, 12), cloth_solver_config())

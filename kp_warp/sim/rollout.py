@@ -53,13 +53,21 @@ class RolloutResult:
 def load_kernels(device: str, model=None, config=None) -> None:
     """Compile (or load from the kernel cache) the kernel modules once, before threads race
     to: all of them, or with ``model`` and its solver ``config`` those its steps launch (a
-    rope skips the vectorised cloth springs, and so their compile on a cold start)."""
-    from kernels import contact, integration, picking, springs, springs_soa
-    from kp_warp.sim.solver import uses_soa_springs
+    rope's one-launch step needs only :mod:`kernels.step_fused`, a cloth skips it, so a
+    cold start compiles what it runs)."""
+    from kernels import contact, integration, picking, springs, springs_soa, step_fused
+    from kp_warp.sim.solver import uses_fused_step, uses_soa_springs
 
-    modules = [contact, integration, picking, springs]
-    if model is None or uses_soa_springs(model, config):
-        modules.append(springs_soa)
+    if model is not None and uses_fused_step(model, config):
+        # the one-launch step inlines the other modules' functions; their kernels compile
+        # only if the gradient path launches them
+        modules = [step_fused]
+    else:
+        modules = [contact, integration, picking, springs]
+        if model is None or uses_soa_springs(model, config):
+            modules.append(springs_soa)
+        if model is None:
+            modules.append(step_fused)
     for module in modules:
         wp.load_module(module, device=device)
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import contact, integration, springs, springs_soa
+from kernels import contact, integration, springs, springs_soa, step_fused
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.sim.model import Model
 from kp_warp.sim.state import Control, State
@@ -44,6 +44,10 @@ class SolverConfig:
             :func:`uses_soa_springs`); bit-identical to the fused kernel, 5-6x faster
             (docs/sim.md, "The vectorised spring path"). Takes precedence over
             ``fused_springs``.
+        fused_step: on the CPU, run a whole step of a small grid object (at most
+            ``kernels.contact.ALL_PAIRS_MAX`` particles: the rope) in one launch, one
+            thread per instance (:mod:`kernels.step_fused`, :func:`uses_fused_step`);
+            bit-identical to the per-substep launches.
         particle_friction: Coulomb friction between colliding particles (FleX's
             "particle friction"; 1.0 in the authors' cloth scenes).
         collision_every: run self-collision every k-th substep (and always on the last).
@@ -64,6 +68,7 @@ class SolverConfig:
     particle_friction: float = 0.0
     fused_springs: bool = True
     soa_springs: bool = True
+    fused_step: bool = True
     collision_every: int = 1
     tethers: bool = True
 
@@ -80,6 +85,16 @@ def uses_soa_springs(model: Model, config: SolverConfig) -> bool:
     both ways, docs/sim.md), and its cold start then skips that module's compile."""
     g = model.grid_springs
     return (config.soa_springs and g is not None and g.rows > 1 and str(model.device).startswith("cpu"))
+
+
+def uses_fused_step(model: Model, config: SolverConfig) -> bool:
+    """Whether forward steps of ``model`` run as one launch (:mod:`kernels.step_fused`): on
+    the CPU, for a grid model (``model.grid_springs``, a rope is a 1 x n grid) of at most
+    ``kernels.contact.ALL_PAIRS_MAX`` particles, when ``config.fused_step``. Such an object
+    is too small for its (B, N) launches to pay for themselves: the rope's step took 15 of
+    them (docs/sim.md, "The rope's step in one launch")."""
+    return (config.fused_step and model.grid_springs is not None and model.particle_count <= contact.ALL_PAIRS_MAX
+            and str(model.device).startswith("cpu"))
 
 
 def rope_solver_config(**overrides) -> SolverConfig:
@@ -206,6 +221,14 @@ class Solver:
             self._scratch[key] = (bufs, collider)
         return self._scratch[key]
 
+    def _fused_step_buffers(self, batch: int) -> step_fused.FusedStepBuffers:
+        key = ("step", batch)
+        if key not in self._scratch:
+            anchors = [-1] + [int(a) for a in self.model.tether_anchors_np] if self.config.tethers else []
+            self._scratch[key] = step_fused.FusedStepBuffers(batch, self.model.particle_count, anchors,
+                                                             self.model.device)
+        return self._scratch[key]
+
     def _soa_buffers(self, batch: int) -> springs_soa.SoaSpringBuffers:
         key = ("soa", batch)
         if key not in self._scratch:
@@ -217,6 +240,10 @@ class Solver:
              requires_grad: bool = False) -> None:
         """Advance ``state_in`` by ``dt`` seconds into ``state_out`` (may not alias)."""
         model, c = self.model, self.config
+        if not requires_grad and uses_fused_step(model, c):
+            step_fused.launch_step_fused(model, self, state_in, state_out, control,
+                                         self._fused_step_buffers(state_in.particle_q.shape[0]), dt)
+            return
         batch, n = state_in.particle_q.shape
         h = dt / c.substeps
         use_collision = c.self_collision and not requires_grad
