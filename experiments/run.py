@@ -252,6 +252,8 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
             "candidates": np.asarray(sg.candidates, dtype=int).tolist(),
             "coarse_candidates": (np.asarray(sg.plan.extra["coarse_candidates"], dtype=int).tolist()
                                   if "coarse_candidates" in sg.plan.extra else None),
+            "candidates_per_plan": ([np.asarray(c, dtype=int).tolist() for c in sg.plan.extra["candidates_per_plan"]]
+                                    if "candidates_per_plan" in sg.plan.extra else None),
         })
     from kp_warp.tasks.metrics import fold_success, final_layer_order
 
@@ -268,6 +270,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "cem": spec.cem.record() if spec.name != "scripted" else None,
         "mode": spec.mode, "replan_every": spec.replan_every,
         "planner_model": spec.model, "coarse_dim": spec.coarse_dim, "warm_start": spec.warm_start,
+        "reextract": spec.reextract,
         "planning_particles": int((run.coarse_task or task).model.particle_count),
         "mismatch": mismatch.active, "execute": mismatch.record(),
         "key_particles": subs[-1]["key_particles"],
@@ -339,6 +342,8 @@ def config_hash(cfg: DictConfig) -> str:
         cem.pop("stop_cost")
     if (c.get("planner") or {}).get("warm_start") == "none":
         c["planner"].pop("warm_start")
+    if (c.get("planner") or {}).get("reextract") is False:
+        c["planner"].pop("reextract")
     # a preset's per-kind warm start acts through planner.warm_start, hashed above
     for kind_budget in ((c.get("planner") or {}).get("budget") or {}).values():
         if isinstance(kind_budget, dict):

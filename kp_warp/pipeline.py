@@ -53,6 +53,10 @@ class PlannerSpec:
             subgoal's first plan starts from the scripted policy over the planner's own
             candidates (pick each, lift it, carry it above its goal position, release;
             ``kp_warp.planners.scripted``), as its first mean and first sample.
+        reextract: in "mpc" mode over key particles, at every replan the key particles of
+            the reached state itself (Alg. 1 run on it as if it were the goal: its
+            corners, creases and ridges) join the candidates, which only grow within a
+            subgoal; False: the goal's key particles throughout, as the paper.
     """
 
     name: str
@@ -65,6 +69,7 @@ class PlannerSpec:
     model: str = "full"
     coarse_dim: int | None = None
     warm_start: str = "none"
+    reextract: bool = False
 
     def __post_init__(self):
         if self.name not in PLANNER_KINDS:
@@ -101,6 +106,12 @@ class PlannerSpec:
         elif self.replan_every is not None:
             raise ValueError(f"planner.replan_every={self.replan_every!r} is set but planner.mode={self.mode!r}; "
                              f"set planner.mode=mpc to replan, or drop replan_every")
+        if not isinstance(self.reextract, bool):
+            raise ValueError(f"planner.reextract must be true or false, got {self.reextract!r}")
+        if self.reextract and (self.mode != "mpc" or self.candidates != "key" or self.model != "full"):
+            raise ValueError("planner.reextract re-extracts the key particles at each replan: it needs "
+                             f"planner.mode=mpc, candidates=key and model=full (got mode={self.mode!r}, "
+                             f"candidates={self.candidates!r}, model={self.model!r})")
         if self.model not in ("full", "coarse"):
             raise ValueError(f"planner.model must be 'full' or 'coarse', got {self.model!r}")
         if self.model == "coarse":
@@ -250,7 +261,8 @@ class Scene:
 def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horizon: int, spec: PlannerSpec,
                      seed: int, start_qd: np.ndarray | None = None, progress=None,
                      make_refine: Callable | None = None,
-                     init_plan: np.ndarray | None = None) -> tuple[PlanResult, RolloutResult]:
+                     init_plan: np.ndarray | None = None,
+                     reextract: Callable[[np.ndarray], np.ndarray] | None = None) -> tuple[PlanResult, RolloutResult]:
     """CEM for one subgoal (paper Sec. III-D), open loop or closed loop.
 
     Open loop (``spec.mode="open_loop"``, the paper): one plan over the horizon, made on
@@ -277,6 +289,12 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
             ``cem_plan`` (cem_grad), built for every plan from that plan's own start.
         init_plan: (horizon, 4) warm start of the first plan (``cem_plan``'s
             ``init_plan``); None: the first mean is 0.
+        reextract: MPC only, with one scene simulating the other's object (model=full):
+            executed (N, 3) positions -> (C,) particles that join the candidates of the
+            next replan (``PlannerSpec.reextract``). The candidates only grow, so the
+            shifted mean and elites keep their picks: each pick value is re-encoded to its
+            particle's slot in the grown set. The result's actions are encoded over the
+            last set, ``extra["candidates_per_plan"]`` lists each plan's.
 
     Returns:
         The :class:`PlanResult` over ``execution.candidates`` (open loop: the plan itself,
@@ -293,7 +311,16 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
     mean, kept, done, r = None, None, 0, 0
     actions, states, picks, deltas = [], [np.asarray(start, np.float32)[None]], [], []
     history, seconds, rollouts, finite, plan, refined = [], [], 0, True, None, []
+    per_plan = []
     while done < horizon:
+        if reextract is not None and r > 0:
+            grown = grow_candidates(execution.candidates, reextract(state))
+            if len(grown) > len(execution.candidates):
+                mean = repick(mean, execution.candidates, grown)
+                kept = None if kept is None else repick(kept, execution.candidates, grown)
+                planning = replace(planning, candidates=grown)
+                execution = replace(execution, candidates=grown)
+        per_plan.append(np.asarray(execution.candidates))
         moving = {} if r == 0 and start_qd is None else {"start_qd": planning.observe(state_qd)}
         p_start = planning.observe(state)
         refine = None if make_refine is None else make_refine(p_start, start_qd=moving.get("start_qd"))
@@ -328,9 +355,49 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
             trajectory
     cost = float(execution.metric(trajectory.final_q)[0]) if finite else float("inf")
     extra = {"replans": r, **refine_extra}
-    result = PlanResult(np.concatenate(actions), np.asarray(execution.candidates), cost, history, seconds, rollouts,
+    executed = np.concatenate(actions)
+    if reextract is not None:
+        # each chunk's picks were slots of that plan's candidates: re-encode them over the last set
+        executed = repick(executed, None, np.asarray(execution.candidates), particles=trajectory.pick[0])
+        extra["candidates_per_plan"] = per_plan
+    result = PlanResult(executed, np.asarray(execution.candidates), cost, history, seconds, rollouts,
                         horizon, extra)
     return result, trajectory
+
+
+def grow_candidates(candidates: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """``candidates`` in their order, then the particles of ``extra`` not among them,
+    ascending: (C + new,) int."""
+    cand = np.asarray(candidates, dtype=np.int64)
+    new = np.setdiff1d(np.asarray(extra, dtype=np.int64), cand)
+    return np.concatenate([cand, new])
+
+
+def repick(actions: np.ndarray, old: np.ndarray | None, new: np.ndarray,
+           particles: np.ndarray | None = None) -> np.ndarray:
+    """Actions (..., T, 4) whose pick values select from ``old`` candidates, re-encoded to
+    select the same particles (or none) from ``new``, a superset; the deltas are kept.
+
+    Args:
+        particles: (..., T) the particle each action holds (-1 none), instead of decoding
+            them from ``old`` (for executed actions whose chunks had different sets).
+    """
+    from kp_warp.sim.actions import decode_pick, encode_pick
+
+    out = np.array(actions, dtype=np.float64)
+    new = np.asarray(new, dtype=np.int64)
+    if particles is None:
+        old = np.asarray(old, dtype=np.int64)
+        slot = decode_pick(out[..., 0], len(old))
+        particles = np.where(slot < len(old), old[np.minimum(slot, len(old) - 1)], -1)
+    particles = np.asarray(particles)
+    where = {int(p): k for k, p in enumerate(new)}
+    missing = sorted({int(p) for p in particles.ravel() if p >= 0 and int(p) not in where})
+    if missing:
+        raise ValueError(f"particles {missing} are not among the new candidates")
+    slots = np.array([where.get(int(p), len(new)) for p in particles.ravel()], dtype=np.int64).reshape(particles.shape)
+    out[..., 0] = encode_pick(slots, len(new))
+    return out
 
 
 def check_planning_model(spec: PlannerSpec, kind: str, name: str, grid_shape: tuple | None = None) -> None:
@@ -477,14 +544,23 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                 # same particle on both scenes
                 init_plan = None if spec.warm_start == "none" else \
                     sim_scripted_actions(sim, start, sg.goal_q, x_cand, task.horizon)
+                reextract = None
+                if spec.reextract:
+                    def reextract(q, sub=k):
+                        found = reduce_action_space(task.rest_q, q, task.faces, seed=seed + 1000 * sub,
+                                                    **spec.simplify).key_particles
+                        return np.asarray(found, dtype=np.int64)
                 try:
                     plan, ex = plan_and_execute(planning, Scene(ex_sim, x_cand, metric), start, task.horizon, spec,
                                                 seed + 1000 * k, start_qd=start_qd, progress=cb,
-                                                make_refine=make_refine, init_plan=init_plan)
+                                                make_refine=make_refine, init_plan=init_plan, reextract=reextract)
                 finally:
                     close()
                 if cmap is not None:
                     plan = replace(plan, extra={**plan.extra, "coarse_candidates": p_cand})
+                if spec.reextract:
+                    log(f"[{sg.name}] re-extracted candidates per plan: "
+                        f"{[c.tolist() for c in plan.extra['candidates_per_plan']]}")
             actions = plan.actions[:ex.pick.shape[1]]
             if not ex.finite[0]:
                 raise RuntimeError(f"executing the plan for subgoal {sg.name!r} went non-finite")

@@ -115,8 +115,8 @@ def test_bad_cloud_options_fail_before_anything_is_built(overrides, message):
 
 
 def test_indexed_runs_keep_their_config_hash():
-    """cloud.cost=null, planner.cem.stop_cost=null and planner.warm_start=none leave the
-    hash of the runs made before those options existed (a sweep resumes on it); setting any
+    """cloud.cost=null, planner.cem.stop_cost=null, planner.warm_start=none and
+    planner.reextract=false leave the hash of the runs made before those options existed (a sweep resumes on it); setting any
     of them changes it."""
     import hashlib
 
@@ -130,11 +130,15 @@ def test_indexed_runs_keep_their_config_hash():
         c.pop(k, None)
     c["planner"]["cem"].pop("stop_cost")
     assert c["planner"].pop("warm_start") == "none"
+    assert c["planner"].pop("reextract") is False
     old = hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
     assert R.config_hash(cfg) == old
     assert R.config_hash(_compose(["task=rope_fold", "cloud.cost=chamfer"])) != old
     assert R.config_hash(_compose(["task=rope_fold", "planner.cem.stop_cost=0.01"])) != old
     assert R.config_hash(_compose(["task=rope_fold", "planner.warm_start=scripted"])) != old
+    assert R.config_hash(_compose(["task=rope_fold", "planner.mode=mpc", "planner.replan_every=5"])) != \
+        R.config_hash(_compose(["task=rope_fold", "planner.mode=mpc", "planner.replan_every=5",
+                                "planner.reextract=true"]))
 
 
 def test_custom_cloud_goal_plans_by_its_own_cloud(tmp_path, side16):

@@ -57,7 +57,7 @@ def test_tiny_study_runs_resumes_and_reports(tmp_path, monkeypatch, capsys):
     mpc = _rows(out / "mpc.csv")
     assert len(mpc) == 2 * 2 * 2
     assert {(r["task"], r["execution"], r["arm"]) for r in mpc} == {
-        (t, e, a) for t in ("rope_fold", "cloth_side_fold") for e in S.EXECUTIONS for a in S.ARMS}
+        (t, e, a) for t in ("rope_fold", "cloth_side_fold") for e in S.EXECUTIONS for a in S.ARMS[:2]}
     for r in mpc:
         assert math.isfinite(float(r["final_cost"])) and float(r["planning_seconds"]) > 0
         assert int(r["rollouts"]) == 8 * 2                     # the tiny budget, MPC's too
@@ -102,3 +102,26 @@ def test_bad_study_options_fail_before_any_run(capsys):
     assert "stretch" in capsys.readouterr().err
     assert S.main(["coarse_task=rope_fold"]) == 2
     assert "cloth task" in capsys.readouterr().err
+
+
+def test_reextract_adds_an_mpc_arm_at_mpcs_budget(tmp_path, capsys):
+    """``reextract=true`` adds MPC + re-extraction beside open loop and MPC: the same
+    budget and replans as MPC, its candidates growing from the goal's key particles."""
+    out = tmp_path / "study"
+    args = ["preset=tiny", "seeds=1", "tasks=rope_fold", "coarse=false", "reextract=true", f"dir={out}",
+            "workers=1", "task.settle_steps=5"]
+    assert S.main(args) == 0
+    assert "MPC + re-extraction" in capsys.readouterr().out
+    rows = _rows(out / "mpc.csv")
+    assert {r["arm"] for r in rows} == set(S.ARMS) and len(rows) == 2 * 3
+    for r in rows:
+        if r["arm"] == "mpc_reextract":
+            twin = next(m for m in rows if (m["execution"], m["arm"]) == (r["execution"], "mpc"))
+            assert (r["rollouts"], r["replans"], r["population"]) == (twin["rollouts"], twin["replans"],
+                                                                      twin["population"])
+    cell = json.loads((out / "cells" / "mpc__rope_fold__nominal__mpc_reextract__seed0.json").read_text())
+    assert cell["results"]["reextract"] is True
+    sub = cell["results"]["subgoals"][0]
+    per_plan = sub["candidates_per_plan"]
+    assert len(per_plan) == 2 and per_plan[0] == sub["key_particles"]
+    assert per_plan[1][:len(per_plan[0])] == per_plan[0] and sub["candidates"] == per_plan[-1]

@@ -5,7 +5,7 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
         [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
         [stretch=0.7] [bend=0.7] [mass=1.3] [friction=0.5]
         [coarse_task=cloth_side_fold] [coarse_dims=15,25,40] [coarse_fine_dim=null] [coarse=true]
-        [plot=true] [HYDRA_OVERRIDE ...]
+        [reextract=false] [plot=true] [HYDRA_OVERRIDE ...]
 
 **The MPC study**: every task x {nominal, mismatched} execution x {open loop, MPC} x seed.
 
@@ -13,6 +13,9 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
   execute.bend_scale=bend execute.mass_scale=mass execute.solver.friction=friction``
   (conf/config.yaml ``execute``; kp_warp/sim/mismatch.py); planning always sees the task's.
 - *MPC* is ``planner.mode=mpc planner.replan_every=K``: R = ceil(T / K) plans per subgoal.
+- With ``reextract=true`` a third arm, *MPC + re-extraction*, is MPC with
+  ``planner.reextract=true``: at each replan the reached state's own key particles join
+  the candidates (kp_warp.pipeline.PlannerSpec), at MPC's budget.
 - **Equal planning rollouts.** Open loop spends P x I rollouts per subgoal (the preset's
   population and iterations, after the overrides). MPC gets I // R iterations per replan
   (at least 1) and a population of round(P I / (R (I // R))), elites scaled with it, so
@@ -54,11 +57,13 @@ DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
     "replan_every": "5", "stretch": "0.7", "bend": "0.7", "mass": "1.3", "friction": "0.5",
     "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": "true",
-    "plot": "true",
+    "reextract": "false", "plot": "true",
 }
 """The study's own keys and their defaults."""
 EXECUTIONS = ("nominal", "mismatched")
-ARMS = ("open", "mpc")
+ARMS = ("open", "mpc", "mpc_reextract")
+"""Every arm the study can run; the last only with ``reextract=true``."""
+ARM_LABELS = {"open": "open loop", "mpc": "MPC", "mpc_reextract": "MPC + re-extraction"}
 MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "planning_seconds", "wall_seconds", "rollouts",
                "population", "elites", "iterations", "replan_every", "replans", "stretch_scale", "bend_scale",
                "mass_scale", "friction"]
@@ -115,6 +120,7 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
                 f"execute.mass_scale={_positive(opts, 'mass')}",
                 f"++execute.solver.friction={_positive(opts, 'friction')}"]
     base = [f"preset={opts['preset']}", f"planner={opts['planner']}", "gif=false", "progress=false", *passthrough]
+    run_arms = ARMS if parse_bool(opts["reextract"]) else ARMS[:2]
     arms: list[tuple] = []
     for task in tasks:
         cfg = compose([*base, f"task={task}"])
@@ -123,8 +129,9 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
         mpc = ["planner.mode=mpc", f"planner.replan_every={k}", f"planner.cem.population={budget['population']}",
                f"planner.cem.elites={budget['elites']}", f"planner.cem.iterations={budget['iterations']}"]
         for execution in EXECUTIONS:
-            for arm in ARMS:
-                extra = (mismatch if execution == "mismatched" else []) + (mpc if arm == "mpc" else [])
+            for arm in run_arms:
+                extra = ((mismatch if execution == "mismatched" else []) + (mpc if arm != "open" else [])
+                         + (["planner.reextract=true"] if arm == "mpc_reextract" else []))
                 arms.append(("mpc", task, execution, arm, None, [*base, f"task={task}", *extra]))
     if parse_bool(opts["coarse"]):
         task = opts["coarse_task"]
@@ -161,14 +168,16 @@ def markdown_tables(mpc_rows: list[dict], coarse_rows: list[dict]) -> str:
     executed cost and planning seconds by M."""
     lines = []
     if mpc_rows:
+        present = [a for a in ARMS if any(r["arm"] == a for r in mpc_rows)]
         lines += ["Executed cost, metres (mean ± std over seeds (n)); MPC at the open loop's planning rollouts.", "",
-                  "| task | execution | open loop | MPC |", "|---|---|---|---|"]
+                  "| task | execution | " + " | ".join(ARM_LABELS[a] for a in present) + " |",
+                  "|---|---|" + "---|" * len(present)]
         for task in dict.fromkeys(r["task"] for r in mpc_rows):
             for ex in EXECUTIONS:
                 cells = [[r["final_cost"] for r in mpc_rows if (r["task"], r["execution"], r["arm"]) == (task, ex, a)]
-                         for a in ARMS]
+                         for a in present]
                 if any(cells):
-                    lines.append(f"| {task} | {ex} | {fmt(cells[0])} | {fmt(cells[1])} |")
+                    lines.append(f"| {task} | {ex} | " + " | ".join(fmt(c) for c in cells) + " |")
     if coarse_rows:
         lines += ["", f"Planning on M x M, executing on the full cloth ({coarse_rows[0]['task']}, nominal model).", "",
                   "| M | model | executed cost, m | planning seconds |", "|---|---|---|---|"]
@@ -187,14 +196,17 @@ def plot_mpc(rows: list[dict], path: Path) -> Path:
     plt = _plt()
     tasks = list(dict.fromkeys(r["task"] for r in rows))
     fig, ax = plt.subplots(figsize=(max(5.0, 2.4 * len(tasks)), 3.6))
-    width = 0.2
-    for j, (ex, arm) in enumerate((e, a) for e in EXECUTIONS for a in ARMS):
+    present = [a for a in ARMS if any(r["arm"] == a for r in rows)]
+    combos = [(e, a) for e in EXECUTIONS for a in present]
+    width = 0.8 / len(combos)
+    colours = {"open": "tab:blue", "mpc": "tab:orange", "mpc_reextract": "tab:green"}
+    for j, (ex, arm) in enumerate(combos):
         bars = [stats([r["final_cost"] for r in rows if (r["task"], r["execution"], r["arm"]) == (t, ex, arm)])
                  for t in tasks]
-        x = np.arange(len(tasks)) + (j - 1.5) * width
+        x = np.arange(len(tasks)) + (j - (len(combos) - 1) / 2) * width
         ax.bar(x, [s[0] for s in bars], width, yerr=[s[1] for s in bars], capsize=3,
-               color="tab:blue" if arm == "open" else "tab:orange", hatch="//" if ex == "mismatched" else None,
-               edgecolor="black", linewidth=0.5, label=f"{'open loop' if arm == 'open' else 'MPC'}, {ex}")
+               color=colours[arm], hatch="//" if ex == "mismatched" else None,
+               edgecolor="black", linewidth=0.5, label=f"{ARM_LABELS[arm]}, {ex}")
     ax.set_xticks(np.arange(len(tasks)), tasks)
     ax.set_ylabel("executed cost (m)")
     ax.set_title("Open loop vs MPC at equal planning rollouts (mean ± std over seeds)")
