@@ -105,15 +105,19 @@ def test_bad_study_options_fail_before_any_run(capsys):
 
 
 def test_reextract_adds_an_mpc_arm_at_mpcs_budget(tmp_path, capsys):
-    """``reextract=true`` adds MPC + re-extraction beside open loop and MPC: the same
-    budget and replans as MPC, its candidates growing from the goal's key particles."""
+    """``arms=open,mpc,mpc_reextract`` adds MPC + re-extraction beside open loop and MPC:
+    the same budget and replans as MPC, its candidates growing from the goal's key
+    particles."""
     out = tmp_path / "study"
-    args = ["preset=tiny", "seeds=1", "tasks=rope_fold", "coarse=false", "reextract=true", f"dir={out}",
+    args = ["preset=tiny", "seeds=1", "tasks=rope_fold", "coarse=false", "arms=open,mpc,mpc_reextract", f"dir={out}",
             "workers=1", "task.settle_steps=5"]
     assert S.main(args) == 0
     assert "MPC + re-extraction" in capsys.readouterr().out
     rows = _rows(out / "mpc.csv")
     assert {r["arm"] for r in rows} == set(S.ARMS) and len(rows) == 2 * 3
+    capsys.readouterr()
+    assert S.main([a for a in args if not a.startswith("arms=")] + ["arms=open,closed"]) == 2
+    assert "unknown arms ['closed']" in capsys.readouterr().err
     for r in rows:
         if r["arm"] == "mpc_reextract":
             twin = next(m for m in rows if (m["execution"], m["arm"]) == (r["execution"], "mpc"))

@@ -5,7 +5,7 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
         [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
         [stretch=0.7] [bend=0.7] [mass=1.3] [friction=0.5]
         [coarse_task=cloth_side_fold] [coarse_dims=15,25,40] [coarse_fine_dim=null] [coarse=true]
-        [reextract=false] [plot=true] [HYDRA_OVERRIDE ...]
+        [arms=open,mpc] [executions=nominal,mismatched] [plot=true] [HYDRA_OVERRIDE ...]
 
 **The MPC study**: every task x {nominal, mismatched} execution x {open loop, MPC} x seed.
 
@@ -13,9 +13,10 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
   execute.bend_scale=bend execute.mass_scale=mass execute.solver.friction=friction``
   (conf/config.yaml ``execute``; kp_warp/sim/mismatch.py); planning always sees the task's.
 - *MPC* is ``planner.mode=mpc planner.replan_every=K``: R = ceil(T / K) plans per subgoal.
-- With ``reextract=true`` a third arm, *MPC + re-extraction*, is MPC with
-  ``planner.reextract=true``: at each replan the reached state's own key particles join
-  the candidates (kp_warp.pipeline.PlannerSpec), at MPC's budget.
+- ``arms`` picks among ``open``, ``mpc`` and ``mpc_reextract``, *MPC + re-extraction*:
+  MPC with ``planner.reextract=true``, at MPC's budget (at each replan the reached
+  state's own key particles join the candidates; kp_warp.pipeline.PlannerSpec), and
+  ``executions`` among ``nominal`` and ``mismatched``.
 - **Equal planning rollouts.** Open loop spends P x I rollouts per subgoal (the preset's
   population and iterations, after the overrides). MPC gets I // R iterations per replan
   (at least 1) and a population of round(P I / (R (I // R))), elites scaled with it, so
@@ -57,12 +58,12 @@ DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
     "replan_every": "5", "stretch": "0.7", "bend": "0.7", "mass": "1.3", "friction": "0.5",
     "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": "true",
-    "reextract": "false", "plot": "true",
+    "arms": "open,mpc", "executions": "nominal,mismatched", "plot": "true",
 }
 """The study's own keys and their defaults."""
 EXECUTIONS = ("nominal", "mismatched")
 ARMS = ("open", "mpc", "mpc_reextract")
-"""Every arm the study can run; the last only with ``reextract=true``."""
+"""Every arm the study can run (``arms``; the default runs the first two)."""
 ARM_LABELS = {"open": "open loop", "mpc": "MPC", "mpc_reextract": "MPC + re-extraction"}
 MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "planning_seconds", "wall_seconds", "rollouts",
                "population", "elites", "iterations", "replan_every", "replans", "stretch_scale", "bend_scale",
@@ -120,7 +121,8 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
                 f"execute.mass_scale={_positive(opts, 'mass')}",
                 f"++execute.solver.friction={_positive(opts, 'friction')}"]
     base = [f"preset={opts['preset']}", f"planner={opts['planner']}", "gif=false", "progress=false", *passthrough]
-    run_arms = ARMS if parse_bool(opts["reextract"]) else ARMS[:2]
+    run_arms = names(opts["arms"], list(ARMS), "arms")
+    executions = names(opts["executions"], list(EXECUTIONS), "executions")
     arms: list[tuple] = []
     for task in tasks:
         cfg = compose([*base, f"task={task}"])
@@ -128,7 +130,7 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
         budget = mpc_budget(int(cem.population), int(cem.elites), int(cem.iterations), int(cfg.task.horizon), k)
         mpc = ["planner.mode=mpc", f"planner.replan_every={k}", f"planner.cem.population={budget['population']}",
                f"planner.cem.elites={budget['elites']}", f"planner.cem.iterations={budget['iterations']}"]
-        for execution in EXECUTIONS:
+        for execution in executions:
             for arm in run_arms:
                 extra = ((mismatch if execution == "mismatched" else []) + (mpc if arm != "open" else [])
                          + (["planner.reextract=true"] if arm == "mpc_reextract" else []))
