@@ -11,6 +11,8 @@ from experiments.bench import fold as F
 
 def test_settings_overrides_and_refusals():
     assert F.setting_overrides("own40", "cloth_side_fold") == ["task.dim=40"]
+    assert F.setting_overrides("own_paper", "cloth_diagonal_fold") == ["task.dim=90"]
+    assert F.setting_overrides("own_paper", "cloth_side_fold") == ["task.dim=100"]
     assert F.setting_overrides("coarse15_40", "cloth_side_fold") == [
         "task.dim=40", "planner.model=coarse", "planner.coarse_dim=15"]
     assert F.setting_overrides("coarse10_paper", "cloth_diagonal_fold")[0] == "task.dim=90"
@@ -24,12 +26,13 @@ def test_settings_overrides_and_refusals():
 def test_time_to_fold_runs_stop_and_resume(tmp_path, capsys):
     tiny = ["task.dim=10", "planner.budget.cloth.population=6", "planner.budget.cloth.elites=2",
             "planner.cem.iterations=3"]
-    # a stop every plan reaches: one iteration runs
+    # a stop every plan reaches: the preset's warm start (the scripted plan) reaches it, so
+    # it is the plan after its one rollout, and no population is drawn
     argv = [f"dir={tmp_path}", "seeds=1", "settings=own40", *tiny, "planner.cem.stop_cost=10"]
     assert F.main(argv) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     run = out["runs"][0]
-    assert out["bench"] == "fold" and run["iterations_run"] == 1 and run["rollouts"] == 6
+    assert out["bench"] == "fold" and run["iterations_run"] == 1 and run["rollouts"] == 1
     assert run["particles"] == 100 and run["wall_s"] > 0
     # a 10 x 10 cloth planned for one iteration does not fold: the run says so
     assert run["folded"] is False and out["summary"][0]["time_to_fold_s"] is None

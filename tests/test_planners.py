@@ -254,6 +254,33 @@ def test_warm_start_plan_is_the_first_mean_and_first_sample(sampler):
     assert np.abs(cold.batches[0][:, :, 1:]).max() < 0.1
 
 
+def test_a_warm_start_that_reaches_the_stop_is_the_plan():
+    """With ``stop_cost`` a warm start is rolled out alone first: if it reaches the stop it
+    is returned after that one rollout; if not, planning goes on as without the check,
+    draw for draw, one rollout dearer."""
+    target = np.array([[0.3, -0.5, 0.2], [-0.7, 0.1, 0.6], [0.2, 0.2, 0.2]])
+    plan = np.zeros((3, 4))
+    plan[:, 1:] = target + 0.01
+    metric = quad_metric(target)
+    plan_cost = float(metric(plan[None, :, 1:])[0])
+    sim = RecordingQuadraticSim()
+    cfg = CEMConfig(population=40, elites=4, iterations=3, stop_cost=2 * plan_cost)
+    res = cem_plan(sim, None, np.arange(3), metric, 3, cfg, seed=0, init_plan=plan)
+    assert len(sim.batches) == 1 and len(sim.batches[0]) == 1 and res.rollouts == 1
+    np.testing.assert_array_equal(res.actions, plan)
+    assert res.cost == pytest.approx(plan_cost) and res.extra["warm_start_only"]
+    # a stop the warm start misses: the same iterations as with no stop check at all
+    far = cem_plan(RecordingQuadraticSim(), None, np.arange(3), metric, 3,
+                   CEMConfig(population=40, elites=4, iterations=3), seed=0, init_plan=plan)
+    miss_sim = RecordingQuadraticSim()
+    miss = cem_plan(miss_sim, None, np.arange(3), metric, 3,
+                    CEMConfig(population=40, elites=4, iterations=3, stop_cost=0.5 * plan_cost * 1e-9), seed=0,
+                    init_plan=plan)
+    assert len(miss_sim.batches) == 1 + 3 and miss.rollouts == far.rollouts + 1
+    np.testing.assert_array_equal(miss.actions, far.actions)
+    assert miss.cost_history == far.cost_history
+
+
 def test_warm_start_arguments_are_checked():
     from kp_warp.pipeline import PlannerSpec
 

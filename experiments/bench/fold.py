@@ -17,6 +17,8 @@ Settings (the cloth at the paper's size throughout; the sweep preset's budget, 1
 x 10 iterations per subgoal, iCEM's sampler):
 
 - ``own40``: planning on the executed cloth itself, 40 x 40;
+- ``own_paper``: planning on the executed cloth itself at the paper's grid (90 x 90
+  diagonal, 100 x 100 the others);
 - ``coarseM_40`` (M = 10, 15, 20, 25): planning on an M x M cloth, executed on 40 x 40;
 - ``coarseM_paper``: planning on an M x M cloth, executed on the paper's grid (90 x 90
   diagonal, 100 x 100 the others).
@@ -52,7 +54,8 @@ DEFAULTS = {"full": "false", "seeds": "3", "tasks": "", "settings": "", "dir": "
 PAPER_DIMS = {"cloth_diagonal_fold": 90, "cloth_side_fold": 100, "cloth_reflective_fold": 100,
               "cloth_underneath_fold": 100}
 COARSE_DIMS = (10, 15, 20, 25)
-ALL_SETTINGS = ("own40", *(f"coarse{m}_40" for m in COARSE_DIMS), *(f"coarse{m}_paper" for m in COARSE_DIMS))
+ALL_SETTINGS = ("own40", "own_paper", *(f"coarse{m}_40" for m in COARSE_DIMS),
+                *(f"coarse{m}_paper" for m in COARSE_DIMS))
 HEADLINE = {"settings": ("own40", "coarse15_40"), "tasks": ("cloth_diagonal_fold",)}
 FULL = {"settings": ALL_SETTINGS, "tasks": ("cloth_diagonal_fold", "cloth_side_fold")}
 SIDES_M = {t: (d - 1) * CLOTH_SPACING for t, d in PAPER_DIMS.items()}
@@ -63,6 +66,8 @@ def setting_overrides(setting: str, task: str) -> list[str]:
     """The Hydra overrides of a setting (module docstring)."""
     if setting == "own40":
         return ["task.dim=40"]
+    if setting == "own_paper":
+        return [f"task.dim={PAPER_DIMS[task]}"]
     name, _, grid = setting.partition("_")
     if not name.startswith("coarse") or grid not in ("40", "paper"):
         raise ValueError(f"unknown setting {setting!r}; expected one of {list(ALL_SETTINGS)}")

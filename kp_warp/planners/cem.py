@@ -72,8 +72,9 @@ class CEMConfig:
             the deltas.
         stop_cost: metres of the planner's metric; the plan stops after the first
             iteration whose best cost is at most this (None: every iteration runs, as the
-            paper). What a user who only needs a fold waits for
-            (``experiments.bench.fold``).
+            paper). A warm start (``cem_plan``'s ``init_plan``) is rolled out alone first,
+            and is the plan if it reaches the stop already. What a user who only needs a
+            fold waits for (``experiments.bench.fold``).
     """
 
     population: int = 200
@@ -264,6 +265,18 @@ def cem_plan(sim, start_q: np.ndarray, candidates: np.ndarray, metric, horizon: 
     best_a, best_c, best_steps = None, np.inf, horizon
     history, seconds, rollouts, rollout_history = [], [], 0, []
     elites = np.zeros((0,) + dim) if init_elites is None else np.asarray(init_elites, dtype=np.float64)
+    if config.stop_cost is not None and init_plan is not None:
+        # a warm start that already reaches the stop is the plan: one rollout, no sampling
+        t0 = time.perf_counter()
+        c0, s0 = evaluate(sim, start_q, init_mean[None], candidates, metric, config.cost_mode, start_qd)
+        rollouts += 1
+        if np.isfinite(c0[0]) and c0[0] <= config.stop_cost:
+            seconds.append(time.perf_counter() - t0)
+            if progress is not None:
+                progress(0, float(c0[0]))
+            return PlanResult(init_mean.copy(), np.asarray(candidates), float(c0[0]), [float(c0[0])], seconds, rollouts,
+                              int(s0[0]), {"rollout_history": [rollouts], "mean": init_mean.copy(),
+                                           "elites": init_mean[None].copy(), "warm_start_only": True})
     for it in range(config.iterations):
         t0 = time.perf_counter()
         pop = config.population_at(it)
