@@ -103,6 +103,7 @@ def build_task(cfg: DictConfig, device: str, custom=None):
         return instantiate({"_target_": t._target_}, rest_q=spec.rest_q, goal_q=spec.goal_q, faces=spec.faces,
                            start_q=start, horizon=t.horizon, action_repeat=t.action_repeat,
                            solver=OmegaConf.to_container(t.solver, resolve=True), device=device,
+                           material=t.get("material", "jacobi"),
                            _convert_="all")
     args = OmegaConf.to_container(cfg.task, resolve=True)
     return instantiate(args, device=device, solver=args.pop("solver"), _convert_="all")
@@ -264,6 +265,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "preset": cfg.get("preset_name", "paper"), "kind": task.kind,
         "particles": int(task.model.particle_count),
         "object_size_m": task.object_size_m,
+        "material": task.info.get("material"),
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
         "elites": int(spec.cem.elites) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
@@ -344,6 +346,8 @@ def config_hash(cfg: DictConfig) -> str:
         c["planner"].pop("warm_start")
     if (c.get("planner") or {}).get("reextract") is False:
         c["planner"].pop("reextract")
+    if (c.get("task") or {}).get("material") == "jacobi":
+        c["task"].pop("material")
     # a preset's per-kind warm start acts through planner.warm_start, hashed above
     for kind_budget in ((c.get("planner") or {}).get("budget") or {}).values():
         if isinstance(kind_budget, dict):

@@ -49,11 +49,20 @@ def numpy_spring_iteration(model, q, pick, relaxation, h):
     return out
 
 
-@pytest.mark.parametrize("kind", ["rope", "cloth"])
+def small_model(kind, rows, cols):
+    """The rope (bend springs off, k = 0: they must not count in the average), a cloth with
+    compliant bend springs, or the ``"xpbd"`` cloth (every spring compliant)."""
+    if kind == "rope":
+        return build_rope(9, bend=0.0)
+    if kind == "cloth_xpbd":
+        return build_cloth(rows, cols, material="xpbd")
+    return build_cloth(rows, cols, bend_compliance=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["rope", "cloth", "cloth_xpbd"])
 def test_solve_springs_matches_numpy(kind):
     rng = np.random.default_rng(1)
-    # the rope's bend springs are off (k = 0): they must not count in the average
-    model = build_rope(9, bend=0.0) if kind == "rope" else build_cloth(5, 6, bend_compliance=1e-4)
+    model = small_model(kind, 5, 6)
     pick = np.array([-1, 3, 0], dtype=np.int32)
     q = perturbed(model, 3, rng)
     cfg = SolverConfig(relaxation=1.3)
@@ -74,13 +83,13 @@ def test_solve_springs_matches_numpy(kind):
     assert np.array_equal(got[1, 3], q[1, 3]) and np.array_equal(got[2, 0], q[2, 0])
 
 
-@pytest.mark.parametrize("kind", ["rope", "cloth"])
+@pytest.mark.parametrize("kind", ["rope", "cloth", "cloth_xpbd"])
 def test_soa_springs_match_numpy_and_the_fused_kernel(kind):
     """The vectorised flat-array path: one iteration within float32 rounding of the NumPy
     formula, and 3 iterations bit-identical to the fused kernel, on a non-square grid with
     compliant bend springs, a held particle per instance and instances side by side."""
     rng = np.random.default_rng(2)
-    model = build_rope(9, bend=0.0) if kind == "rope" else build_cloth(5, 7, bend_compliance=1e-4)
+    model = small_model(kind, 5, 7)
     pick = np.array([-1, 3, 0, model.particle_count - 1], dtype=np.int32)
     q = perturbed(model, 4, rng)
     solver = Solver(model, SolverConfig(relaxation=1.3))

@@ -399,3 +399,20 @@ def test_the_preset_warm_start_keeps_run_hashes():
                                                          "~planner.budget.cloth.warm_start")
         rope = ["task=rope_fold", "planner=cem_random"]
         assert h(*rope) == h(*rope, "~planner.budget.cloth.warm_start")
+
+
+def test_the_material_key_keeps_run_hashes():
+    """``task.material`` (issue 19) at its default, jacobi, hashes as a run made before the
+    key existed (the key deleted from the config); xpbd is another run."""
+    from hydra import compose, initialize_config_dir
+
+    from experiments.run import config_hash
+
+    with initialize_config_dir(str(REPO / "conf"), version_base=None):
+        def h(*overrides):
+            return config_hash(compose("config", overrides=["preset=sweep", *overrides]))
+
+        for task in ("cloth_diagonal_fold", "cloth_underneath_fold"):
+            run = [f"task={task}", "planner=cem_simple"]
+            assert h(*run) == h(*run, "~task.material")
+            assert h(*run) != h(*run, "task.material=xpbd")

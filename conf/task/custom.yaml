@@ -4,4 +4,5 @@ name: custom
 kind: rope           # set from the goal file: rope without faces, cloth with
 horizon: null
 action_repeat: null
+material: jacobi     # a cloth's: jacobi | xpbd (one compliance at every grid; docs/sim.md)
 solver: {}

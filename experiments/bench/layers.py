@@ -1,7 +1,7 @@
 """Layer order of folded cloths: ``python -m experiments.bench.layers [dim=40] [size=paper|spacing]
 [distance=default|thickness|cell:H|scaled:K|METRES]
 [exclusion=default|x:K|METRES] [solver.FIELD=VALUE ...] [goals=side,diagonal,reflective,underneath]
-[carry=true]``.
+[carry=true] [material=jacobi|xpbd]``.
 
 Prints one JSON line per measurement (docs/sim.md, "Layers at coarse grids"):
 
@@ -20,7 +20,8 @@ spacing. ``distance`` overrides the contact distance of ``cloth_solver_config(sp
 the rule, :func:`kp_warp.sim.solver.cloth_contact_distance`): ``thickness`` (8 mm),
 ``cell:H`` (the rule with clearance H metres), ``scaled:K`` (K x spacing) or metres;
 ``exclusion``: ``x:K`` (max(15 mm, K x spacing)) or metres; ``solver.FIELD=VALUE``: any
-other ``SolverConfig`` field (e.g. ``solver.collision_every=3``). One core (workers=1).
+other ``SolverConfig`` field (e.g. ``solver.collision_every=3``); ``material``: the cloth's
+(``kp_warp.sim.model.CLOTH_MATERIALS``, with its solve). One core (workers=1).
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ import numpy as np
 
 
 DEFAULTS = {"dim": "40", "size": "paper", "distance": "default", "exclusion": "default",
-            "goals": "side,diagonal,reflective,underneath", "carry": "true"}
+            "goals": "side,diagonal,reflective,underneath", "carry": "true",
+            "material": "jacobi"}
 
 
 def config(spacing: float, opts: dict):
@@ -56,7 +58,7 @@ def config(spacing: float, opts: dict):
     elif e != "default":
         over["collision_exclusion"] = float(e)
     over.update(opts["solver"])
-    return cloth_solver_config(spacing, **over)
+    return cloth_solver_config(spacing, material=opts["material"], **over)
 
 
 def solver_overrides(args: list[str]) -> dict:
@@ -93,11 +95,11 @@ def settled_goal(name: str, dim: int, size: str, opts: dict) -> dict:
 
     spacing = spacing_of(name, dim, size)
     fg = G.CLOTH_GOALS[name](dim, spacing)
-    model = build_cloth(dim, dim, spacing)
+    model = build_cloth(dim, dim, spacing, material=opts["material"])
     cfg = config(spacing, opts)
     q = settle(model, cfg, stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), 100)
     fold = FoldDistance(fg.pairs, fg.fixed, model.rest_q_np[fg.fixed], order_weight=0.0)(q[None])[0]
-    out = {"goal": name, "dim": dim, "spacing_m": round(spacing, 5), "distance_m": cfg.collision_distance,
+    out = {"goal": name, "dim": dim, "material": opts["material"], "spacing_m": round(spacing, 5), "distance_m": cfg.collision_distance,
            "exclusion_m": cfg.collision_exclusion, "pair_distance_m": round(float(fold), 4), "pairs": []}
     for upper, lower in fg.pairs:
         keep = upper != lower
@@ -118,11 +120,11 @@ def carry(dim: int, size: str, opts: dict) -> dict:
 
     spacing = spacing_of("diagonal", dim, size)
     cfg = config(spacing, opts)
-    cloth = build_cloth(dim, dim, spacing)
+    cloth = build_cloth(dim, dim, spacing, material=opts["material"])
     r = corner_carry(cloth, cfg, *diagonal_fold_scoring(cloth))
     pairs = cloth_diagonal_fold_goal(dim, spacing).pairs
     final = r.states[-1]
-    out = {"carry": dim, "spacing_m": round(spacing, 5), "distance_m": cfg.collision_distance,
+    out = {"carry": dim, "material": opts["material"], "spacing_m": round(spacing, 5), "distance_m": cfg.collision_distance,
            **{k: round(float(v), 5) for k, v in r.summary().items()},
            "order_fraction_nearest": round(layer_order_fraction(final, pairs, partner="nearest"), 3),
            "order_fraction_index": round(layer_order_fraction(final, pairs), 3)}

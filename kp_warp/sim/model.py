@@ -273,6 +273,45 @@ def cloth_resolution_parameters(spacing: float) -> dict:
     return {"inv_mass": 1.0 / (r * r), "bend_compliance": 1.0e-4 * r**4}
 
 
+CLOTH_MATERIALS = ("jacobi", "xpbd")
+"""The cloth materials (docs/sim.md, "One material at every grid"):
+
+- ``"jacobi"`` (the default, what every result so far ran): rigid stretch and shear springs
+  (PBD stiffness 0.8 / 0.9, REFERENCE.md); the cloth's stretch is what the Jacobi solve
+  leaves unconverged, so each grid needs its own solve (``kp_warp.sim.solver.COARSE_CLOTH_SOLVE``);
+- ``"xpbd"``: stretch and shear springs of a physical compliance,
+  :data:`XPBD_CLOTH_COMPLIANCE` at every spacing; the solve is a convergence setting
+  (``kp_warp.sim.solver.xpbd_cloth_substeps``)."""
+
+XPBD_CLOTH_COMPLIANCE = 1.0e-6
+"""Stretch and shear compliance of the ``"xpbd"`` cloth, m/N, the same at every spacing.
+
+A square lattice's axis spring of stiffness k carries a tension k * strain per unit width,
+whatever its length, so a membrane of one stiffness (N/m) has the same spring stiffness on
+every grid, and with mass per area kept (:func:`cloth_resolution_parameters`) the same
+compliance. 1e-6 m/N at the reference's 1 kg per 6.25 mm particle (a stiffness of 1e6 N/m
+against a weight of 25 600 kg/m^2, so the ratio a real 0.2 kg/m^2 cloth of 8 N/m would have)
+was picked from 1.4e-7 to 2e-6 by the corner carry at 40 x 40: 1.4e-7 carried the flap taut
+and overshot (released corner 34-50 mm, fold 0.05-0.08 m), 1.2e-6 stretched 2.3% on average
+(docs/sim.md)."""
+
+
+def cloth_material_parameters(material: str) -> dict:
+    """:func:`build_cloth`'s stretch and shear arguments of ``material`` (one of
+    :data:`CLOTH_MATERIALS`): {} for ``"jacobi"`` (its defaults), full-strength springs of
+    :data:`XPBD_CLOTH_COMPLIANCE` for ``"xpbd"``.
+
+    Raises:
+        ValueError: an unknown material.
+    """
+    if material == "jacobi":
+        return {}
+    if material == "xpbd":
+        return {"stretch": 1.0, "shear": 1.0, "stretch_compliance": XPBD_CLOTH_COMPLIANCE,
+                "shear_compliance": XPBD_CLOTH_COMPLIANCE}
+    raise ValueError(f"unknown cloth material {material!r}; expected one of {list(CLOTH_MATERIALS)}")
+
+
 def build_cloth(
     rows: int,
     cols: int,
@@ -287,6 +326,7 @@ def build_cloth(
     pinned=None,
     stretch_compliance: float = 0.0,
     shear_compliance: float = 0.0,
+    material: str = "jacobi",
 ) -> Model:
     """A rows x cols grid cloth (REFERENCE.md): neighbour (stretch 0.8), diagonal (shear 0.9)
     and two-apart (bend 1.0) springs; flat at y = 0.005 m.
@@ -295,8 +335,14 @@ def build_cloth(
     they are as rigid as the stretch springs. ``inv_mass`` is a scalar or an (N,) array;
     None for both takes :func:`cloth_resolution_parameters` of ``spacing`` (at the paper's
     6.25 mm: inverse mass 1 per particle, bend compliance 1e-4 m/N). ``pinned``: particle
-    indices given inverse mass 0 (fixed in space).
+    indices given inverse mass 0 (fixed in space). ``material="xpbd"``
+    (:data:`CLOTH_MATERIALS`) replaces the stretch and shear arguments with
+    :func:`cloth_material_parameters`'s.
     """
+    mat = cloth_material_parameters(material)
+    stretch, shear = mat.get("stretch", stretch), mat.get("shear", shear)
+    stretch_compliance = mat.get("stretch_compliance", stretch_compliance)
+    shear_compliance = mat.get("shear_compliance", shear_compliance)
     scaled = cloth_resolution_parameters(spacing)
     inv_mass = scaled["inv_mass"] if inv_mass is None else inv_mass
     bend_compliance = scaled["bend_compliance"] if bend_compliance is None else bend_compliance

@@ -153,7 +153,48 @@ def cloth_contact_distance(spacing: float | None) -> float:
     return math.sqrt(0.5 * spacing * spacing + CONTACT_CLEARANCE**2)
 
 
-def cloth_solver_config(spacing: float | None = None, **overrides) -> SolverConfig:
+XPBD_SOFTNESS = 16.0
+"""The ``"xpbd"`` cloth's substep rule: the least ratio alpha / (h^2 w) of a spring's
+compliance over the substep h to a particle's inverse mass w. Above about 8 (the springs a
+particle has) the Jacobi average no longer dilutes the corrections
+(:func:`kernels.springs.compliant_count`), so the step integrates the springs' forces and more
+substeps change the answer less and less: on the 20 x 20 carry with contacts off, 9 / 18 / 36
+/ 72 substeps stretched it 2.45 / 2.39 / 2.35 / 2.32% on average, where the rigid Jacobi
+springs' 8 / 16 / 32 gave 1.83 / 0.93 / 0.55% (docs/sim.md, "One material at every grid")."""
+
+XPBD_CONTACT_INTERVAL = 0.0005
+"""Longest time between two self-collision passes of the ``"xpbd"`` cloth, seconds. A
+contact pass moves the particles it separates within one substep, and the next velocity
+update turns that push into a velocity; on the compliant cloth, passes spaced 24 or 32
+substeps apart (2.5 ms) blew the 40 x 40 carry up (mean strain 17-59%), and its released
+corner moved 31 mm with a pass every 2.5 ms, 16-22 mm every 0.8-1.2 ms and 5-6 mm every
+0.4-0.55 ms (docs/sim.md)."""
+
+
+def xpbd_cloth_substeps(spacing: float | None = None, dt: float = 0.01) -> tuple[int, int]:
+    """Substeps per ``dt`` s step and the self-collision cadence of the ``"xpbd"`` cloth of
+    grid ``spacing`` metres (None: the paper's 6.25 mm): the fewest substeps with
+    alpha / (h^2 w) >= :data:`XPBD_SOFTNESS` (w the inverse mass of
+    :func:`kp_warp.sim.model.cloth_resolution_parameters`, alpha
+    :data:`kp_warp.sim.model.XPBD_CLOTH_COMPLIANCE`), and contacts every k-th substep, the
+    largest k with k h <= :data:`XPBD_CONTACT_INTERVAL`.
+
+    With mass per area kept, w grows as 1 / s^2, so the substeps grow as 1 / s: 9 at 20 x 20
+    on the paper's diagonal cloth, 18 at 40 x 40, 40 at 90 x 90.
+
+    Returns:
+        (substeps, collision_every).
+    """
+    from kp_warp.sim.model import XPBD_CLOTH_COMPLIANCE, cloth_resolution_parameters
+
+    w = cloth_resolution_parameters(CLOTH_SPACING if spacing is None else spacing)["inv_mass"]
+    h_max = math.sqrt(XPBD_CLOTH_COMPLIANCE / (w * XPBD_SOFTNESS))
+    substeps = max(1, math.ceil(dt / h_max - 1e-9))
+    every = max(1, int(XPBD_CONTACT_INTERVAL / (dt / substeps) + 1e-9))
+    return substeps, every
+
+
+def cloth_solver_config(spacing: float | None = None, material: str = "jacobi", **overrides) -> SolverConfig:
     """Recommended cloth settings (docs/sim.md) for a grid of ``spacing`` metres (None: the
     paper's 6.25 mm); coarser grids take :data:`COARSE_CLOTH_SOLVE`'s solve for their band,
     and every grid the contact distance of its spacing (:func:`cloth_contact_distance`:
@@ -177,12 +218,23 @@ def cloth_solver_config(spacing: float | None = None, **overrides) -> SolverConf
     reflective and underneath goals) folded while it settles. Tethers stay off: they hold
     every particle within its rest distance of the held one, which with self-collision on
     pulled particles through the layer below and blew the carried cloth apart (mean strain
-    169%)."""
+    169%).
+
+    ``material="xpbd"`` (:data:`kp_warp.sim.model.CLOTH_MATERIALS`, the cloth of
+    ``build_cloth(..., material="xpbd")``) takes the solve of :func:`xpbd_cloth_substeps`
+    at every spacing, one iteration a substep, unrelaxed, and no band table: its stretch is
+    the material's."""
+    from kp_warp.sim.model import cloth_material_parameters
+
+    cloth_material_parameters(material)     # checks the name
     values = dict(substeps=16, iterations=4, relaxation=1.65, damping=4.0, friction=0.75,
                   self_collision=True, collision_distance=cloth_contact_distance(spacing), collision_exclusion=0.015,
                   collision_margin=0.05, collision_relaxation=0.5, collision_every=4, tethers=False,
                   particle_friction=1.0)
-    if spacing is not None:
+    if material == "xpbd":
+        substeps, every = xpbd_cloth_substeps(spacing)
+        values.update(substeps=substeps, iterations=1, relaxation=1.0, collision_every=every)
+    elif spacing is not None:
         for lower in sorted(COARSE_CLOTH_SOLVE):
             if spacing >= lower:
                 values.update(COARSE_CLOTH_SOLVE[lower])

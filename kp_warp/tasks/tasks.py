@@ -24,7 +24,8 @@ import numpy as np
 
 from kp_warp.geometry import CLOTH_HEIGHT, CLOTH_SPACING, ROPE_SPACING
 from kp_warp.io import atomic_save_npz
-from kp_warp.sim.model import Model, build_cloth, build_model, build_rope, cloth_resolution_parameters
+from kp_warp.sim.model import (Model, build_cloth, build_model, build_rope, cloth_material_parameters,
+                               cloth_resolution_parameters)
 from kp_warp.sim.rollout import BatchedSimulator
 from kp_warp.sim.solver import SolverConfig
 from kp_warp.tasks import goals as G
@@ -78,7 +79,7 @@ class Task:
         start_q: (N, 3) metres.
         subgoals: the goals in order; the last is the task's goal.
         faces: (F, 3) rest-mesh triangles for a cloth, None for a rope.
-        info: what built it: ``make_task``'s ``{"dim", "spacing_m", "rope_metric"}`` where
+        info: what built it: ``make_task``'s ``{"dim", "spacing_m", "material", "rope_metric"}`` where
             they apply, and ``"build"``, the arguments that build the same task on another
             grid (solver overrides, settle steps, ...).
     """
@@ -279,11 +280,11 @@ def bound_picker(model: Model) -> Model:
     return model.bound_picker(PICKER_MARGIN * size, height)
 
 
-def _solver(kind: str, overrides: dict | None, spacing: float | None = None) -> SolverConfig:
+def _solver(kind: str, overrides: dict | None, spacing: float | None = None, material: str = "jacobi") -> SolverConfig:
     from kp_warp.sim import solver as S
 
     if kind == "cloth":
-        cfg = S.cloth_solver_config(spacing)
+        cfg = S.cloth_solver_config(spacing, material=material)
     else:
         base = getattr(S, f"{kind}_solver_config", None)
         cfg = base() if callable(base) else SolverConfig()
@@ -303,6 +304,7 @@ def make_task(
     use_cache: bool = True,
     kind: str | None = None,
     side: float | None = None,
+    material: str = "jacobi",
 ) -> Task:
     """Build one of the six tasks.
 
@@ -324,12 +326,16 @@ def make_task(
             keeps it: the spacing is side / (dim - 1), with the masses, bending and solve
             of that resolution (``kp_warp.sim.model.cloth_resolution_parameters``,
             ``kp_warp.sim.solver.cloth_solver_config``).
+        material: the cloth's material, ``"jacobi"`` (the default, every result so far) or
+            ``"xpbd"`` (``kp_warp.sim.model.CLOTH_MATERIALS``: one compliance at every
+            grid, the solve a convergence setting); a rope task takes only ``"jacobi"``.
     """
     if name not in TASK_NAMES:
         raise ValueError(f"unknown task {name!r}; expected one of {list(TASK_NAMES)} or 'custom'")
     # what the same task on another grid is built with (kp_warp.pipeline.make_coarse_task)
     build = {"settle_steps": settle_steps, "rope_metric": rope_metric, "start_seed": start_seed,
-             "solver": dict(solver or {}), "use_cache": use_cache}
+             "solver": dict(solver or {}), "use_cache": use_cache, "material": material}
+    cloth_material_parameters(material)     # an unknown material fails before anything is built
     if kind is not None and kind != name.split("_")[0]:
         raise ValueError(f"task {name!r} is a {name.split('_')[0]} task, but kind={kind!r}")
     kind = name.split("_")[0]
@@ -344,7 +350,9 @@ def make_task(
             raise ValueError(f"cloth side must be positive metres, got {side}")
         spacing = CLOTH_SPACING if side is None and dim == paper_dim else (
             (side if side is not None else (paper_dim - 1) * CLOTH_SPACING) / (dim - 1))
-    cfg = _solver(kind, solver, spacing)
+    if kind == "rope" and material != "jacobi":
+        raise ValueError(f"material={material!r} is a cloth material; the rope tasks take 'jacobi'")
+    cfg = _solver(kind, solver, spacing, material)
     settle_fn = settled if use_cache else (lambda key, m, s, q, n: settle(m, s, q, n))
     if kind == "rope":
         if rope_metric not in ("index", "bipartite"):
@@ -367,15 +375,17 @@ def make_task(
             sub = [Subgoal("fold", goal, lambda s0, g=goal: metric(g))]
         return Task(name, "rope", model, cfg, action_repeat or 2, horizon or 20, start, sub, None,
                     {"rope_metric": rope_metric, "build": build})
-    model = bound_picker(build_cloth(dim, dim, spacing, device=device))
+    model = bound_picker(build_cloth(dim, dim, spacing, device=device, material=material))
     start = model.rest_q_np.copy()
     subgoals = []
+    # the default material keeps the cache keys of the goals settled before materials existed
+    mat_key = {} if material == "jacobi" else {"material": material}
     for fg in G.cloth_subgoals(fold, dim, spacing):
-        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim, "spacing": spacing}, model, cfg,
+        goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim, "spacing": spacing, **mat_key}, model, cfg,
                          stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), settle_steps)
         subgoals.append(Subgoal(fg.name, goal, lambda s0, fg=fg: FoldDistance(fg.pairs, fg.fixed, s0[fg.fixed])))
     return Task(name, "cloth", model, cfg, action_repeat or 8, horizon or 15, start, subgoals,
-                model.faces(), {"dim": dim, "spacing_m": spacing, "build": build})
+                model.faces(), {"dim": dim, "spacing_m": spacing, "material": material, "build": build})
 
 
 def mesh_springs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -430,6 +440,7 @@ def make_custom_task(
     action_repeat: int | None = None,
     solver: dict | None = None,
     device: str = "cpu",
+    material: str = "jacobi",
 ) -> Task:
     """A task to any goal (the goal-file format of ``experiments.simplify``).
 
@@ -451,14 +462,22 @@ def make_custom_task(
     0.042 m; against bounds of 10 mm and 0.025 m, which the lattice meets (7.7 mm, 0.018 m).
     The metric is the mean particle distance to ``goal_q`` (Eq. 2).
 
+    ``material="xpbd"`` (``kp_warp.sim.model.CLOTH_MATERIALS``) gives any cloth, lattice or
+    mesh, the one compliance of every grid and the solve of its spacing
+    (``kp_warp.sim.solver.xpbd_cloth_substeps``): its material then comes from its spacing
+    alone, with no band measured for its connectivity.
+
     Raises:
         ValueError: positions of the wrong shape, non-finite, wider than a tabletop
             object, or rest edges of zero length or too fine
             (:func:`kp_warp.tasks.validate.check_custom_object`).
     """
     check_custom_object(rest_q, goal_q, faces, start_q)
+    cloth_material_parameters(material)
     rest_q = np.asarray(rest_q, dtype=np.float64)
     kind = "rope" if faces is None else "cloth"
+    if kind == "rope" and material != "jacobi":
+        raise ValueError(f"material={material!r} is a cloth material; a goal file without faces is a rope")
     n = len(rest_q)
     shape = None
     if kind == "rope":
@@ -472,16 +491,20 @@ def make_custom_task(
         shape = lattice_shape(rest_q, faces)
         if shape is not None:
             # the named tasks' cloth of that grid, spring for spring
-            model = build_cloth(*shape, spacing, device=device)
+            model = build_cloth(*shape, spacing, device=device, material=material)
         else:
             springs, kinds = mesh_springs(faces)
             law = cloth_resolution_parameters(spacing)
-            model = build_model("cloth", rest_q, springs, kinds, {0: 0.8, 1: 0.9, 2: 1.0},
-                                {0: 0, 1: 0, 2: law["bend_compliance"]}, np.full(n, law["inv_mass"]),
-                                CLOTH_HEIGHT, device)
+            mat = {"stretch": 0.8, "shear": 0.9, "stretch_compliance": 0.0, "shear_compliance": 0.0,
+                   **cloth_material_parameters(material)}
+            model = build_model("cloth", rest_q, springs, kinds, {0: mat["stretch"], 1: mat["shear"], 2: 1.0},
+                                {0: mat["stretch_compliance"], 1: mat["shear_compliance"], 2: law["bend_compliance"]},
+                                np.full(n, law["inv_mass"]), CLOTH_HEIGHT, device)
     model = bound_picker(model)
     solve_spacing = None          # the rope's solve; a cloth's of its spacing
-    if kind == "cloth" and shape is None:
+    if kind == "cloth" and material == "xpbd":
+        solve_spacing = spacing
+    elif kind == "cloth" and shape is None:
         # A mesh of another connectivity keeps the paper grid's solve (16 x 4), with the
         # contact distance of its spacing: its springs are not the lattice's, for which the
         # coarse bands were measured (see the docstring).
@@ -490,10 +513,11 @@ def make_custom_task(
         solver = {"collision_distance": cloth_contact_distance(spacing), **(solver or {})}
     elif kind == "cloth":
         solve_spacing = spacing
-    cfg = _solver(kind, solver, solve_spacing)
+    cfg = _solver(kind, solver, solve_spacing, material)
     goal = np.asarray(goal_q, dtype=np.float64)
     start = rest_q.copy() if start_q is None else np.asarray(start_q, dtype=np.float64)
     sub = [Subgoal("custom", goal, lambda s0: MeanParticleDistance(goal))]
     return Task("custom", kind, model, cfg, action_repeat or (2 if kind == "rope" else 8),
                 horizon or (20 if kind == "rope" else 15), start, sub,
-                None if faces is None else np.asarray(faces, np.int64))
+                None if faces is None else np.asarray(faces, np.int64),
+                {"material": material} if kind == "cloth" else {})
