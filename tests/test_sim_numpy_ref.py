@@ -13,12 +13,13 @@ from kp_warp.sim.state import Control, State
 wp.config.quiet = True
 
 
-@pytest.mark.parametrize("collide", [False, True])
-def test_warp_step_matches_numpy_step(collide):
-    model = build_cloth(12, 10)
+@pytest.mark.parametrize("collide, material", [(False, "jacobi"), (True, "jacobi"), (True, "xpbd")])
+def test_warp_step_matches_numpy_step(collide, material):
+    """``material="xpbd"``: every spring family compliant, one iteration a substep."""
+    model = build_cloth(12, 10, material=material)
     # the same algorithm at 2 substeps: Coulomb's stick-slip switch turns float32 rounding
     # into 1e-5 m differences once it has been crossed over the 48 substeps of 3 default steps
-    cfg = cloth_solver_config(self_collision=collide, substeps=2, collision_every=1)
+    cfg = cloth_solver_config(self_collision=collide, substeps=2, collision_every=1, material=material)
     rng = np.random.default_rng(0)
     B = 3
     q = np.broadcast_to(model.rest_q_np, (B, model.particle_count, 3)).astype(np.float32).copy()
