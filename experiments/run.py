@@ -428,6 +428,10 @@ def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
              task.model.particle_count, spec.name, cfg.seed, device)
     if coarse is not None:
         log.info("planning on a %d x %d cloth, executing on the task's", spec.coarse_dim, spec.coarse_dim)
+        if task.info.get("material", "jacobi") == "jacobi":
+            log.warning("the jacobi cloth's stretch comes from its solve, so a coarse grid is another material: "
+                        "15 x 15 plans folded the 40 x 40 diagonal cloth in 2 of 10 seeds, against 10 of 10 with "
+                        "task.material=xpbd (one material at every grid; README, 'Time to fold')")
     if mismatch.active:
         log.info("executing on a mismatched model: %s", mismatch.record())
     log_estimate(task, spec, cfg, planned_rollouts(task, spec),

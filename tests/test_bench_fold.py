@@ -42,3 +42,10 @@ def test_time_to_fold_runs_stop_and_resume(tmp_path, capsys):
     assert F.main(argv) == 0
     again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["runs"][0]
     assert again == run
+    assert out["overrides"] == argv[3:] and run["overrides"] == argv[3:] and run["material"] == "jacobi"
+    # a run measured with other overrides is not reused: it runs again, and its record says so
+    other = argv[:-1] + ["planner.cem.stop_cost=20"]
+    assert F.main(other) == 0
+    fresh = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["runs"][0]
+    assert fresh["overrides"] == other[3:] and fresh["wall_s"] != run["wall_s"]
+    assert json.loads(bench.read_text()) == fresh

@@ -186,6 +186,13 @@ def test_tasks_and_custom_cloths_take_the_material_from_their_spacing():
     assert t.solver == cloth_solver_config(spacing, material="xpbd")
     a = t.model.spring_compliance.numpy()
     assert np.all(a[t.model.spring_kind < 2] == np.float32(XPBD_CLOTH_COMPLIANCE))
+    # a coarse planning cloth of the task is the same material, with its own grid's solve
+    from kp_warp.pipeline import make_coarse_task
+
+    coarse = make_coarse_task(t, 8)
+    assert coarse.info["material"] == "xpbd"
+    assert coarse.solver == cloth_solver_config(coarse.info["spacing_m"], material="xpbd")
+    assert coarse.solver.substeps < t.solver.substeps
 
     rest = build_cloth(12, 12, 0.02).rest_q_np
     idx = np.arange(144).reshape(12, 12)

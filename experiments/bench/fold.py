@@ -77,13 +77,16 @@ def setting_overrides(setting: str, task: str) -> list[str]:
 
 
 def run_one(setting: str, task: str, seed: int, planner: str, out: Path, passthrough: list[str]) -> dict:
-    """One run in a fresh process (or its earlier measurement read back)."""
+    """One run in a fresh process, or its earlier measurement read back when that was made
+    with the same Hydra overrides (``passthrough``; a record without them was made with none)."""
     bench = out / "bench.json"
     if bench.exists():
         try:
-            return json.loads(bench.read_text())
+            old = json.loads(bench.read_text())
         except ValueError:
-            pass
+            old = None
+        if old is not None and old.get("overrides", []) == list(passthrough):
+            return old
     stop = SUCCESS_COST_FRACTION * SIDES_M[task]
     cmd = [sys.executable, "-m", "experiments.run", f"task={task}", f"planner={planner}", "preset=sweep",
            f"seed={seed}", "gif=false", "progress=false", "resume=false", f"planner.cem.stop_cost={stop:.6f}",
@@ -100,7 +103,8 @@ def run_one(setting: str, task: str, seed: int, planner: str, out: Path, passthr
               "folded": fold_success(r["final_cost"], r["object_size_m"], r.get("layer_order")),
               "iterations_run": len(r["cost_history"]), "rollouts": r["rollouts"],
               "planning_s": r["planning_seconds"], "particles": r["particles"],
-              "planning_particles": r["planning_particles"], "commit": r.get("commit")}
+              "planning_particles": r["planning_particles"], "material": r.get("material"),
+              "overrides": list(passthrough), "commit": r.get("commit")}
     from kp_warp.io import atomic_write_json
 
     atomic_write_json(bench, record)
@@ -159,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
         print(markdown(summary))
     for f in failed:
         print(f"failed: {f}", file=sys.stderr)
-    emit({"bench": "fold", "planner": opts["planner"], "summary": summary, "runs": records, "failed": failed})
+    emit({"bench": "fold", "planner": opts["planner"], "overrides": passthrough, "summary": summary,
+          "runs": records, "failed": failed})
     return 0 if not failed else 1
 
 
