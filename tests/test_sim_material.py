@@ -111,7 +111,7 @@ def test_the_strain_converges_with_substeps_where_the_rigid_springs_do_not():
     """With contacts off (the springs alone) on the 20 x 20 carry: doubling the xpbd cloth's
     substeps twice changes its mean strain by under 5% (measured 2.45% -> 2.35%), and each
     doubling changes it less than the one before; the rigid Jacobi springs' strain is what
-    the solve leaves unconverged, and the same doublings halve it (1.85% -> 0.59%)."""
+    the solve leaves unconverged, and two doublings take it from 1.85% to 0.59%."""
     spacing = side_of(20) / 19
     base = cloth_solver_config(spacing, material="xpbd")
     xp = [xpbd_carry(20, substeps=base.substeps * k, self_collision=False).mean_strain.max() for k in (1, 2, 4)]
