@@ -75,15 +75,21 @@ def test_every_cem_planner_config_has_the_planning_model_keys():
         assert planner.model == "full" and planner.coarse_dim is None, name
 
 
-def test_coarse_run_through_the_entry_point(tmp_path, monkeypatch):
+def test_coarse_run_through_the_entry_point(tmp_path, monkeypatch, caplog):
     """plan_run + results_record (what experiments.run.main runs) with planner.model=coarse
-    on the tiny preset's 12 x 12 cloth, planned on 6 x 6."""
+    on the tiny preset's 12 x 12 cloth, planned on 6 x 6. On the default Jacobi cloth it warns
+    that the coarse grid is another material; results.json records the material."""
+    import logging
+
     import experiments.run as R
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     cfg = _compose(["task=cloth_side_fold", "preset=tiny", "task.horizon=3", "task.settle_steps=5", "workers=1",
                     "planner.model=coarse", "planner.coarse_dim=6"])
-    run_ = R.plan_run(cfg)
+    with caplog.at_level(logging.WARNING):
+        run_ = R.plan_run(cfg)
+    assert any("another material" in m and "task.material=xpbd" in m for m in caplog.messages), caplog.messages
     r = R.results_record(cfg, run_, 0.0)
+    assert r["material"] == "jacobi"
     assert (r["planner_model"], r["coarse_dim"], r["planning_particles"], r["particles"]) == ("coarse", 6, 36, 144)
     sub = r["subgoals"][0]
     assert max(sub["coarse_candidates"]) < 36
