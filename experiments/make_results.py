@@ -507,6 +507,12 @@ def mismatch_words(rows: list[dict]) -> str:
             f"{_setting(rows, 'friction', **m)}")
 
 
+def _folded(rows: list[dict], **where) -> tuple[int, int]:
+    """(runs that folded, runs) among the MPC study's CSV rows matching ``where``."""
+    sel = [r for r in rows if all(r[k] == v for k, v in where.items())]
+    return sum(str(r["success"]).lower() == "true" for r in sel), len(sel)
+
+
 def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
     """Issue 12's study (``python -m experiments.studies.mpc``), from ``mpc.csv`` and
     ``coarse.csv`` in ``mpc_dir``: open loop against MPC on the nominal and the mismatched
@@ -529,8 +535,10 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
         if (mpc_dir / "figures" / name).exists():
             atomic_write_bytes(docs / "figures" / name, (mpc_dir / "figures" / name).read_bytes())
     if mpc_csv.exists():
-        lines += ["| task | execution | open loop (m) | MPC (m) | MPC vs open loop | Welch p | seeds |",
-                  "|---|---|---|---|---|---|---|"]
+        folds = "success" in (rows[0] if rows else {})
+        lines += ["| task | execution | open loop (m) | MPC (m) | MPC vs open loop | Welch p | seeds |"
+                  + (" folded, open loop | folded, MPC |" if folds else ""),
+                  "|---|---|---|---|---|---|---|" + ("---|---|" if folds else "")]
         verdicts = []
         for t in sorted({r["task"] for r in rows}, key=lambda x: (x.startswith("cloth"), x)):
             for e in ("nominal", "mismatched"):
@@ -539,18 +547,31 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
                     continue
                 d, lo, hi, p = welch_ci(a, b)
                 rel = d / np.mean(b) * 100
-                lines.append(f"| {t} | {e} | {_f(np.mean(b))} ± {_f(_sd(b))} | {_f(np.mean(a))} ± {_f(_sd(a))} | "
-                             f"{'+' if rel > 0 else ''}{_g(rel)}% | {_g(p)} | {len(a)} |")
+                line = (f"| {t} | {e} | {_f(np.mean(b))} ± {_f(_sd(b))} | {_f(np.mean(a))} ± {_f(_sd(a))} | "
+                        f"{'+' if rel > 0 else ''}{_g(rel)}% | {_g(p)} | {len(a)} |")
+                won = None
+                if folds:
+                    fo, fm = (_folded(rows, task=t, execution=e, arm=arm) for arm in ("open", "mpc"))
+                    line += f" {fo[0]}/{fo[1]} | {fm[0]}/{fm[1]} |"
+                    won = 100 * (fm[0] / fm[1] - fo[0] / fo[1])
+                lines.append(line)
                 if e == "mismatched" and t.startswith("cloth"):
-                    verdicts.append(f"- {t}: under mismatch MPC's mean executed cost is {_g(-rel)}% below open loop's "
-                                    f"(target ≥ 30%): **{'met' if -rel >= 30 else 'missed'}**.")
+                    cost = (f"{_g(-rel)}% below open loop's" if rel <= 0 else f"{_g(rel)}% above open loop's")
+                    rate = "" if won is None else f" and its success rate {won:+.0f} points"
+                    met = -rel >= 30 or (won is not None and won >= 30)
+                    verdicts.append(f"- {t}: under mismatch MPC's mean executed cost is {cost}{rate} (target: 30% "
+                                    f"below, or 30 points more success): **{'met' if met else 'missed'}**.")
         lines += [""] + verdicts + [""]
-        if (docs / "figures" / "mpc.png").exists():
+        if (mpc_dir / "figures" / "mpc.png").exists():
             lines += [f"![mpc]({os.path.relpath(docs / 'figures' / 'mpc.png', out_parent)})", "",
                       "Mean executed final cost (± one sample standard deviation over seeds) of open loop and MPC, on the "
                       "nominal and the mismatched model.", ""]
-    if coarse_csv.exists():
-        rows = read_csv(coarse_csv)
+    coarse_rows = read_csv(coarse_csv) if coarse_csv.exists() else []
+    if coarse_csv.exists() and not coarse_rows:
+        lines += ["The coarse curve was not part of this study (`coarse=false`); planning on a coarse cloth is timed "
+                  "by `python -m experiments.bench.fold` (README, 'Time to fold').", ""]
+    if coarse_rows:
+        rows = coarse_rows
         full = [r for r in rows if r["model"] == "full"]
         f_cost = np.mean([float(r["final_cost"]) for r in full]) if full else np.nan
         f_time = np.mean([float(r["planning_seconds"]) for r in full]) if full else np.nan
@@ -572,7 +593,7 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
                   f"on the full cloth: **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**. Read it with the "
                   "success table: a cost ratio between plans that both leave the cloth unfolded says nothing about "
                   "folding.", ""]
-        if (docs / "figures" / "coarse.png").exists():
+        if (mpc_dir / "figures" / "coarse.png").exists():
             lines += [f"![coarse]({os.path.relpath(docs / 'figures' / 'coarse.png', out_parent)})", "",
                       "Executed cost on the full cloth and planning time against the planning cloth's side.", ""]
     return lines

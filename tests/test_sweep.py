@@ -262,9 +262,30 @@ def test_mpc_section_computes_the_targets(tmp_path):
     # the settings are the CSV's, not the study's defaults
     assert "0.6x stretch, 0.8x bend stiffness, 1.2x mass and ground friction 0.4" in text
     assert "MPC replans every 3 actions" in text
-    assert "MPC's mean executed cost is 38.1% below open loop's (target ≥ 30%): **met**" in text
+    assert "MPC's mean executed cost is 38.1% below open loop's (target: 30% below, or 30 points more success): **met**" in text
     assert "| 10 x 10 | 100 | 0.1100 | 10.0 | 6.0x | +10% | 1 |" in text
     assert "**met at M = 10**" in text and (tmp_path / "docs" / "results" / "coarse.csv").exists()
+
+
+def test_mpc_section_counts_folds_and_says_when_mpc_is_worse(tmp_path):
+    """With the study's success column: the folded counts of each arm, a costlier MPC said
+    to be above open loop (not "-x% below"), the success-rate target, and an empty coarse
+    CSV said to be not run rather than a missed target."""
+    d = tmp_path / "mpc"
+    d.mkdir()
+    head = "task,execution,arm,seed,final_cost,success,planning_seconds,replan_every\n"
+    body = "".join(f"cloth_diagonal_fold,mismatched,{a},{s},{c + 0.001 * s:.4f},{ok(s)},1,5\n"
+                   for a, c, ok in [("open", 0.020, lambda s: s < 2), ("mpc", 0.022, lambda s: s < 4)]
+                   for s in range(5))
+    (d / "mpc.csv").write_text(head + body)
+    (d / "coarse.csv").write_text("task,model,coarse_dim,planning_particles,particles,seed,final_cost,planning_seconds\n")
+    text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
+    assert "| 2/5 | 4/5 |" in text
+    assert "cost is 9.09% above open loop's and its success rate +40 points" in text and "**met**" in text
+    assert "not part of this study" in text and "**missed**" not in text and "coarse.png" not in text
+    (d / "mpc.csv").write_text(head + body.replace(",True,", ",False,"))
+    text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
+    assert "| 0/5 | 0/5 |" in text and "success rate +0 points" in text and "**missed**" in text
 
 
 def test_mpc_section_says_when_the_csv_does_not_record_the_settings(tmp_path):

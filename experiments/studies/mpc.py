@@ -65,7 +65,7 @@ EXECUTIONS = ("nominal", "mismatched")
 ARMS = ("open", "mpc", "mpc_reextract")
 """Every arm the study can run (``arms``; the default runs the first two)."""
 ARM_LABELS = {"open": "open loop", "mpc": "MPC", "mpc_reextract": "MPC + re-extraction"}
-MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "planning_seconds", "wall_seconds", "rollouts",
+MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "success", "planning_seconds", "wall_seconds", "rollouts",
                "population", "elites", "iterations", "replan_every", "replans", "stretch_scale", "bend_scale",
                "mass_scale", "friction"]
 """The last four are the execution model's settings (results.json's ``execute``; friction
@@ -211,7 +211,7 @@ def plot_mpc(rows: list[dict], path: Path) -> Path:
                edgecolor="black", linewidth=0.5, label=f"{ARM_LABELS[arm]}, {ex}")
     ax.set_xticks(np.arange(len(tasks)), tasks)
     ax.set_ylabel("executed cost (m)")
-    ax.set_title("Open loop vs MPC at equal planning rollouts (mean ± std over seeds)")
+    ax.set_title("Open loop vs MPC at equal planning rollouts\n(mean ± std over seeds)", fontsize=10)
     ax.legend(fontsize=8)
     fig.tight_layout()
     return _save(fig, path)
