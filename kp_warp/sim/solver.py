@@ -165,10 +165,12 @@ springs' 8 / 16 / 32 gave 1.83 / 0.93 / 0.55% (docs/sim.md, "One material at eve
 XPBD_CONTACT_INTERVAL = 0.0005
 """Longest time between two self-collision passes of the ``"xpbd"`` cloth, seconds. A
 contact pass moves the particles it separates within one substep, and the next velocity
-update turns that push into a velocity; on the compliant cloth, passes spaced 24 or 32
-substeps apart (2.5 ms) blew the 40 x 40 carry up (mean strain 17-59%), and its released
-corner moved 31 mm with a pass every 2.5 ms, 16-22 mm every 0.8-1.2 ms and 5-6 mm every
-0.4-0.55 ms (docs/sim.md)."""
+update turns that push into a velocity. On the compliant 40 x 40 carry, passes 24 or 32
+substeps apart (2.5 ms) blew it up (mean strain 17-59%); its released corner moved 4-6 mm
+with a pass every substep (0.28-0.55 ms apart) and 14-31 mm with one every 2nd to 12th
+substep (0.42-2.5 ms apart), so the count of substeps between passes matters more than
+the time (docs/sim.md). This interval gives a pass every substep up to 60 x 60 and every
+2nd at 90 and 100 particles a side, where the corner moved 6.1 and 11.5 mm."""
 
 
 def xpbd_cloth_substeps(spacing: float | None = None, dt: float = 0.01) -> tuple[int, int]:
