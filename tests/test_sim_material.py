@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import warp as wp
 
+from experiments.bench.material import BOUNDS, side_of
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.sim.fidelity import corner_carry
 from kp_warp.sim.model import XPBD_CLOTH_COMPLIANCE, build_cloth, cloth_resolution_parameters
@@ -26,9 +27,8 @@ from kp_warp.tasks import diagonal_fold_scoring
 
 wp.config.quiet = True
 
-TARGETS = {"carry_mean_strain": 0.02, "carry_p99_strain": 0.25, "carry_snap_back_m": 0.01,
-           "one_pick_fold_cost": 0.025, "fold_fixed_drift_m": 0.005}
-"""tests/test_sim_fidelity.py's bounds, by ``CarryResult.summary``'s keys."""
+TARGETS = BOUNDS
+"""tests/test_sim_fidelity.py's bounds, by ``CarryResult.summary``'s keys (the bench's)."""
 
 KNOWN_MISSES = {
     20: ("carry_mean_strain", "one_pick_fold_cost", "fold_fixed_drift_m"),   # 2.65%, 0.0315 m, 6.0 mm
@@ -44,10 +44,6 @@ KNOWN_MISSES = {
 LIMIT = 1.35
 """No figure of any grid may exceed its bound by more than this factor (the worst measured:
 the 20 x 20 mean strain, 1.32x)."""
-
-
-def side_of(dim):
-    return (99 if dim >= 100 else 89) * CLOTH_SPACING
 
 
 def xpbd_carry(dim, **overrides):

@@ -17,7 +17,7 @@ import warp as wp
 
 from kernels import contact, integration, springs, springs_soa, step_fused
 from kp_warp.geometry import CLOTH_SPACING
-from kp_warp.sim.model import Model
+from kp_warp.sim.model import XPBD_CLOTH_COMPLIANCE, Model, cloth_material_parameters, cloth_resolution_parameters
 from kp_warp.sim.state import Control, State
 
 
@@ -187,8 +187,6 @@ def xpbd_cloth_substeps(spacing: float | None = None, dt: float = 0.01) -> tuple
     Returns:
         (substeps, collision_every).
     """
-    from kp_warp.sim.model import XPBD_CLOTH_COMPLIANCE, cloth_resolution_parameters
-
     w = cloth_resolution_parameters(CLOTH_SPACING if spacing is None else spacing)["inv_mass"]
     h_max = math.sqrt(XPBD_CLOTH_COMPLIANCE / (w * XPBD_SOFTNESS))
     substeps = max(1, math.ceil(dt / h_max - 1e-9))
@@ -226,8 +224,6 @@ def cloth_solver_config(spacing: float | None = None, material: str = "jacobi", 
     ``build_cloth(..., material="xpbd")``) takes the solve of :func:`xpbd_cloth_substeps`
     at every spacing, one iteration a substep, unrelaxed, and no band table: its stretch is
     the material's."""
-    from kp_warp.sim.model import cloth_material_parameters
-
     cloth_material_parameters(material)     # checks the name
     values = dict(substeps=16, iterations=4, relaxation=1.65, damping=4.0, friction=0.75,
                   self_collision=True, collision_distance=cloth_contact_distance(spacing), collision_exclusion=0.015,
