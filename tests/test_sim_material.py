@@ -35,9 +35,9 @@ KNOWN_MISSES = {
     25: ("carry_mean_strain", "one_pick_fold_cost", "fold_fixed_drift_m"),   # 2.55%, 0.0326 m, 6.4 mm
     30: ("carry_mean_strain", "one_pick_fold_cost", "fold_fixed_drift_m"),   # 2.42%, 0.02506 m, 5.95 mm
     40: ("carry_mean_strain", "fold_fixed_drift_m"),                         # 2.26%, 5.28 mm
-    60: ("carry_mean_strain",),                                              # 2.04%
+    60: (),
     90: (),
-    100: ("carry_snap_back_m",),                                             # 11.5 mm
+    100: (),
 }
 """What ``python -m experiments.bench.material`` measured per grid (docs/sim.md)."""
 
@@ -145,8 +145,8 @@ def test_xpbd_corner_carry_grid_sweep(dim):
 @pytest.mark.slow
 @pytest.mark.parametrize("dim", [90, 100])
 def test_xpbd_corner_carry_paper_grids(dim):
-    """The paper's grids: every bound at 90 x 90 (1.77% / 18.8%, 6.1 mm, 0.0146 m, 2.0 mm);
-    at 100 x 100 the released corner moves 11.5 mm. About 10 s each on one core."""
+    """The paper's grids: every bound at 90 x 90 (1.75% / 18.4%, 9.6 mm, 0.0169 m, 1.7 mm)
+    and at 100 x 100 (1.77% / 18.9%, 2.7 mm, 0.0125 m, 1.6 mm). About 10 s each on one core."""
     check_grid(dim)
 
 
@@ -226,3 +226,17 @@ def test_the_material_bench_prints_one_line_per_measurement(capsys):
     assert len(pop) == 1 and pop[0]["ratio_to_xpbd"]["xpbd"] == 1.0 and pop[0]["seconds"]["jacobi"] > 0
     conv = [l for l in lines if "convergence" in l]
     assert [l["substeps"] for l in conv if l["material"] == "xpbd"] == [carries[0]["substeps"] * k for k in (1, 2, 4, 8)]
+
+
+def test_the_material_bench_runs_each_asked_contact_cadence(capsys):
+    """``collision_every=1,3`` runs the carry once per cadence, each line recording the
+    cadence it ran, and a cadence below 1 is refused."""
+    import json
+
+    from experiments.bench import material as M
+
+    M.main(["grids=8", "materials=xpbd", "population=0", "convergence=false", "collision_every=1,3"])
+    lines = [json.loads(l) for l in capsys.readouterr().out.splitlines() if l.startswith("{")]
+    assert [(l["carry"], l["collision_every"]) for l in lines] == [(8, 1), (8, 3)]
+    with pytest.raises(SystemExit, match="collision_every"):
+        M.main(["grids=8", "materials=xpbd", "population=0", "convergence=false", "collision_every=0"])

@@ -1,6 +1,6 @@
 """One cloth material at every grid: ``python -m experiments.bench.material
 [grids=20,25,30,40,60,90,100] [materials=xpbd,jacobi] [convergence=true] [convergence_dim=20]
-[population=100] [population_dim=40]``.
+[population=100] [population_dim=40] [collision_every=K,...]``.
 
 Prints one JSON line per measurement (docs/sim.md, "One material at every grid"):
 
@@ -13,6 +13,9 @@ Prints one JSON line per measurement (docs/sim.md, "One material at every grid")
 - ``convergence=true``: the same carry on ``convergence_dim`` with self-collision off (the
   springs alone), at 1x, 2x, 4x and 8x the material's substeps: its mean and p99 strain.
   A material converges when more substeps change its strain less and less;
+- ``collision_every=K,...``: run each grid's carry once per cadence K (a contact pass every
+  K-th substep) instead of the material's own (``xpbd_cloth_substeps``), to see how the
+  figures depend on it (docs/sim.md, "The contacts' cadence");
 - ``population=B`` (0: skip): seconds for B rollouts of 15 random actions x 8 steps on
   ``population_dim`` (the sweep preset's 40 x 40 at the paper's size) on every core, the
   planner's cost of one CEM iteration, for each material in the same run, and the ratio to
@@ -28,7 +31,7 @@ import sys
 
 DEFAULTS = {"grids": "20,25,30,40,60,90,100", "materials": "xpbd,jacobi", "convergence": "true",
             "convergence_dim": "20",
-            "population": "100", "population_dim": "40"}
+            "population": "100", "population_dim": "40", "collision_every": ""}
 
 BOUNDS = {"carry_mean_strain": 0.02, "carry_p99_strain": 0.25, "carry_snap_back_m": 0.01,
           "one_pick_fold_cost": 0.025, "fold_fixed_drift_m": 0.005}
@@ -43,8 +46,11 @@ def side_of(dim: int) -> float:
     return (99 if dim >= 100 else 89) * CLOTH_SPACING
 
 
-def carry(dim: int, material: str, substeps_scale: int = 1, self_collision: bool = True) -> dict:
-    """The corner carry on ``dim`` x ``dim`` of ``material``; see the module docstring."""
+def carry(dim: int, material: str, substeps_scale: int = 1, self_collision: bool = True,
+          collision_every: int | None = None) -> dict:
+    """The corner carry on ``dim`` x ``dim`` of ``material``; see the module docstring.
+    ``collision_every`` (None: the material's) replaces the contact cadence before the
+    ``substeps_scale`` multiplies it."""
     from kp_warp.sim.fidelity import corner_carry
     from kp_warp.sim.model import build_cloth
     from kp_warp.sim.solver import cloth_solver_config
@@ -53,7 +59,8 @@ def carry(dim: int, material: str, substeps_scale: int = 1, self_collision: bool
     spacing = side_of(dim) / (dim - 1)
     base = cloth_solver_config(spacing, material=material)
     cfg = cloth_solver_config(spacing, material=material, substeps=base.substeps * substeps_scale,
-                              collision_every=base.collision_every * substeps_scale, self_collision=self_collision)
+                              collision_every=(collision_every or base.collision_every) * substeps_scale,
+                              self_collision=self_collision)
     cloth = build_cloth(dim, dim, spacing, material=material)
     r = corner_carry(cloth, cfg, *diagonal_fold_scoring(cloth))
     s = r.summary()
@@ -100,9 +107,13 @@ def main(argv=None):
 
     wp.config.quiet = True
     materials = [m for m in opts["materials"].split(",") if m]
+    cadences = [int(k) for k in opts["collision_every"].split(",") if k] or [None]
+    if any(k is not None and k < 1 for k in cadences):
+        raise SystemExit(f"collision_every must be integers >= 1, got {opts['collision_every']!r}")
     for dim in [int(g) for g in opts["grids"].split(",") if g]:
         for m in materials:
-            print(json.dumps(carry(dim, m)), flush=True)
+            for k in cadences:
+                print(json.dumps(carry(dim, m, collision_every=k)), flush=True)
     batch = int(opts["population"])
     if batch > 0:
         pdim = int(opts["population_dim"])

@@ -162,15 +162,17 @@ substeps change the answer less and less: on the 20 x 20 carry with contacts off
 / 72 substeps stretched it 2.45 / 2.39 / 2.35 / 2.32% on average, where the rigid Jacobi
 springs' 8 / 16 / 32 gave 1.83 / 0.93 / 0.55% (docs/sim.md, "One material at every grid")."""
 
-XPBD_CONTACT_INTERVAL = 0.0005
+XPBD_CONTACT_INTERVAL = 0.00075
 """Longest time between two self-collision passes of the ``"xpbd"`` cloth, seconds. A
 contact pass moves the particles it separates within one substep, and the next velocity
 update turns that push into a velocity. On the compliant 40 x 40 carry, passes 24 or 32
 substeps apart (2.5 ms) blew it up (mean strain 17-59%); its released corner moved 4-6 mm
-with a pass every substep (0.28-0.55 ms apart) and 14-31 mm with one every 2nd to 12th
-substep (0.42-2.5 ms apart), so the count of substeps between passes matters more than
-the time (docs/sim.md). This interval gives a pass every substep up to 60 x 60 and every
-2nd at 90 and 100 particles a side, where the corner moved 6.1 and 11.5 mm."""
+with a pass every substep and 14-31 mm with one every 2nd to 12th substep. At the paper's
+40 substeps the released corner's motion is not monotone in the cadence (100 x 100: 31.5,
+11.5, 2.7 and 1.5 mm with a pass every 1st, 2nd, 3rd and 4th substep; 90 x 90: 6.1, 9.6 and
+13.4 mm every 2nd, 3rd and 4th), so this interval is fitted to the grid sweep
+(docs/sim.md): a pass every substep up to 40 x 40, every 2nd at 60 x 60 (mean strain 2.04%
+every substep, 1.94% every 2nd) and every 3rd at 90 and 100 particles a side."""
 
 
 def xpbd_cloth_substeps(spacing: float | None = None, dt: float = 0.01) -> tuple[int, int]:
