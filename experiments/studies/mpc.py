@@ -92,6 +92,18 @@ def mpc_budget(population: int, elites: int, iterations: int, horizon: int, repl
             "iterations": it, "replans": replans}
 
 
+def mpc_overrides(cfg, replan_every: int) -> list[str]:
+    """The Hydra overrides that turn the open-loop run ``cfg`` (a composed config) into MPC
+    replanning every ``replan_every`` actions at the same planning rollouts per subgoal
+    (:func:`mpc_budget` of its CEM settings and horizon)."""
+    cem = cfg.planner.cem
+    budget = mpc_budget(int(cem.population), int(cem.elites), int(cem.iterations), int(cfg.task.horizon),
+                        replan_every)
+    return ["planner.mode=mpc", f"planner.replan_every={replan_every}",
+            f"planner.cem.population={budget['population']}", f"planner.cem.elites={budget['elites']}",
+            f"planner.cem.iterations={budget['iterations']}"]
+
+
 def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
     """The study's options (``key=value`` for a key of :data:`DEFAULTS`) and the Hydra
     overrides passed to every run (everything else)."""
@@ -125,11 +137,7 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
     executions = names(opts["executions"], list(EXECUTIONS), "executions")
     arms: list[tuple] = []
     for task in tasks:
-        cfg = compose([*base, f"task={task}"])
-        cem = cfg.planner.cem
-        budget = mpc_budget(int(cem.population), int(cem.elites), int(cem.iterations), int(cfg.task.horizon), k)
-        mpc = ["planner.mode=mpc", f"planner.replan_every={k}", f"planner.cem.population={budget['population']}",
-               f"planner.cem.elites={budget['elites']}", f"planner.cem.iterations={budget['iterations']}"]
+        mpc = mpc_overrides(compose([*base, f"task={task}"]), k)
         for execution in executions:
             for arm in run_arms:
                 extra = ((mismatch if execution == "mismatched" else []) + (mpc if arm != "open" else [])
