@@ -513,28 +513,32 @@ def _folded(rows: list[dict], **where) -> tuple[int, int]:
     return sum(str(r["success"]).lower() == "true" for r in sel), len(sel)
 
 
-def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
-    """Issue 12's study (``python -m experiments.studies.mpc``), from ``mpc.csv`` and
-    ``coarse.csv`` in ``mpc_dir``: open loop against MPC on the nominal and the mismatched
-    model, and the executed cost and planning time against the coarse cloth's side."""
+def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: Path | None = None) -> list[str]:
+    """Issue 12's study (``python -m experiments.studies.mpc``), from ``mpc.csv`` in
+    ``mpc_dir`` and ``coarse.csv`` in ``coarse_dir`` (default ``mpc_dir``): open loop against
+    MPC on the nominal and the mismatched model, and the executed cost, folds and planning
+    time against the coarse cloth's side."""
     from kp_warp.io import atomic_write_bytes
 
-    mpc_csv, coarse_csv = mpc_dir / "mpc.csv", mpc_dir / "coarse.csv"
-    if not mpc_csv.exists() and not coarse_csv.exists():
+    coarse_dir = coarse_dir if coarse_dir is not None else mpc_dir
+    mpc_csv = mpc_dir / "mpc.csv" if mpc_dir is not None else None
+    coarse_csv = coarse_dir / "coarse.csv" if coarse_dir is not None else None
+    has = lambda p: p is not None and p.exists()  # noqa: E731
+    if not has(mpc_csv) and not has(coarse_csv):
         return []
-    rows = read_csv(mpc_csv) if mpc_csv.exists() else []
+    rows = read_csv(mpc_csv) if has(mpc_csv) else []
+    sources = " and ".join(dict.fromkeys(str(d) for d, f in ((mpc_dir, mpc_csv), (coarse_dir, coarse_csv)) if has(f)))
     lines = ["## Closed loop under model mismatch, and planning on a coarse cloth", "",
-             f"From `python -m experiments.studies.mpc` ({mpc_dir}); the CSVs are copied to docs/results/. "
+             f"From `python -m experiments.studies.mpc` ({sources}); the CSVs are copied to docs/results/. "
              f"Plans are made on the task's model; *mismatched* executes them on {mismatch_words(rows)}. "
              f"MPC replans every {_setting(rows, 'replan_every', arm='mpc')} actions from the state reached, "
              "at equal total planning rollouts (experiments/studies/mpc.py).", ""]
-    for name in ("mpc.csv", "coarse.csv"):
-        if (mpc_dir / name).exists():
-            atomic_write_bytes(docs / "results" / name, (mpc_dir / name).read_bytes())
-    for name in ("mpc.png", "coarse.png"):
-        if (mpc_dir / "figures" / name).exists():
-            atomic_write_bytes(docs / "figures" / name, (mpc_dir / "figures" / name).read_bytes())
-    if mpc_csv.exists():
+    for d, name, fig in ((mpc_dir, "mpc.csv", "mpc.png"), (coarse_dir, "coarse.csv", "coarse.png")):
+        if d is not None and (d / name).exists():
+            atomic_write_bytes(docs / "results" / name, (d / name).read_bytes())
+        if d is not None and (d / "figures" / fig).exists():
+            atomic_write_bytes(docs / "figures" / fig, (d / "figures" / fig).read_bytes())
+    if has(mpc_csv):
         folds = "success" in (rows[0] if rows else {})
         lines += ["| task | execution | open loop (m) | MPC (m) | MPC vs open loop | Welch p | seeds |"
                   + (" folded, open loop | folded, MPC |" if folds else ""),
@@ -566,8 +570,8 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
             lines += [f"![mpc]({os.path.relpath(docs / 'figures' / 'mpc.png', out_parent)})", "",
                       "Mean executed final cost (± one sample standard deviation over seeds) of open loop and MPC, on the "
                       "nominal and the mismatched model.", ""]
-    coarse_rows = read_csv(coarse_csv) if coarse_csv.exists() else []
-    if coarse_csv.exists() and not coarse_rows:
+    coarse_rows = read_csv(coarse_csv) if has(coarse_csv) else []
+    if has(coarse_csv) and not coarse_rows:
         lines += ["The coarse curve was not part of this study (`coarse=false`); planning on a coarse cloth is timed "
                   "by `python -m experiments.bench.fold` (README, 'Time to fold').", ""]
     if coarse_rows:
@@ -575,8 +579,14 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
         full = [r for r in rows if r["model"] == "full"]
         f_cost = np.mean([float(r["final_cost"]) for r in full]) if full else np.nan
         f_time = np.mean([float(r["planning_seconds"]) for r in full]) if full else np.nan
-        lines += ["| planning cloth | particles | executed cost (m) | planning s | speed-up | cost vs full | seeds |",
-                  "|---|---|---|---|---|---|---|"]
+        folds = "success" in rows[0]
+        materials = sorted({r.get("material") or "jacobi" for r in rows})
+        lines += [f"{rows[0]['task']}, the {' / '.join(materials)} cloth: planned on M x M, executed and scored on the "
+                  "full cloth, nominal model.", "",
+                  "| planning cloth | particles | executed cost (m) | planning s | speed-up | cost vs full | seeds |"
+                  + (" folded |" if folds else ""),
+                  "|---|---|---|---|---|---|---|" + ("---|" if folds else "")]
+        rate = lambda rs: sum(str(r["success"]).lower() == "true" for r in rs) / len(rs)  # noqa: E731
         hits = []
         for m in sorted({r["coarse_dim"] for r in rows if r["model"] == "coarse"}, key=int) + ["full"]:
             rs = full if m == "full" else [r for r in rows if r["model"] == "coarse" and r["coarse_dim"] == m]
@@ -585,22 +595,56 @@ def mpc_section(mpc_dir: Path, docs: Path, out_parent: Path) -> list[str]:
             c = np.mean([float(r["final_cost"]) for r in rs])
             ts = np.mean([float(r["planning_seconds"]) for r in rs])
             label = f"{m} x {m}" if m != "full" else f"full ({rs[0]['particles']} particles)"
+            n_folded = sum(str(r["success"]).lower() == "true" for r in rs) if folds else None
             lines.append(f"| {label} | {rs[0]['planning_particles']} | {_f(c)} | {ts:.1f} | {f_time / ts:.1f}x | "
-                         f"{(c / f_cost - 1) * 100:+.0f}% | {len(rs)} |")
-            if m != "full" and f_time / ts >= 5 and c <= 1.2 * f_cost:
+                         f"{(c / f_cost - 1) * 100:+.0f}% | {len(rs)} |" + (f" {n_folded}/{len(rs)} |" if folds else ""))
+            both_fold = not folds or (full and rate(rs) >= 0.9 and rate(full) >= 0.9)
+            if m != "full" and f_time / ts >= 5 and c <= 1.2 * f_cost and both_fold:
                 hits.append(m)
         lines += ["", "Target: at some M, at least 5x faster planning with an executed cost within 20% of planning "
-                  f"on the full cloth: **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**. Read it with the "
-                  "success table: a cost ratio between plans that both leave the cloth unfolded says nothing about "
-                  "folding.", ""]
-        if (mpc_dir / "figures" / "coarse.png").exists():
+                  "on the full cloth" + (", both folding (at least 90% of the seeds each)" if folds else "")
+                  + f": **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**."
+                  + ("" if folds else " Read it with the success table: a cost ratio between plans that both leave "
+                                      "the cloth unfolded says nothing about folding."), ""]
+        if (coarse_dir / "figures" / "coarse.png").exists():
             lines += [f"![coarse]({os.path.relpath(docs / 'figures' / 'coarse.png', out_parent)})", "",
                       "Executed cost on the full cloth and planning time against the planning cloth's side.", ""]
     return lines
 
 
+def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[str]:
+    """Issue 19's mismatch sweep (``python -m experiments.studies.mismatch``), from
+    ``mismatch.csv`` in ``mismatch_dir``: per task and execution model, open loop against MPC,
+    and where closed loop pays by the issue's bar."""
+    from experiments.studies import mismatch as M
+    from kp_warp.io import atomic_write_bytes
+
+    path = mismatch_dir / "mismatch.csv"
+    rows = read_csv(path) if path.exists() else []
+    if not rows:
+        return []
+    atomic_write_bytes(docs / "results" / "mismatch.csv", path.read_bytes())
+    lines = ["## Where closed loop pays: a sweep of model mismatch", "",
+             f"From `python -m experiments.studies.mismatch` ({mismatch_dir}; docs/results/mismatch.csv). Plans are "
+             "made on the task's model and executed on one that differs in one factor: every spring's stiffness "
+             "(`stiffnessS`, x S), the ground friction (`frictionF`, the coefficient F) or every mass (`massM`, "
+             "x M). MPC replans from the state reached at the open loop's planning rollouts.", "",
+             M.markdown_table(rows), ""]
+    for task in dict.fromkeys(r["task"] for r in rows):
+        pays = [e for e in dict.fromkeys(r["execution"] for r in rows if r["task"] == task)
+                if (c := M.compare(rows, task, e)) is not None and c["pays"] and e != "nominal"]
+        lines.append(f"- {task}: closed loop pays under " + (", ".join(pays) if pays else "none of the models") + ".")
+    fig = mismatch_dir / "figures" / "mismatch.png"
+    if fig.exists():
+        atomic_write_bytes(docs / "figures" / "mismatch.png", fig.read_bytes())
+        lines += ["", f"![mismatch]({os.path.relpath(docs / 'figures' / 'mismatch.png', out_parent)})", "",
+                  "Executed cost against each factor (mean ± one standard deviation over seeds), one line per arm; "
+                  "dashed, the nominal model's mean."]
+    return lines + [""]
+
+
 def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_",
-                 note: str | None = None, mpc_dir=None) -> Path:
+                 note: str | None = None, mpc_dir=None, coarse_dir=None, mismatch_dir=None) -> Path:
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
@@ -647,8 +691,11 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     lines += ["", "Our scale is not the paper's wherever the scale table differs from 200 samples (rope) / "
               "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
     lines += key_lines + plan_lines + timing_section(rows, sweep_log, paper_rows) + grad_section(docs)
-    if mpc_dir is not None:
-        lines += mpc_section(Path(mpc_dir), docs, out.parent)
+    if mpc_dir is not None or coarse_dir is not None:
+        lines += mpc_section(Path(mpc_dir) if mpc_dir else None, docs, out.parent,
+                             Path(coarse_dir) if coarse_dir else None)
+    if mismatch_dir is not None:
+        lines += mismatch_section(Path(mismatch_dir), docs, out.parent)
     gpu = [r for r in rows if str(r["device"]).startswith("cuda")]
     lines += ["## GPU", "", (f"{len(gpu)} runs of this sweep ran on a GPU ({_counts([r['device'] for r in gpu])})."
                              if gpu else "No GPU was lent to this task, so no paper-scale GPU run was made; "
@@ -674,8 +721,12 @@ def main(argv=None) -> None:
     ap.add_argument("--note", default=None, help="a hand-written paragraph shown, marked as such, under the header "
                                                  "(e.g. that the runs predate a simulator change)")
     ap.add_argument("--mpc", default=None, help="the MPC study's directory (python -m experiments.studies.mpc) (mpc.csv, coarse.csv, figures/)")
+    ap.add_argument("--coarse", default=None, help="a directory whose coarse.csv (python -m experiments.studies.mpc "
+                                                   "mpc=false) replaces the MPC study's coarse curve")
+    ap.add_argument("--mismatch", default=None, help="the mismatch study's directory "
+                                                     "(python -m experiments.studies.mismatch) (mismatch.csv, figures/)")
     a = ap.parse_args(argv)
-    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note, mpc_dir=a.mpc)}")
+    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note, mpc_dir=a.mpc, coarse_dir=a.coarse, mismatch_dir=a.mismatch)}")
 
 
 if __name__ == "__main__":

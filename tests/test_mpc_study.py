@@ -102,6 +102,19 @@ def test_bad_study_options_fail_before_any_run(capsys):
     assert "stretch" in capsys.readouterr().err
     assert S.main(["coarse_task=rope_fold"]) == 2
     assert "cloth task" in capsys.readouterr().err
+    assert S.main(["mpc=false", "coarse=false"]) == 2
+    assert "nothing to run" in capsys.readouterr().err
+
+
+def test_mpc_false_runs_the_coarse_curve_alone(tmp_path):
+    """``mpc=false``: only the coarse cells, each row with its fold flag and material."""
+    out = tmp_path / "study"
+    assert S.main(["preset=tiny", "seeds=1", "mpc=false", "coarse_task=cloth_side_fold", "coarse_dims=6", f"dir={out}",
+                   "workers=1", "task.settle_steps=5", "plot=false"]) == 0
+    assert _rows(out / "mpc.csv") == []
+    coarse = _rows(out / "coarse.csv")
+    assert sorted(r["model"] for r in coarse) == ["coarse", "full"]
+    assert all(r["success"] in ("True", "False") and r["material"] == "jacobi" for r in coarse)
 
 
 def test_reextract_adds_an_mpc_arm_at_mpcs_budget(tmp_path, capsys):

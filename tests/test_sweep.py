@@ -288,6 +288,49 @@ def test_mpc_section_counts_folds_and_says_when_mpc_is_worse(tmp_path):
     assert "| 0/5 | 0/5 |" in text and "success rate +0 points" in text and "**missed**" in text
 
 
+def test_coarse_curve_from_its_own_dir_needs_both_arms_to_fold(tmp_path):
+    """``coarse_dir`` replaces the MPC study's coarse curve (no mpc.csv needed): with a
+    success column the table counts folds, and a fast, cheap coarse M meets the target only
+    when it and the full cloth both fold in at least 90% of the seeds."""
+    d = tmp_path / "coarse"
+    d.mkdir()
+    head = "task,model,coarse_dim,planning_particles,particles,seed,final_cost,success,planning_seconds,material\n"
+    full = "".join(f"cloth_diagonal_fold,full,,1600,1600,{s},0.020,True,300,xpbd\n" for s in range(3))
+    m15 = "".join(f"cloth_diagonal_fold,coarse,15,225,1600,{s},0.018,True,50,xpbd\n" for s in range(3))
+    m10 = "".join(f"cloth_diagonal_fold,coarse,10,100,1600,{s},0.021,{s < 2},40,xpbd\n" for s in range(3))
+    (d / "coarse.csv").write_text(head + full + m15 + m10)
+    text = "\n".join(make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=d))
+    assert "the xpbd cloth" in text and str(d) in text
+    assert "| 15 x 15 | 225 | 0.0180 | 50.0 | 6.0x | -10% | 3 | 3/3 |" in text
+    assert "| 10 x 10 | 100 | 0.0210 | 40.0 | 7.5x | +5% | 3 | 2/3 |" in text
+    assert "**met at M = 15**" in text                     # M = 10 folds 2 of 3: not both folding
+    (d / "coarse.csv").write_text(head + full.replace("True", "False") + m15)
+    text = "\n".join(make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=d))
+    assert "**missed**" in text
+    assert make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=tmp_path / "none") == []
+
+
+def test_mismatch_section_says_where_closed_loop_pays(tmp_path):
+    """The mismatch study's table in RESULTS.md, its CSV and figure copied, and the models
+    under which MPC clears the bar named per task (the nominal one never counts)."""
+    d = tmp_path / "mm"
+    (d / "figures").mkdir(parents=True)
+    (d / "figures" / "mismatch.png").write_bytes(b"png")
+    head = "task,factor,value,execution,arm,seed,final_cost,success\n"
+    rows = [("nominal", "", "nominal", "open", 0.02, True), ("nominal", "", "nominal", "mpc", 0.01, True),
+            ("friction", "0.3", "friction0.3", "open", 0.10, False), ("friction", "0.3", "friction0.3", "mpc", 0.05, True),
+            ("mass", "1.5", "mass1.5", "open", 0.02, True), ("mass", "1.5", "mass1.5", "mpc", 0.019, True)]
+    body = "".join(f"cloth_side_fold,{f},{v},{e},{a},{s},{c + 0.001 * s},{ok}\n" for f, v, e, a, c, ok in rows
+                   for s in range(2))
+    (d / "mismatch.csv").write_text(head + body)
+    text = "\n".join(make_results.mismatch_section(d, tmp_path / "docs", tmp_path))
+    assert "| cloth_side_fold | friction0.3 | 0.1005 (0/2) | 0.0505 (2/2) | +100 points | -50% |" in text
+    assert "- cloth_side_fold: closed loop pays under friction0.3." in text
+    assert (tmp_path / "docs" / "results" / "mismatch.csv").exists()
+    assert (tmp_path / "docs" / "figures" / "mismatch.png").read_bytes() == b"png"
+    assert make_results.mismatch_section(tmp_path / "none", tmp_path / "docs", tmp_path) == []
+
+
 def test_mpc_section_says_when_the_csv_does_not_record_the_settings(tmp_path):
     d = tmp_path / "mpc"
     d.mkdir()

@@ -5,7 +5,7 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
         [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
         [stretch=0.7] [bend=0.7] [mass=1.3] [friction=0.5]
         [coarse_task=cloth_side_fold] [coarse_dims=15,25,40] [coarse_fine_dim=null] [coarse=true]
-        [arms=open,mpc] [executions=nominal,mismatched] [plot=true] [HYDRA_OVERRIDE ...]
+        [arms=open,mpc] [executions=nominal,mismatched] [mpc=true] [plot=true] [HYDRA_OVERRIDE ...]
 
 **The MPC study**: every task x {nominal, mismatched} execution x {open loop, MPC} x seed.
 
@@ -13,6 +13,7 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
   execute.bend_scale=bend execute.mass_scale=mass execute.solver.friction=friction``
   (conf/config.yaml ``execute``; kp_warp/sim/mismatch.py); planning always sees the task's.
 - *MPC* is ``planner.mode=mpc planner.replan_every=K``: R = ceil(T / K) plans per subgoal.
+- ``mpc=false`` skips the MPC study's cells (the coarse curve alone).
 - ``arms`` picks among ``open``, ``mpc`` and ``mpc_reextract``, *MPC + re-extraction*:
   MPC with ``planner.reextract=true``, at MPC's budget (at each replan the reached
   state's own key particles join the candidates; kp_warp.pipeline.PlannerSpec), and
@@ -58,7 +59,7 @@ DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
     "replan_every": "5", "stretch": "0.7", "bend": "0.7", "mass": "1.3", "friction": "0.5",
     "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": "true",
-    "arms": "open,mpc", "executions": "nominal,mismatched", "plot": "true",
+    "arms": "open,mpc", "executions": "nominal,mismatched", "mpc": "true", "plot": "true",
 }
 """The study's own keys and their defaults."""
 EXECUTIONS = ("nominal", "mismatched")
@@ -71,7 +72,7 @@ MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "success", "pla
 """The last four are the execution model's settings (results.json's ``execute``; friction
 empty where the task's own is kept), so that RESULTS.md states what was run."""
 COARSE_COLUMNS = ["task", "model", "coarse_dim", "planning_particles", "particles", "seed", "final_cost",
-                  "planning_seconds", "wall_seconds", "rollouts"]
+                  "success", "planning_seconds", "wall_seconds", "rollouts", "material"]
 
 
 def mpc_budget(population: int, elites: int, iterations: int, horizon: int, replan_every: int) -> dict:
@@ -136,7 +137,7 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
     run_arms = names(opts["arms"], list(ARMS), "arms")
     executions = names(opts["executions"], list(EXECUTIONS), "executions")
     arms: list[tuple] = []
-    for task in tasks:
+    for task in tasks if parse_bool(opts["mpc"]) else []:
         mpc = mpc_overrides(compose([*base, f"task={task}"]), k)
         for execution in executions:
             for arm in run_arms:
@@ -159,6 +160,8 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
             arms.append(("coarse", task, "nominal", "coarse", m,
                          [*fine, "planner.model=coarse", f"planner.coarse_dim={m}"]))
         arms.append(("coarse", task, "nominal", "full", None, fine))
+    if not arms:
+        raise ValueError("nothing to run: mpc=false and coarse=false")
     return [Cell(study, task, execution, arm, seed, m, tuple(ov + [f"seed={seed}"]))
             for seed in seeds for study, task, execution, arm, m, ov in arms]
 
