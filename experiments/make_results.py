@@ -509,8 +509,10 @@ def mismatch_words(rows: list[dict]) -> str:
 
 def _folded(rows: list[dict], **where) -> tuple[int, int]:
     """(runs that folded, runs) among the MPC study's CSV rows matching ``where``."""
+    from experiments.studies.cells import flag
+
     sel = [r for r in rows if all(r[k] == v for k, v in where.items())]
-    return sum(str(r["success"]).lower() == "true" for r in sel), len(sel)
+    return sum(flag(r["success"]) for r in sel), len(sel)
 
 
 def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: Path | None = None) -> list[str]:
@@ -527,18 +529,23 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
     if not has(mpc_csv) and not has(coarse_csv):
         return []
     rows = read_csv(mpc_csv) if has(mpc_csv) else []
-    sources = " and ".join(dict.fromkeys(str(d) for d, f in ((mpc_dir, mpc_csv), (coarse_dir, coarse_csv)) if has(f)))
+    coarse_rows = read_csv(coarse_csv) if has(coarse_csv) else []
+    sources = " and ".join(dict.fromkeys(str(d) for d, r in ((mpc_dir, rows), (coarse_dir, coarse_rows)) if r)) or str(mpc_dir)
     lines = ["## Closed loop under model mismatch, and planning on a coarse cloth", "",
-             f"From `python -m experiments.studies.mpc` ({sources}); the CSVs are copied to docs/results/. "
-             f"Plans are made on the task's model; *mismatched* executes them on {mismatch_words(rows)}. "
-             f"MPC replans every {_setting(rows, 'replan_every', arm='mpc')} actions from the state reached, "
-             "at equal total planning rollouts (experiments/studies/mpc.py).", ""]
-    for d, name, fig in ((mpc_dir, "mpc.csv", "mpc.png"), (coarse_dir, "coarse.csv", "coarse.png")):
-        if d is not None and (d / name).exists():
+             f"From `python -m experiments.studies.mpc` ({sources}); the CSVs are copied to docs/results/."]
+    if rows:
+        lines[-1] += (f" Plans are made on the task's model; *mismatched* executes them on {mismatch_words(rows)}. "
+                      f"MPC replans every {_setting(rows, 'replan_every', arm='mpc')} actions from the state reached, "
+                      "at equal total planning rollouts (experiments/studies/mpc.py).")
+    else:
+        lines[-1] += " The open loop against MPC comparison was not part of these runs."
+    lines.append("")
+    for d, name, fig, found in ((mpc_dir, "mpc.csv", "mpc.png", rows), (coarse_dir, "coarse.csv", "coarse.png", coarse_rows)):
+        if found:   # an empty CSV (a study that skipped this part) never replaces a real copy
             atomic_write_bytes(docs / "results" / name, (d / name).read_bytes())
-        if d is not None and (d / "figures" / fig).exists():
-            atomic_write_bytes(docs / "figures" / fig, (d / "figures" / fig).read_bytes())
-    if has(mpc_csv):
+            if (d / "figures" / fig).exists():
+                atomic_write_bytes(docs / "figures" / fig, (d / "figures" / fig).read_bytes())
+    if rows:
         folds = "success" in (rows[0] if rows else {})
         lines += ["| task | execution | open loop (m) | MPC (m) | MPC vs open loop | Welch p | seeds |"
                   + (" folded, open loop | folded, MPC |" if folds else ""),
@@ -570,7 +577,6 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
             lines += [f"![mpc]({os.path.relpath(docs / 'figures' / 'mpc.png', out_parent)})", "",
                       "Mean executed final cost (± one sample standard deviation over seeds) of open loop and MPC, on the "
                       "nominal and the mismatched model.", ""]
-    coarse_rows = read_csv(coarse_csv) if has(coarse_csv) else []
     if has(coarse_csv) and not coarse_rows:
         lines += ["The coarse curve was not part of this study (`coarse=false`); planning on a coarse cloth is timed "
                   "by `python -m experiments.bench.fold` (README, 'Time to fold').", ""]
@@ -580,13 +586,15 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
         f_cost = np.mean([float(r["final_cost"]) for r in full]) if full else np.nan
         f_time = np.mean([float(r["planning_seconds"]) for r in full]) if full else np.nan
         folds = "success" in rows[0]
-        materials = sorted({r.get("material") or "jacobi" for r in rows})
-        lines += [f"{rows[0]['task']}, the {' / '.join(materials)} cloth: planned on M x M, executed and scored on the "
-                  "full cloth, nominal model.", "",
+        materials = sorted({r.get("material") or "(material not recorded)" for r in rows})
+        lines += [f"{rows[0]['task']}, cloth material {' / '.join(materials)}: planned on M x M, executed and scored "
+                  "on the full cloth, nominal model.", "",
                   "| planning cloth | particles | executed cost (m) | planning s | speed-up | cost vs full | seeds |"
                   + (" folded |" if folds else ""),
                   "|---|---|---|---|---|---|---|" + ("---|" if folds else "")]
-        rate = lambda rs: sum(str(r["success"]).lower() == "true" for r in rs) / len(rs)  # noqa: E731
+        from experiments.studies.cells import flag
+
+        rate = lambda rs: sum(flag(r["success"]) for r in rs) / len(rs)  # noqa: E731
         hits = []
         for m in sorted({r["coarse_dim"] for r in rows if r["model"] == "coarse"}, key=int) + ["full"]:
             rs = full if m == "full" else [r for r in rows if r["model"] == "coarse" and r["coarse_dim"] == m]
@@ -595,7 +603,7 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
             c = np.mean([float(r["final_cost"]) for r in rs])
             ts = np.mean([float(r["planning_seconds"]) for r in rs])
             label = f"{m} x {m}" if m != "full" else f"full ({rs[0]['particles']} particles)"
-            n_folded = sum(str(r["success"]).lower() == "true" for r in rs) if folds else None
+            n_folded = sum(flag(r["success"]) for r in rs) if folds else None
             lines.append(f"| {label} | {rs[0]['planning_particles']} | {_f(c)} | {ts:.1f} | {f_time / ts:.1f}x | "
                          f"{(c / f_cost - 1) * 100:+.0f}% | {len(rs)} |" + (f" {n_folded}/{len(rs)} |" if folds else ""))
             both_fold = not folds or (full and rate(rs) >= 0.9 and rate(full) >= 0.9)
@@ -631,9 +639,15 @@ def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[s
              "x M). MPC replans from the state reached at the open loop's planning rollouts.", "",
              M.markdown_table(rows), ""]
     for task in dict.fromkeys(r["task"] for r in rows):
-        pays = [e for e in dict.fromkeys(r["execution"] for r in rows if r["task"] == task)
-                if (c := M.compare(rows, task, e)) is not None and c["pays"] and e != "nominal"]
-        lines.append(f"- {task}: closed loop pays under " + (", ".join(pays) if pays else "none of the models") + ".")
+        cmp = {e: M.compare(rows, task, e) for e in dict.fromkeys(r["execution"] for r in rows if r["task"] == task)
+               if e != "nominal"}
+        cmp = {e: c for e, c in cmp.items() if c is not None}
+        if not cmp:
+            lines.append(f"- {task}: no mismatched model has both an open-loop and an MPC run to compare.")
+            continue
+        pays = [e for e, c in cmp.items() if c["pays"]]
+        lines.append(f"- {task}: closed loop pays under " + (", ".join(pays) if pays else "none of the models")
+                     + f" ({len(cmp)} compared).")
     fig = mismatch_dir / "figures" / "mismatch.png"
     if fig.exists():
         atomic_write_bytes(docs / "figures" / "mismatch.png", fig.read_bytes())

@@ -27,6 +27,13 @@ def test_factor_overrides_name_the_execution_model():
     assert S.execution_name(None, None) == "nominal" and S.execution_name("mass", 1.5) == "mass1.5"
 
 
+def test_factor_values_are_distinct_and_named_apart():
+    assert S._values({"stiffness": "2,2.0,0.5"}, "stiffness") == [2.0, 0.5]
+    with pytest.raises(ValueError, match="share the cell name"):
+        S._values({"stiffness": "1,1.0000001"}, "stiffness")
+    assert S._values({"mass": ""}, "mass") == []
+
+
 def _fake(task, execution, arm, costs, successes):
     return [{"task": task, "execution": execution, "arm": arm, "factor": execution, "value": None,
              "final_cost": c, "success": str(s)} for c, s in zip(costs, successes)]
@@ -38,9 +45,19 @@ def test_compare_applies_the_issues_bar():
             + _fake("t", "a", "mpc", [0.10, 0.10, 0.10, 0.09, 0.11], [True, True, False, False, False]))
     c = S.compare(rows, "t", "a")
     assert c["points"] == pytest.approx(40.0) and c["change"] == pytest.approx(0.0, abs=1e-12) and c["pays"]
-    rows = (_fake("t", "b", "open", [0.10, 0.12], [False, False]) + _fake("t", "b", "mpc", [0.07, 0.0840], [False, False]))
+    rows = (_fake("t", "b", "open", [0.10, 0.11, 0.09, 0.10, 0.10], [False] * 5)
+            + _fake("t", "b", "mpc", [0.07, 0.071, 0.069, 0.07, 0.07], [False] * 5))
     c = S.compare(rows, "t", "b")
-    assert c["change"] == pytest.approx(-0.30) and c["pays"]
+    assert c["change"] == pytest.approx(-0.30) and c["p"] < 0.05 and c["pays"]
+    rows = (_fake("t", "d", "open", [0.10, 0.20], [False] * 2) + _fake("t", "d", "mpc", [0.05, 0.16], [False] * 2))
+    c = S.compare(rows, "t", "d")                            # 30% lower, but two noisy seeds: p = 0.7
+    assert c["change"] == pytest.approx(-0.30) and c["p"] > 0.05 and not c["pays"]
+    rows = (_fake("t", "stiffness2", "open", [0.0, 0.0], [True] * 2)
+            + _fake("t", "stiffness2", "mpc", [0.01, 0.01], [True] * 2))
+    c = S.compare(rows, "t", "stiffness2")                   # a zero open-loop mean: no change to read
+    assert math.isnan(c["change"]) and not c["pays"]
+    assert "| t | stiffness2 | 0.0000 (2/2) | 0.0100 (2/2) | +0 points | n/a |" in S.markdown_table(
+        [{**r, "factor": "stiffness"} for r in rows])
     rows = (_fake("t", "c", "open", [0.10, 0.10, 0.10, 0.10, 0.10], [False] * 5)
             + _fake("t", "c", "mpc", [0.09, 0.09, 0.09, 0.09, 0.09], [True, False, False, False, False]))
     c = S.compare(rows, "t", "c")

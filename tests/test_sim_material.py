@@ -238,5 +238,6 @@ def test_the_material_bench_runs_each_asked_contact_cadence(capsys):
     M.main(["grids=8", "materials=xpbd", "population=0", "convergence=false", "collision_every=1,3"])
     lines = [json.loads(l) for l in capsys.readouterr().out.splitlines() if l.startswith("{")]
     assert [(l["carry"], l["collision_every"]) for l in lines] == [(8, 1), (8, 3)]
-    with pytest.raises(SystemExit, match="collision_every"):
-        M.main(["grids=8", "materials=xpbd", "population=0", "convergence=false", "collision_every=0"])
+    for bad in ("0", "1.5"):
+        with pytest.raises(SystemExit, match="collision_every"):
+            M.main(["grids=8", "materials=xpbd", "population=0", "convergence=false", f"collision_every={bad}"])

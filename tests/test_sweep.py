@@ -300,7 +300,7 @@ def test_coarse_curve_from_its_own_dir_needs_both_arms_to_fold(tmp_path):
     m10 = "".join(f"cloth_diagonal_fold,coarse,10,100,1600,{s},0.021,{s < 2},40,xpbd\n" for s in range(3))
     (d / "coarse.csv").write_text(head + full + m15 + m10)
     text = "\n".join(make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=d))
-    assert "the xpbd cloth" in text and str(d) in text
+    assert "cloth material xpbd" in text and str(d) in text and "not part of these runs" in text
     assert "| 15 x 15 | 225 | 0.0180 | 50.0 | 6.0x | -10% | 3 | 3/3 |" in text
     assert "| 10 x 10 | 100 | 0.0210 | 40.0 | 7.5x | +5% | 3 | 2/3 |" in text
     assert "**met at M = 15**" in text                     # M = 10 folds 2 of 3: not both folding
@@ -308,6 +308,13 @@ def test_coarse_curve_from_its_own_dir_needs_both_arms_to_fold(tmp_path):
     text = "\n".join(make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=d))
     assert "**missed**" in text
     assert make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=tmp_path / "none") == []
+    # a study run with mpc=false leaves a header-only mpc.csv: it is not a table, and never
+    # replaces the MPC study's copy in docs/results
+    (tmp_path / "docs" / "results" / "mpc.csv").write_text("the real one")
+    (d / "mpc.csv").write_text("task,execution,arm,seed,final_cost,success,planning_seconds,replan_every\n")
+    text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
+    assert "| task | execution |" not in text and "not part of these runs" in text
+    assert (tmp_path / "docs" / "results" / "mpc.csv").read_text() == "the real one"
 
 
 def test_mismatch_section_says_where_closed_loop_pays(tmp_path):
@@ -325,7 +332,7 @@ def test_mismatch_section_says_where_closed_loop_pays(tmp_path):
     (d / "mismatch.csv").write_text(head + body)
     text = "\n".join(make_results.mismatch_section(d, tmp_path / "docs", tmp_path))
     assert "| cloth_side_fold | friction0.3 | 0.1005 (0/2) | 0.0505 (2/2) | +100 points | -50% |" in text
-    assert "- cloth_side_fold: closed loop pays under friction0.3." in text
+    assert "- cloth_side_fold: closed loop pays under friction0.3 (2 compared)." in text
     assert (tmp_path / "docs" / "results" / "mismatch.csv").exists()
     assert (tmp_path / "docs" / "figures" / "mismatch.png").read_bytes() == b"png"
     assert make_results.mismatch_section(tmp_path / "none", tmp_path / "docs", tmp_path) == []

@@ -14,8 +14,9 @@ Prints one JSON line per measurement (docs/sim.md, "One material at every grid")
   springs alone), at 1x, 2x, 4x and 8x the material's substeps: its mean and p99 strain.
   A material converges when more substeps change its strain less and less;
 - ``collision_every=K,...``: run each grid's carry once per cadence K (a contact pass every
-  K-th substep) instead of the material's own (``xpbd_cloth_substeps``), to see how the
-  figures depend on it (docs/sim.md, "The contacts' cadence");
+  K-th substep) instead of each material's own (xpbd: ``xpbd_cloth_substeps``; jacobi:
+  ``cloth_solver_config``'s), to see how the figures depend on it (docs/sim.md, "The
+  contacts' cadence");
 - ``population=B`` (0: skip): seconds for B rollouts of 15 random actions x 8 steps on
   ``population_dim`` (the sweep preset's 40 x 40 at the paper's size) on every core, the
   planner's cost of one CEM iteration, for each material in the same run, and the ratio to
@@ -59,7 +60,8 @@ def carry(dim: int, material: str, substeps_scale: int = 1, self_collision: bool
     spacing = side_of(dim) / (dim - 1)
     base = cloth_solver_config(spacing, material=material)
     cfg = cloth_solver_config(spacing, material=material, substeps=base.substeps * substeps_scale,
-                              collision_every=(collision_every or base.collision_every) * substeps_scale,
+                              collision_every=(base.collision_every if collision_every is None
+                                               else collision_every) * substeps_scale,
                               self_collision=self_collision)
     cloth = build_cloth(dim, dim, spacing, material=material)
     r = corner_carry(cloth, cfg, *diagonal_fold_scoring(cloth))
@@ -107,9 +109,12 @@ def main(argv=None):
 
     wp.config.quiet = True
     materials = [m for m in opts["materials"].split(",") if m]
-    cadences = [int(k) for k in opts["collision_every"].split(",") if k] or [None]
+    try:
+        cadences = [int(k) for k in opts["collision_every"].strip("[]").split(",") if k.strip()] or [None]
+    except ValueError:
+        cadences = [0]
     if any(k is not None and k < 1 for k in cadences):
-        raise SystemExit(f"collision_every must be integers >= 1, got {opts['collision_every']!r}")
+        raise SystemExit(f"collision_every must be a comma list of integers >= 1, got {opts['collision_every']!r}")
     for dim in [int(g) for g in opts["grids"].split(",") if g]:
         for m in materials:
             for k in cadences:

@@ -30,10 +30,12 @@ class Cell:
     """One run of the study.
 
     Attributes:
-        study: "mpc" or "coarse".
+        study: "mpc", "coarse", "mismatch", or another study's name.
         task: task name.
-        execution: "nominal" or "mismatched".
-        arm: "open" or "mpc" (study "mpc"); "full" or "coarse" (study "coarse").
+        execution: "nominal" or "mismatched" (study "mpc"); "nominal" or a factor and its
+            value, e.g. "stiffness0.5" (study "mismatch").
+        arm: "open", "mpc" or "mpc_reextract" (studies "mpc" and "mismatch"); "full" or
+            "coarse" (study "coarse").
         seed: planner seed.
         coarse_dim: M for the coarse arm, else None.
         overrides: the Hydra overrides that make its config.
@@ -158,6 +160,11 @@ def write_csv(path: Path, rows: list[dict], columns: list[str]) -> Path:
     w.writeheader()
     w.writerows(rows)
     return atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def flag(value) -> bool:
+    """A success flag as a study's record or CSV holds it: True, "True", "true" or "1"."""
+    return str(value).strip().lower() in ("true", "1")
 
 
 def stats(values) -> tuple[float, float, int]:

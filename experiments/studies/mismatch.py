@@ -11,9 +11,9 @@ factor at a time (one-at-a-time sweep), each value a cell of every task x arm x 
 
 - ``stiffness=S,...``: every spring family scaled by S (``execute.stretch_scale=S
   execute.bend_scale=S``; kp_warp/sim/mismatch.py). On the default Jacobi cloth the stretch
-  and shear springs are position based at k = 0.8, so a scale above 1.25 saturates at a
-  full projection there (k = 1) and only the bend keeps scaling; on ``task.material=xpbd``
-  every family's compliance scales exactly;
+  and shear springs are position based (k = 0.8 and 0.9), so a scale above 1.25 (stretch)
+  or 1.11 (shear) saturates at a full projection (k = 1) and only the bend keeps scaling;
+  on ``task.material=xpbd`` every family's compliance scales exactly;
 - ``friction=F,...``: the ground friction coefficient F itself (``execute.solver.friction=F``;
   the cloth's own is 0.75);
 - ``mass=M,...``: every particle's mass x M (``execute.mass_scale=M``). With a kinematic
@@ -29,11 +29,12 @@ rollouts per subgoal (:func:`experiments.studies.mpc.mpc_overrides`), and ``mpc_
 Cells run seed-major and resume as the MPC study's do (``DIR/cells/NAME.json``, skipped
 when it holds this config's hash). Then ``DIR/mismatch.csv``, ``DIR/figures/mismatch.png``
 (executed cost against each factor, one line per arm, the nominal execution dashed) and a
-markdown table on stdout: per task and execution model, each arm's mean executed cost and
-success count, MPC's change in success (points) and cost against open loop with Welch's
-p, and whether closed loop pays there by the issue's bar (:data:`PAYS_POINTS` more
-successes or :data:`PAYS_COST` lower cost). ``report_only=true`` reads the cell files
-back without running anything.
+markdown table on stdout: per task and execution model, the open-loop and MPC arms' mean
+executed cost and success count, MPC's change in success (points) and cost against open
+loop with Welch's p, and whether closed loop pays there by the issue's bar
+(:data:`PAYS_POINTS` more successes, or a mean cost :data:`PAYS_COST` lower with Welch's
+p below :data:`PAYS_P`). With 3 seeds one more fold is 33 points, so read the verdict with
+its n. ``report_only=true`` reads the cell files back without running anything.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ import numpy as np
 
 from experiments.common import TASKS as ALL_TASKS
 from experiments.common import names, parse_bool, seed_list, split_options
-from experiments.studies.cells import Cell, compose, finish, run_or_read, stats, write_csv
+from experiments.studies.cells import Cell, compose, finish, flag, run_or_read, stats, write_csv
 from experiments.studies.mpc import ARM_LABELS, ARMS, mpc_overrides
 
 DEFAULTS = {
@@ -60,7 +61,9 @@ FACTORS = ("stiffness", "friction", "mass")
 PAYS_POINTS = 30.0
 """Issue 19's bar: MPC's success rate at least this many points above open loop ..."""
 PAYS_COST = 0.30
-"""... or its mean executed cost at least this fraction lower."""
+"""... or its mean executed cost at least this fraction lower ..."""
+PAYS_P = 0.05
+"""... with Welch's p on the costs below this."""
 COLUMNS = ["task", "factor", "value", "execution", "arm", "seed", "final_cost", "final_fraction", "success",
            "planning_seconds", "wall_seconds", "rollouts", "stretch_scale", "bend_scale", "mass_scale", "friction"]
 
@@ -79,11 +82,20 @@ def factor_overrides(factor: str, value: float) -> list[str]:
 
 
 def _values(opts: dict, factor: str) -> list[float]:
+    """The factor's distinct values, in the order given; two values that would share a cell
+    name (:func:`execution_name`) are an error."""
     text = str(opts[factor]).strip("[]")
     try:
-        return [float(v) for v in text.split(",") if v.strip()]
+        values = [float(v) for v in text.split(",") if v.strip()]
     except ValueError:
         raise ValueError(f"{factor} must be a comma list of numbers, got {opts[factor]!r}") from None
+    named: dict[str, float] = {}
+    for v in values:
+        name = execution_name(factor, v)
+        if name in named and named[name] != v:
+            raise ValueError(f"{factor} values {named[name]!r} and {v!r} would share the cell name {name!r}")
+        named.setdefault(name, v)
+    return list(named.values())
 
 
 def execution_name(factor: str | None, value: float | None) -> str:
@@ -127,10 +139,10 @@ def row(record: dict) -> dict:
     """One mismatch.csv row of a finished cell's record."""
     r = record["results"]
     ex = r.get("execute", {})
-    factor, value = None, None
-    for f in FACTORS:
-        if record["execution"].startswith(f):
-            factor, value = f, float(record["execution"][len(f):])
+    factor = next((f for f in FACTORS if record["execution"].startswith(f)), None)
+    # the value that ran, from the execution model's record (the cell name rounds to 6 digits)
+    value = {None: None, "stiffness": ex.get("stretch_scale"), "mass": ex.get("mass_scale"),
+             "friction": ex.get("solver", {}).get("friction")}[factor]
     values = {**r, "task": record["task"], "arm": record["arm"], "seed": record["seed"],
               "execution": record["execution"], "factor": factor or "nominal", "value": value,
               **{k: ex.get(k) for k in ("stretch_scale", "bend_scale", "mass_scale")},
@@ -139,7 +151,7 @@ def row(record: dict) -> dict:
 
 
 def _success(rows) -> tuple[int, int]:
-    flags = [str(r["success"]) in ("True", "true", "1") for r in rows]
+    flags = [flag(r["success"]) for r in rows]
     return sum(flags), len(flags)
 
 
@@ -147,7 +159,8 @@ def compare(rows: list[dict], task: str, execution: str) -> dict | None:
     """Open loop against MPC for one task and execution model: each arm's mean cost and
     successes, MPC's success change in points, its cost change as a fraction of open
     loop's, Welch's p of the costs, and whether closed loop pays (the module docstring's
-    bar). None when either arm has no finished cell."""
+    bar; a zero or undefined open-loop mean gives a NaN change, which never pays). None when
+    either arm has no finished cell."""
     from experiments.aggregate import welch_ci
 
     sel = {a: [r for r in rows if (r["task"], r["execution"], r["arm"]) == (task, execution, a)] for a in ("open", "mpc")}
@@ -161,14 +174,16 @@ def compare(rows: list[dict], task: str, execution: str) -> dict | None:
     change = (mean["mpc"] - mean["open"]) / mean["open"] if mean["open"] > 0 else math.nan
     p = welch_ci(cost["mpc"], cost["open"])[3]
     return {"open": (mean["open"], *succ["open"]), "mpc": (mean["mpc"], *succ["mpc"]), "points": points,
-            "change": change, "p": p, "pays": bool(points >= PAYS_POINTS - 1e-9 or change <= -PAYS_COST + 1e-9)}
+            "change": change, "p": p, "n": min(succ["open"][1], succ["mpc"][1]),
+            "pays": bool(points >= PAYS_POINTS - 1e-9 or (change <= -PAYS_COST + 1e-9 and p < PAYS_P))}
 
 
 def markdown_table(rows: list[dict]) -> str:
     """Per task and execution model: open loop and MPC (mean executed cost, successes), MPC's
     change and whether closed loop pays."""
     lines = ["Executed cost, metres (mean over seeds) and folds (success count / seeds); MPC at the open "
-             "loop's planning rollouts; Welch's p on the costs.", "",
+             f"loop's planning rollouts; Welch's p on the costs. Closed loop pays: {PAYS_POINTS:.0f} points more "
+             f"folds, or a {100 * PAYS_COST:.0f}% lower cost with p < {PAYS_P:g}.", "",
              "| task | execution | open loop | MPC | success, MPC − open | cost, MPC vs open | p | closed loop pays |",
              "|---|---|---|---|---|---|---|---|"]
     order = ["nominal"] + [e for f in FACTORS for e in sorted({r["execution"] for r in rows if r["factor"] == f},
@@ -179,8 +194,10 @@ def markdown_table(rows: list[dict]) -> str:
             if c is None:
                 continue
             arm = lambda a: f"{c[a][0]:.4f} ({c[a][1]}/{c[a][2]})"  # noqa: E731
+            change = "n/a" if not math.isfinite(c["change"]) else f"{100 * c['change']:+.0f}%"
+            p = "n/a" if not math.isfinite(c["p"]) else f"{c['p']:.2g}"
             lines.append(f"| {task} | {ex} | {arm('open')} | {arm('mpc')} | {c['points']:+.0f} points | "
-                         f"{100 * c['change']:+.0f}% | {c['p']:.2g} | {'**yes**' if c['pays'] else 'no'} |")
+                         f"{change} | {p} | {'**yes**' if c['pays'] else 'no'} |")
     return "\n".join(lines)
 
 

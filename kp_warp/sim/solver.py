@@ -163,7 +163,9 @@ substeps change the answer less and less: on the 20 x 20 carry with contacts off
 springs' 8 / 16 / 32 gave 1.83 / 0.93 / 0.55% (docs/sim.md, "One material at every grid")."""
 
 XPBD_CONTACT_INTERVAL = 0.00075
-"""Longest time between two self-collision passes of the ``"xpbd"`` cloth, seconds. A
+"""Time that sets the self-collision cadence of the ``"xpbd"`` cloth, seconds: a pass every
+k-th substep, the largest k (at least 1) with k substeps within it, so passes are this far
+apart or one substep apart where a substep is longer (20-30 particles a side). A
 contact pass moves the particles it separates within one substep, and the next velocity
 update turns that push into a velocity. On the compliant 40 x 40 carry, passes 24 or 32
 substeps apart (2.5 ms) blew it up (mean strain 17-59%); its released corner moved 4-6 mm
@@ -181,7 +183,7 @@ def xpbd_cloth_substeps(spacing: float | None = None, dt: float = 0.01) -> tuple
     alpha / (h^2 w) >= :data:`XPBD_SOFTNESS` (w the inverse mass of
     :func:`kp_warp.sim.model.cloth_resolution_parameters`, alpha
     :data:`kp_warp.sim.model.XPBD_CLOTH_COMPLIANCE`), and contacts every k-th substep, the
-    largest k with k h <= :data:`XPBD_CONTACT_INTERVAL`.
+    largest k (at least 1) with k h <= :data:`XPBD_CONTACT_INTERVAL`.
 
     With mass per area kept, w grows as 1 / s^2, so the substeps grow as 1 / s: 9 at 20 x 20
     on the paper's diagonal cloth, 18 at 40 x 40, 40 at 90 x 90.
