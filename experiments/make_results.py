@@ -268,30 +268,43 @@ def reference_section(rows, docs: Path, out_parent: Path) -> list[str]:
     15-action plan seen by any means, replayed; beside it each planner's best and mean run
     of the sweep as multiples of it."""
     path = docs / "reference" / "reference_plans.json"
-    if not path.exists():
-        return []
-    index = json.loads(path.read_text())
-    tasks = [t for t in tasks_of(rows) if t in index]
+    goal_path = docs / "reference" / "goal_costs.json"
+    index = json.loads(path.read_text()) if path.exists() else {}
+    goals = json.loads(goal_path.read_text()) if goal_path.exists() else {}
+    tasks = [t for t in tasks_of(rows) if t in index or t in goals]
     if not tasks:
         return []
     ps = planners_of(rows)
+    horizon = next((index[t].get("horizon", 15) for t in tasks if t in index), 15)
     out = ["### Reachable bound: the best plan seen", "",
-           f"The best {index[tasks[0]].get('horizon', 15)}-action plan found for each task by any means "
+           f"The best {horizon}-action plan found for each task by any means "
            f"([reference_plans.json]({os.path.relpath(path, out_parent)}), replayed from its actions): what a plan "
            "with one picker has been seen to reach, not what is reachable at best. Beside it, each planner's best "
-           "and mean final cost in the sweep as multiples of it.", "",
-           "| task | bound (m) | % of size | layer order | found by | " + " | ".join(planner_label(p) for p in ps) + " |",
-           "|---|---|---|---|---|" + "---|" * len(ps)]
+           "and mean final cost in the sweep as multiples of it."]
+    if goals:
+        out[-1] += (f" *Goal scores*: the task's own settled goal under its metric "
+                    f"([goal_costs.json]({os.path.relpath(goal_path, out_parent)}), "
+                    "`python -m experiments.studies.goal_costs`), the level a plan that reproduces the goal reaches; "
+                    "its layers lie a contact distance apart, so it is not zero, and a plan can end below it.")
+    out += ["", "| task | bound (m) | % of size | layer order | found by | "
+            + ("goal scores | " if goals else "") + " | ".join(planner_label(p) for p in ps) + " |",
+            "|---|---|---|---|---|" + ("---|" if goals else "") + "---|" * len(ps)]
     for t in tasks:
-        ref = index[t]
+        ref = index.get(t)
         cells = []
         for p in ps:
             c = costs(rows, t, p)
-            cells.append(f"best {_g(c.min() / ref['cost_m'])}x, mean {_g(c.mean() / ref['cost_m'])}x" if len(c) else "–")
+            cells.append(f"best {_g(c.min() / ref['cost_m'])}x, mean {_g(c.mean() / ref['cost_m'])}x"
+                         if len(c) and ref else "–")
+        g = goals.get(t)
+        goal = [f"{_f(g['cost_m'])} m ({_g(100 * g['fraction_of_size'])}%)" if g else "–"] if goals else []
+        if ref is None:
+            out.append(f"| {t} | – | – | – | no plan yet | " + " | ".join(goal + cells) + " |")
+            continue
         order = ref.get("layer_order")
         found = f"{ref['planner']}, {ref['rollouts']} rollouts" if ref.get("rollouts") else str(ref["planner"])
         out.append(f"| {t} | {_f(ref['cost_m'])} | {_g(100 * ref['fraction_of_side'])}% | "
-                   f"{'–' if order is None else _g(order)} | {found} | " + " | ".join(cells) + " |")
+                   f"{'–' if order is None else _g(order)} | {found} | " + " | ".join(goal + cells) + " |")
     return out + [""]
 
 

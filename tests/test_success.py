@@ -87,3 +87,40 @@ def test_results_reachable_bound_table(tmp_path):
     assert ("| cloth_side_fold | 0.0200 | 3.33% | 1 | hand plans + cem_simple, 764 rollouts | best 1.5x, mean 2x | "
             "best 5x, mean 5x |") in table
     assert "rope_fold" not in table
+
+
+def test_reachable_bound_table_shows_each_goals_own_score(tmp_path):
+    """With goal_costs.json the table gains the settled goal's own cost, and a task that has
+    one but no reference plan gets a row that says so."""
+    import json
+
+    from experiments.make_results import reference_section
+
+    rows = [dict(task=t, object_size_m="0.6", planner="cem_simple", final_cost="0.03")
+            for t in ("cloth_side_fold", "cloth_underneath_fold")]
+    (tmp_path / "reference").mkdir()
+    (tmp_path / "reference" / "reference_plans.json").write_text(json.dumps({"cloth_side_fold": {
+        "cost_m": 0.02, "fraction_of_side": 0.02 / 0.6, "layer_order": 1.0, "planner": "hand", "horizon": 15}}))
+    (tmp_path / "reference" / "goal_costs.json").write_text(json.dumps({
+        "cloth_side_fold": {"cost_m": 0.0131, "fraction_of_size": 0.0212},
+        "cloth_underneath_fold": {"cost_m": 0.0278, "fraction_of_size": 0.0449}}))
+    table = "\n".join(reference_section(rows, tmp_path, tmp_path))
+    assert "| cloth_side_fold | 0.0200 | 3.33% | 1 | hand | 0.0131 m (2.12%) | best 1.5x, mean 1.5x |" in table
+    assert "| cloth_underneath_fold | – | – | – | no plan yet | 0.0278 m (4.49%) | – |" in table
+    assert "goal_costs.json" in table
+
+
+def test_goal_cost_is_about_one_contact_distance_per_layer_pair():
+    """A settled three-layer goal's own cost is its two pairs' distances: each about one
+    contact distance, the gap its layers were stacked and settled at (measured 2.26 x the
+    distance on the tiny 12 x 12 cloth), so it lies between 1.8 and 2.6 contact distances,
+    with every pair in order."""
+    from experiments.studies.goal_costs import goal_cost
+    from kp_warp.tasks import make_task
+
+    task = make_task("cloth_reflective_fold", dim=12, settle_steps=20)
+    r = goal_cost(task)
+    d = task.solver.collision_distance
+    assert 1.8 * d <= r["cost_m"] <= 2.6 * d, (r["cost_m"], d)
+    assert r["fraction_of_size"] == r["cost_m"] / task.object_size_m
+    assert r["layer_order"] == 1.0 and r["particles"] == 144
