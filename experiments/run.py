@@ -266,6 +266,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "particles": int(task.model.particle_count),
         "object_size_m": task.object_size_m,
         "material": task.info.get("material"),
+        "chain": task.info.get("chain"),
         "population": int(spec.cem.population) if spec.name != "scripted" else 1,
         "elites": int(spec.cem.elites) if spec.name != "scripted" else 1,
         "iterations": int(spec.cem.iterations) if spec.name != "scripted" else 1,
@@ -348,6 +349,8 @@ def config_hash(cfg: DictConfig) -> str:
         c["planner"].pop("reextract")
     if (c.get("task") or {}).get("material") == "jacobi":
         c["task"].pop("material")
+    if (c.get("task") or {}).get("chain") == "paper":
+        c["task"].pop("chain")
     # a preset's per-kind warm start acts through planner.warm_start, hashed above
     for kind_budget in ((c.get("planner") or {}).get("budget") or {}).values():
         if isinstance(kind_budget, dict):

@@ -92,3 +92,60 @@ def test_subgoal_chains():
     with pytest.raises(ValueError, match="unknown cloth task"):
         cloth_subgoals("twist", 12)
     assert set(CLOTH_GOALS) == {"diagonal", "side", "reflective", "underneath"}
+
+
+def _flip_over_middle(q: np.ndarray, n: int, spacing: float) -> np.ndarray:
+    """Positions rotated 180 degrees about the crease between columns h-1 and h (the line
+    x = x_h - spacing / 2 at the cloth's height), the way a stack folded over it lands."""
+    from kp_warp.geometry import CLOTH_HEIGHT
+
+    rest = cloth_rest_positions(n, n, spacing)
+    x0 = rest[n // 2, 0] - spacing / 2
+    out = q.copy()
+    out[:, 0] = 2 * x0 - q[:, 0]
+    out[:, 1] = 2 * CLOTH_HEIGHT - q[:, 1]
+    return out
+
+
+@pytest.mark.parametrize("n", [20, 22])
+def test_tuck_chain_flips_the_quarter_fold_into_the_underneath_goal(n):
+    """The tuck chain's quarter fold puts a on b, one layer up, and everything else stays;
+    flipping its b-and-a stack over the middle crease (a rotation, computed here, not by the
+    goal code) lands b and a where the underneath goal has them, with a under b."""
+    from kp_warp.geometry import CLOTH_SPACING
+    from kp_warp.tasks.goals import cloth_quarter_fold_goal
+
+    quarter, under = cloth_quarter_fold_goal(n), cloth_underneath_fold_goal(n)
+    rest = cloth_rest_positions(n, n)
+    a, b = under.groups["a"], under.groups["b"]
+    assert np.array_equal(quarter.groups["a"], a)
+    assert np.allclose(quarter.goal_q[a, 1], CLOTH_HEIGHT + 0.05)
+    (upper, lower), = quarter.pairs
+    assert np.allclose(quarter.goal_q[upper][:, [0, 2]], rest[lower][:, [0, 2]]) and np.all(np.isin(lower, b))
+    assert np.allclose(quarter.goal_q[quarter.fixed], rest[quarter.fixed])
+    flipped = _flip_over_middle(quarter.goal_q, n, CLOTH_SPACING)
+    # in the plane, the flipped stack lies where the underneath goal puts b and a
+    assert np.allclose(flipped[b][:, [0, 2]], under.goal_q[b][:, [0, 2]])
+    assert np.allclose(flipped[a][:, [0, 2]], under.goal_q[a][:, [0, 2]])
+    # and the order reverses: a, above b before the flip, is under it after
+    assert quarter.goal_q[a, 1].min() > quarter.goal_q[b, 1].max()
+    assert under.goal_q[a, 1].max() < under.goal_q[b, 1].min()
+
+
+def test_chains_name_their_goals_and_refuse_what_they_do_not_cover():
+    assert [s.name for s in cloth_subgoals("underneath", 12, chain="tuck")] == ["quarter", "underneath"]
+    assert [s.name for s in cloth_subgoals("underneath", 12, chain="paper")] == ["side", "reflective", "underneath"]
+    with pytest.raises(ValueError, match="applies to the underneath fold only"):
+        cloth_subgoals("side", 12, chain="tuck")
+    with pytest.raises(ValueError, match="unknown chain"):
+        cloth_subgoals("underneath", 12, chain="zigzag")
+
+
+def test_make_task_takes_the_chain_and_the_rope_refuses_it():
+    from kp_warp.tasks import make_task
+
+    t = make_task("cloth_underneath_fold", dim=12, settle_steps=5, chain="tuck")
+    assert [s.name for s in t.subgoals] == ["quarter", "underneath"] and t.info["chain"] == "tuck"
+    assert t.info["build"]["chain"] == "tuck"                     # a coarse twin keeps it
+    with pytest.raises(ValueError, match="cloth option"):
+        make_task("rope_fold", chain="tuck")

@@ -7,4 +7,5 @@ horizon: 15          # actions T per subgoal
 action_repeat: 8     # sim steps per action
 settle_steps: 100
 material: jacobi     # jacobi (every result so far) | xpbd: one compliance at every grid (docs/sim.md)
+chain: paper         # paper: side, reflective, underneath | tuck: a quarter fold, then that stack flipped under
 solver: {}

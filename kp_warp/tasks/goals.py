@@ -275,19 +275,54 @@ CLOTH_DIMS = {"diagonal": 90, "side": 100, "reflective": 100, "underneath": 100}
 """Cloth side per task, particles (REFERENCE.md)."""
 
 
-def cloth_subgoals(task_name: str, dim: int, spacing: float = CLOTH_SPACING) -> list[FoldGoal]:
-    """The ordered intermediate goals a cloth task plans through (paper Sec. III-D).
+def cloth_quarter_fold_goal(dim: int = 100, spacing: float = CLOTH_SPACING) -> FoldGoal:
+    """Quarter fold, an intermediate goal of the ``"tuck"`` chain (:data:`CHAINS`): the outer
+    quarter ``a`` = columns ``0..q-1`` onto ``b`` = columns ``q..2q-1`` (column j onto column
+    2q-1-j), one layer up, with ``q = (N // 2) // 2`` as in the z-folds. Flipping the
+    b-and-a stack over the middle crease onto ``c`` then gives the underneath goal exactly:
+    b's column j lands on 2h-1-j, and a's, over 2q-1-j, on 2h-2q+j (its layers from the
+    bottom c, a, b). ``pairs`` = [(a, the b particle it lies on)]; every other particle
+    is fixed."""
+    rest = cloth_rest_positions(dim, dim, spacing)
+    q = (dim // 2) // 2
+    r, c = _rc(dim)
+    idx = r * dim + c
+    a = idx[c < q]
+    on_b = (a // dim) * dim + (2 * q - 1 - a % dim)
+    goal = rest.copy()
+    _copy(goal, rest, a, on_b, 1)
+    return FoldGoal("quarter", dim, goal, {"a": a, "rest": idx[c >= q]}, [(a, on_b)], idx[c >= q])
 
-    diagonal -> [diagonal]; side -> [side]; reflective -> [side, reflective];
-    underneath -> [side, reflective, underneath]. ``spacing``: rest distance between
-    neighbouring particles, metres.
+
+INTERMEDIATE_GOALS = {"quarter": cloth_quarter_fold_goal}
+"""Intermediate goals that are no task's own goal."""
+
+CHAINS = {
+    "paper": {"diagonal": ["diagonal"], "side": ["side"], "reflective": ["side", "reflective"],
+              "underneath": ["side", "reflective", "underneath"]},
+    "tuck": {"underneath": ["quarter", "underneath"]},
+}
+"""The intermediate goals each cloth task plans through, by chain. ``paper``: the authors'
+(paper Sec. III-D, REFERENCE.md), where the underneath fold goes through the reflective
+goal, whose top layer ``a`` the last subgoal must then move under the layer it lies on.
+``tuck``: the underneath fold as two folds, ``a`` onto ``b`` (:func:`cloth_quarter_fold_goal`)
+and that stack flipped onto ``c``, so no subgoal swaps two layers."""
+
+
+def cloth_subgoals(task_name: str, dim: int, spacing: float = CLOTH_SPACING, chain: str = "paper") -> list[FoldGoal]:
+    """The ordered intermediate goals a cloth task plans through (paper Sec. III-D), by
+    ``chain`` (:data:`CHAINS`).
+
+    paper: diagonal -> [diagonal]; side -> [side]; reflective -> [side, reflective];
+    underneath -> [side, reflective, underneath]. tuck: underneath -> [quarter, underneath].
+    ``spacing``: rest distance between neighbouring particles, metres.
     """
-    chains = {
-        "diagonal": ["diagonal"],
-        "side": ["side"],
-        "reflective": ["side", "reflective"],
-        "underneath": ["side", "reflective", "underneath"],
-    }
+    if chain not in CHAINS:
+        raise ValueError(f"unknown chain {chain!r}; expected one of {sorted(CHAINS)}")
+    chains = CHAINS[chain]
+    if task_name not in CHAINS["paper"]:
+        raise ValueError(f"unknown cloth task {task_name!r}; expected one of {sorted(CHAINS['paper'])}")
     if task_name not in chains:
-        raise ValueError(f"unknown cloth task {task_name!r}; expected one of {sorted(chains)}")
-    return [CLOTH_GOALS[name](dim, spacing) for name in chains[task_name]]
+        raise ValueError(f"chain {chain!r} applies to the {', '.join(f'{t} fold' for t in chains)} only, "
+                         f"not the {task_name} fold")
+    return [{**CLOTH_GOALS, **INTERMEDIATE_GOALS}[name](dim, spacing) for name in chains[task_name]]

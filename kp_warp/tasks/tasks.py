@@ -305,6 +305,7 @@ def make_task(
     kind: str | None = None,
     side: float | None = None,
     material: str = "jacobi",
+    chain: str = "paper",
 ) -> Task:
     """Build one of the six tasks.
 
@@ -329,12 +330,15 @@ def make_task(
         material: the cloth's material, ``"jacobi"`` (the default, every result so far) or
             ``"xpbd"`` (``kp_warp.sim.model.CLOTH_MATERIALS``: one compliance at every
             grid, the solve a convergence setting); a rope task takes only ``"jacobi"``.
+        chain: the intermediate goals a cloth task plans through
+            (:data:`kp_warp.tasks.goals.CHAINS`): ``"paper"`` (the authors'), or ``"tuck"``
+            for the underneath fold (a quarter fold, then that stack flipped under).
     """
     if name not in TASK_NAMES:
         raise ValueError(f"unknown task {name!r}; expected one of {list(TASK_NAMES)} or 'custom'")
     # what the same task on another grid is built with (kp_warp.pipeline.make_coarse_task)
     build = {"settle_steps": settle_steps, "rope_metric": rope_metric, "start_seed": start_seed,
-             "solver": dict(solver or {}), "use_cache": use_cache, "material": material}
+             "solver": dict(solver or {}), "use_cache": use_cache, "material": material, "chain": chain}
     cloth_material_parameters(material)     # an unknown material fails before anything is built
     if kind is not None and kind != name.split("_")[0]:
         raise ValueError(f"task {name!r} is a {name.split('_')[0]} task, but kind={kind!r}")
@@ -350,6 +354,8 @@ def make_task(
             raise ValueError(f"cloth side must be positive metres, got {side}")
         spacing = CLOTH_SPACING if side is None and dim == paper_dim else (
             (side if side is not None else (paper_dim - 1) * CLOTH_SPACING) / (dim - 1))
+    if kind == "rope" and chain != "paper":
+        raise ValueError(f"chain={chain!r} is a cloth option; the rope tasks take 'paper'")
     if kind == "rope" and material != "jacobi":
         raise ValueError(f"material={material!r} is a cloth material; the rope tasks take 'jacobi'")
     cfg = _solver(kind, solver, spacing, material)
@@ -380,12 +386,13 @@ def make_task(
     subgoals = []
     # the default material keeps the cache keys of the goals settled before materials existed
     mat_key = {} if material == "jacobi" else {"material": material}
-    for fg in G.cloth_subgoals(fold, dim, spacing):
+    for fg in G.cloth_subgoals(fold, dim, spacing, chain):
         goal = settle_fn({"task": f"cloth_{fg.name}", "dim": dim, "spacing": spacing, **mat_key}, model, cfg,
                          stack_layers(fg.goal_q, fg.layer_offset, cfg.collision_distance), settle_steps)
         subgoals.append(Subgoal(fg.name, goal, lambda s0, fg=fg: FoldDistance(fg.pairs, fg.fixed, s0[fg.fixed])))
     return Task(name, "cloth", model, cfg, action_repeat or 8, horizon or 15, start, subgoals,
-                model.faces(), {"dim": dim, "spacing_m": spacing, "material": material, "build": build})
+                model.faces(), {"dim": dim, "spacing_m": spacing, "material": material, "chain": chain,
+                                "build": build})
 
 
 def mesh_springs(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -476,6 +483,8 @@ def make_custom_task(
     cloth_material_parameters(material)
     rest_q = np.asarray(rest_q, dtype=np.float64)
     kind = "rope" if faces is None else "cloth"
+    if kind == "rope" and chain != "paper":
+        raise ValueError(f"chain={chain!r} is a cloth option; the rope tasks take 'paper'")
     if kind == "rope" and material != "jacobi":
         raise ValueError(f"material={material!r} is a cloth material; a goal file without faces is a rope")
     n = len(rest_q)
