@@ -303,6 +303,8 @@ def reference_section(rows, docs: Path, out_parent: Path) -> list[str]:
             continue
         order = ref.get("layer_order")
         found = f"{ref['planner']}, {ref['rollouts']} rollouts" if ref.get("rollouts") else str(ref["planner"])
+        if ref.get("chain") not in (None, "paper"):
+            found += f", `task.chain={ref['chain']}`"
         out.append(f"| {t} | {_f(ref['cost_m'])} | {_g(100 * ref['fraction_of_side'])}% | "
                    f"{'–' if order is None else _g(order)} | {found} | " + " | ".join(goal + cells) + " |")
     return out + [""]

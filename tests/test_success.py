@@ -100,7 +100,10 @@ def test_reachable_bound_table_shows_each_goals_own_score(tmp_path):
             for t in ("cloth_side_fold", "cloth_underneath_fold")]
     (tmp_path / "reference").mkdir()
     (tmp_path / "reference" / "reference_plans.json").write_text(json.dumps({"cloth_side_fold": {
-        "cost_m": 0.02, "fraction_of_side": 0.02 / 0.6, "layer_order": 1.0, "planner": "hand", "horizon": 15}}))
+        "cost_m": 0.02, "fraction_of_side": 0.02 / 0.6, "layer_order": 1.0, "planner": "hand", "horizon": 15},
+        "cloth_reflective_fold": {"cost_m": 0.04, "fraction_of_side": 0.04 / 0.6, "layer_order": 1.0,
+                                  "planner": "cem_simple", "rollouts": 2000, "chain": "tuck"}}))
+    rows.append(dict(task="cloth_reflective_fold", object_size_m="0.6", planner="cem_simple", final_cost="0.08"))
     (tmp_path / "reference" / "goal_costs.json").write_text(json.dumps({
         "cloth_side_fold": {"cost_m": 0.0131, "fraction_of_size": 0.0212},
         "cloth_underneath_fold": {"cost_m": 0.0278, "fraction_of_size": 0.0449}}))
@@ -108,6 +111,7 @@ def test_reachable_bound_table_shows_each_goals_own_score(tmp_path):
     assert "| cloth_side_fold | 0.0200 | 3.33% | 1 | hand | 0.0131 m (2.12%) | best 1.5x, mean 1.5x |" in table
     assert "| cloth_underneath_fold | – | – | – | no plan yet | 0.0278 m (4.49%) | – |" in table
     assert "goal_costs.json" in table
+    assert "| cloth_reflective_fold | 0.0400 | 6.67% | 1 | cem_simple, 2000 rollouts, `task.chain=tuck` | – | best 2x, mean 2x |" in table
 
 
 def test_goal_cost_is_about_one_contact_distance_per_layer_pair():

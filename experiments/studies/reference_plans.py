@@ -121,7 +121,8 @@ def write_reference(name: str, rec: dict, rep: dict, out: Path) -> dict:
     return {"task": name, "cost_m": rep["cost"], "fraction_of_side": rep["cost"] / r["object_size_m"],
             "layer_order": rep["layer_order"], "planner": r["planner"], "sampler": cem.get("sampler"),
             "population": r["population"], "iterations": r["iterations"], "rollouts": r["rollouts"],
-            "horizon": len(r["actions"]), "preset": r.get("preset"), "seed": r["seed"], "source": rec["source"]}
+            "horizon": len(r["actions"]), "preset": r.get("preset"), "chain": r.get("chain") or "paper",
+            "seed": r["seed"], "source": rec["source"]}
 
 
 def main(argv: list[str] | None = None) -> int:
