@@ -483,8 +483,6 @@ def make_custom_task(
     cloth_material_parameters(material)
     rest_q = np.asarray(rest_q, dtype=np.float64)
     kind = "rope" if faces is None else "cloth"
-    if kind == "rope" and chain != "paper":
-        raise ValueError(f"chain={chain!r} is a cloth option; the rope tasks take 'paper'")
     if kind == "rope" and material != "jacobi":
         raise ValueError(f"material={material!r} is a cloth material; a goal file without faces is a rope")
     n = len(rest_q)
