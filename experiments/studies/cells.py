@@ -152,6 +152,22 @@ def run_or_read(make_cells, opts: dict, passthrough: list[str], out_dir: Path, d
     return records, records, []
 
 
+def study_main(argv, defaults: dict, doc: str, make_cells, desc: str, study: str):
+    """A study command's start: its options over ``defaults`` (``split_options``; ``-h``
+    prints ``doc``), its resolved ``dir``, and its cells run or read back
+    (:func:`run_or_read`).
+
+    Returns:
+        (opts, out_dir, cells, records, failed), or None after printing the error.
+    """
+    from experiments.common import split_options
+
+    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, defaults, doc)
+    out_dir = Path(opts["dir"]).resolve()
+    done = run_or_read(make_cells, opts, passthrough, out_dir, desc, study)
+    return None if done is None else (opts, out_dir, *done)
+
+
 def write_csv(path: Path, rows: list[dict], columns: list[str]) -> Path:
     from kp_warp.io import atomic_write_bytes
 

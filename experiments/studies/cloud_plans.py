@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list, split_options
-from experiments.studies.cells import Cell, finish, fmt, run_or_read, write_csv
+from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list
+from experiments.studies.cells import Cell, finish, fmt, study_main, write_csv
 from kp_warp.tasks.metrics import fold_success
 
 DEFAULTS = {
@@ -201,12 +201,10 @@ def plot_runs(records: list[dict], path: Path, seed: int) -> Path | None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    out_dir = Path(opts["dir"]).resolve()
-    done = run_or_read(make_cells, opts, passthrough, out_dir, "cloud-goal study", "cloud")
+    done = study_main(argv, DEFAULTS, __doc__, make_cells, "cloud-goal study", "cloud")
     if done is None:
         return 2
-    cells, records, failed = done
+    opts, out_dir, cells, records, failed = done
     rows = rows_of(records)
     write_csv(out_dir / "cloud_plans.csv", rows, COLUMNS)
     if rows:

@@ -43,11 +43,10 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
 
 from experiments.common import TASKS as ALL_TASKS
-from experiments.common import names, parse_bool, seed_list, split_options
-from experiments.studies.cells import Cell, compose, finish, flag, run_or_read, stats, write_csv
+from experiments.common import names, parse_bool, seed_list
+from experiments.studies.cells import Cell, compose, finish, flag, study_main, stats, write_csv
 from experiments.studies.mpc import ARM_LABELS, ARMS, mpc_overrides
 
 DEFAULTS = {
@@ -244,12 +243,10 @@ def plot(rows: list[dict], path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    out_dir = Path(opts["dir"]).resolve()
-    done = run_or_read(make_cells, opts, passthrough, out_dir, "mismatch study", "mismatch")
+    done = study_main(argv, DEFAULTS, __doc__, make_cells, "mismatch study", "mismatch")
     if done is None:
         return 2
-    cells, records, failed = done
+    opts, out_dir, cells, records, failed = done
     rows = [row(r) for r in records]
     write_csv(out_dir / "mismatch.csv", rows, COLUMNS)
     if rows and parse_bool(opts["plot"]):

@@ -37,8 +37,8 @@ from pathlib import Path
 import numpy as np
 
 from experiments.aggregate import rollout_curve, rollouts_to_fold
-from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list, split_options
-from experiments.studies.cells import Cell, compose, finish, fmt, run_or_read, write_csv
+from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list
+from experiments.studies.cells import Cell, compose, finish, fmt, study_main, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
@@ -163,12 +163,10 @@ def plot_sampler(rows: list[dict], path: Path, logx: bool = False) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    out_dir = Path(opts["dir"]).resolve()
-    done = run_or_read(make_cells, opts, passthrough, out_dir, "sampler study", "sampler")
+    done = study_main(argv, DEFAULTS, __doc__, make_cells, "sampler study", "sampler")
     if done is None:
         return 2
-    cells, records, failed = done
+    opts, out_dir, cells, records, failed = done
     rows = [row(r) for r in records]
     write_csv(out_dir / "sampler.csv", rows, COLUMNS)
     if rows and parse_bool(opts["plot"]):
