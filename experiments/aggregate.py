@@ -185,14 +185,51 @@ def _sort_key(row: dict):
             row["run_dir"])
 
 
-def aggregate(sweep_dir, out=None) -> Path:
-    """Write the sweep's CSV (atomically) and return its path (default ``SWEEP_DIR/results.csv``)."""
+def _run_key(row: dict) -> tuple[str, str, str]:
+    return str(row["task"]), str(row["planner"]), str(row["seed"])
+
+
+def carried_rows(keep_csv, rows: list[dict]) -> list[dict]:
+    """The finished runs of an earlier sweep table that ``rows`` does not hold.
+
+    A run is one (task, planner, seed); a run directory found under the sweep wins over the
+    earlier table's row of the same run. This is how a sweep whose early run directories
+    are gone (a fresh clone keeps only ``docs/results/sweep.csv``) is finished: its new runs
+    go into the sweep directory and the earlier rows come from the table. A carried row
+    keeps its ``run_dir``, ``commit`` and ``config_hash``; its run directory does not exist
+    under the sweep, so the figures that need ``plan.npz`` leave it out.
+
+    Raises:
+        FileNotFoundError: no file at ``keep_csv``.
+        ValueError: the file is not a sweep table (its header lacks COLUMNS).
+    """
+    keep_csv = Path(keep_csv)
+    if not keep_csv.is_file():
+        raise FileNotFoundError(f"--keep {keep_csv}: no such sweep table")
+    old = read_csv(keep_csv)
+    missing = [c for c in COLUMNS if old and c not in old[0]]
+    if not old or missing:
+        raise ValueError(f"--keep {keep_csv} is not a sweep table (python -m experiments.aggregate writes one): "
+                         + (f"it lacks the columns {missing}" if old else "it holds no row"))
+    have = {_run_key(r) for r in rows}
+    return [{c: r[c] for c in COLUMNS} for r in ok_rows(old) if _run_key(r) not in have]
+
+
+def aggregate(sweep_dir, out=None, keep=None) -> Path:
+    """Write the sweep's CSV (atomically) and return its path (default ``SWEEP_DIR/results.csv``).
+
+    ``keep``: an earlier sweep table whose finished runs are carried into this one where the
+    sweep directory has no run of the same task, planner and seed (:func:`carried_rows`).
+    """
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"sweep dir {sweep_dir} does not exist")
-    rows = sorted((run_row(d, sweep_dir) for d in find_runs(sweep_dir)), key=_sort_key)
+    rows = [run_row(d, sweep_dir) for d in find_runs(sweep_dir)]
+    if keep is not None:
+        rows += carried_rows(keep, rows)
+    rows = sorted(rows, key=_sort_key)
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
     w.writeheader()
@@ -268,11 +305,16 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep_dir")
     ap.add_argument("--out", default=None, help="CSV path (default SWEEP_DIR/results.csv)")
+    ap.add_argument("--keep", default=None, help="an earlier sweep table (e.g. docs/results/sweep.csv) whose finished "
+                                                 "runs are carried over where SWEEP_DIR has no run of the same task, "
+                                                 "planner and seed")
     a = ap.parse_args(argv)
-    out = aggregate(a.sweep_dir, a.out)
+    out = aggregate(a.sweep_dir, a.out, keep=a.keep)
     rows = read_csv(out)
     n_ok = len(ok_rows(rows))
-    print(f"wrote {out}: {len(rows)} runs, {n_ok} finished, {len(rows) - n_ok} failed or unfinished")
+    n_dirs = len(find_runs(Path(a.sweep_dir)))
+    carried = f", {len(rows) - n_dirs} carried from {a.keep}" if a.keep else ""
+    print(f"wrote {out}: {len(rows)} runs, {n_ok} finished, {len(rows) - n_ok} failed or unfinished{carried}")
 
 
 if __name__ == "__main__":

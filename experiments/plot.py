@@ -15,8 +15,10 @@ Written atomically into ``SWEEP_DIR/figures`` (PNG):
   (the run with the median final cost), top view coloured by height.
 
 The first two come from the CSV alone. The last two also read each run's ``plan.npz``
-for the geometry (positions only; nothing is simulated again) and are skipped, with a
-message, when the run directories are not there.
+for the geometry (positions only; nothing is simulated again): they show only the runs
+whose directory is under SWEEP_DIR (rows carried from an earlier table by
+``experiments.aggregate --keep`` have none), and are skipped, with a message, when no run
+directory is there.
 """
 
 from __future__ import annotations
@@ -313,6 +315,11 @@ def plot_plan_snapshots(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
     return _save(fig, path, dpi=72)
 
 
+def plan_rows(rows: list[dict], sweep_dir: Path) -> list[dict]:
+    """The rows whose run directory under ``sweep_dir`` holds a ``plan.npz``."""
+    return [r for r in rows if (Path(sweep_dir) / r["run_dir"] / "plan.npz").exists()]
+
+
 def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
     """Every figure of a sweep; returns the paths written."""
     sweep_dir = Path(sweep_dir)
@@ -327,8 +334,14 @@ def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
     out = Path(out_dir) if out_dir else sweep_dir / "figures"
     written = [plot_cost_per_iteration(rows, out / "fig7_cost_per_iteration.png"),
                plot_final_costs(rows, out / "final_cost.png")]
+    # the figures drawn from plan.npz see only the runs whose directory is here: rows carried
+    # from an earlier table (experiments.aggregate --keep) have none
+    with_plan = plan_rows(rows, sweep_dir)
+    if 0 < len(with_plan) < len(rows):
+        print(f"the plan figures show the {len(with_plan)} of {len(rows)} runs whose plan.npz is under {sweep_dir} "
+              f"(tasks: {', '.join(tasks_of(with_plan))})")
     for name, fn in (("fig4_simplification.png", plot_simplification), ("plan_snapshots.png", plot_plan_snapshots)):
-        p = fn(rows, sweep_dir, out / name)
+        p = fn(with_plan, sweep_dir, out / name) if with_plan else None
         if p is None:
             print(f"skipped {name}: no run directory with plan.npz under {sweep_dir}")
         else:

@@ -129,6 +129,49 @@ def test_aggregate_serialises_inf_and_reads_it_back(tmp_path):
     assert rows[0]["final_cost"] == "inf" and np.isinf(agg.floats(rows[0]["cost_history"])).all()
 
 
+def test_aggregate_keep_carries_the_runs_whose_directories_are_gone(tmp_path):
+    # the earlier sweep: 2 tasks x 4 planners x seeds 0-3, aggregated, then its run dirs lost
+    old = agg.read_csv(agg.aggregate(synthetic_sweep(tmp_path / "old")))
+    table = tmp_path / "sweep.csv"
+    shutil.copy(tmp_path / "old" / "results.csv", table)
+    # the new directory: seeds 4-5 of one task, and seed 0 of one arm again (it must win)
+    new = tmp_path / "new"
+    for s in (4, 5):
+        for p in MEANS:
+            write_run(new, "cloth_side_fold", p, s, 0.03 + 0.001 * s)
+    write_run(new, "rope_fold", "cem_simple", 0, 0.5)
+    rows = agg.read_csv(agg.aggregate(new, keep=table))
+    assert list(rows[0]) == agg.COLUMNS
+    key = lambda r: (r["task"], r["planner"], r["seed"])  # noqa: E731
+    assert len({key(r) for r in rows}) == len(rows), "a run appears twice"
+    old_ok = {key(r): r for r in agg.ok_rows(old)}
+    assert len(rows) == len(old_ok) + 8  # seeds 4-5 added; rope_fold cem_simple seed 0 replaced, not added
+    by = {key(r): r for r in rows}
+    assert float(by["rope_fold", "cem_simple", "0"]["final_cost"]) == pytest.approx(0.5)
+    carried = by["rope_fold", "cem_random", "2"]
+    assert carried == {c: old_ok["rope_fold", "cem_random", "2"][c] for c in agg.COLUMNS}
+    assert not (new / carried["run_dir"]).exists()
+    # the failed and unfinished runs of the earlier table are not carried
+    assert {r["status"] for r in rows} == {"ok"}
+    # the plan figures draw only the runs that are here; the CSV figures draw them all
+    written = plot.plot_sweep(new)
+    assert sorted(p.name for p in written) == ["fig4_simplification.png", "fig7_cost_per_iteration.png",
+                                                "final_cost.png", "plan_snapshots.png"]
+    assert {r["task"] for r in plot.plan_rows(rows, new)} == {"cloth_side_fold", "rope_fold"}
+    assert len(plot.plan_rows(rows, new)) == 9
+    text = make_results.make_results(new, out=tmp_path / "R.md", docs=tmp_path / "docs").read_text()
+    assert f"from {len(rows)} finished runs (0 failed or unfinished; {len(rows) - 9} carried from an earlier table" in text
+    assert "Drawn from the 9 runs whose directory is in the sweep (rope_fold, cloth_side_fold, seeds 0, 4, 5)" in text
+    assert f"{len(rows) - 9} of the runs were carried from an earlier table" not in text  # no sweep.json here
+    # a file that is not a sweep table is refused by name
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    with pytest.raises(ValueError, match="bad.csv is not a sweep table"):
+        agg.aggregate(new, keep=bad)
+    with pytest.raises(FileNotFoundError, match="no such sweep table"):
+        agg.aggregate(new, keep=tmp_path / "nope.csv")
+
+
 # --- confidence intervals -----------------------------------------------------------
 
 def test_mean_ci_matches_scipy_t_interval():
