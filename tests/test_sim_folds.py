@@ -162,6 +162,21 @@ def test_contact_distance_follows_the_spacing():
                             solver={"collision_distance": 0.01}).solver.collision_distance == 0.01
 
 
+def test_layers_bench_cell_distance_is_the_rule_at_its_clearance():
+    """``experiments.bench.layers distance=cell:H``: at the rule's clearance it is the rule's
+    distance; at another clearance a particle over a cell's centre rests H above the layer."""
+    from experiments.bench.layers import DEFAULTS, cell_distance, config
+    from kp_warp.sim.solver import CONTACT_CLEARANCE, cloth_contact_distance
+
+    s = 0.619 / 39
+    assert cell_distance(s, CONTACT_CLEARANCE) == pytest.approx(cloth_contact_distance(s), rel=1e-12)
+    d = cell_distance(s, 0.004)
+    assert np.sqrt(d * d - s * s / 2) == pytest.approx(0.004)
+    assert cell_distance(0.004, 0.001) == 0.008  # never under the cloth's thickness
+    opts = dict(DEFAULTS, distance="cell:0.004", solver={})
+    assert config(s, opts).collision_distance == pytest.approx(d)
+
+
 def test_custom_cloth_takes_the_material_of_its_spacing():
     """Issue 19: a task=custom cloth's material comes from its spacing, not from a task
     name. A goal file written from a named task's 40 x 40 cloth (a lattice) gets that task's

@@ -8,7 +8,7 @@
 
 Every task x planner x sampler x seed runs ``experiments.run`` in-process at the same
 budget (``population`` x ``iterations`` per subgoal, ``elites`` refitted), with
-``+planner.budget.<kind>.sampler=<sampler>``. Each cell writes ``DIR/cells/NAME.json``
+``++planner.budget.<kind>.sampler=<sampler>``. Each cell writes ``DIR/cells/NAME.json``
 atomically and a rerun skips the cells whose file holds its config's hash
 (:func:`experiments.studies.cells.run_cell`), so a long study (the paper's 333 x 30 takes
 about half an hour a run at the sweep preset) resumes where it stopped.
