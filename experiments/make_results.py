@@ -758,6 +758,9 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
             caption += (f" Drawn from the {len(here)} runs whose directory is in the sweep "
                         f"({', '.join(tasks_of(here))}, seeds {_seed_span(here)}); the {len(carried)} runs carried "
                         "from an earlier table have no plan.npz here.")
+            if stem == "plan_snapshots":
+                caption += (" Where a median run is one of those, the panel shows the median of the runs that are "
+                            "here, and its title says so.")
         lines += [f"![{stem}]({rel(p)})", "", caption, ""]
     atomic_write_bytes(out, "\n".join(lines).encode())
     return out

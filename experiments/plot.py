@@ -266,17 +266,37 @@ def plot_simplification(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
     return _save(fig, path)
 
 
-def plot_plan_snapshots(rows: list[dict], sweep_dir: Path, path: Path) -> Path | None:
-    """Start, goal and each planner's final state (median-cost seed), one row per task."""
-    plt = _plt()
-    tasks, planners = tasks_of(rows), planners_of(rows)
-    grid = {}
-    for task in tasks:
-        for p in planners:
+def snapshot_runs(rows: list[dict], sweep_dir: Path) -> dict:
+    """The run each snapshot panel shows: (task, planner) -> (row, plan or None, title note).
+
+    The run with the median final cost over every row of that task and planner. Where its
+    directory is not under ``sweep_dir`` (a row carried by ``experiments.aggregate --keep``),
+    the median of the runs that are, with a note for the panel's title that says so."""
+    out = {}
+    for task in tasks_of(rows):
+        for p in planners_of(rows):
             pr = [r for r in rows if r["task"] == task and r["planner"] == p]
-            if pr:
-                r = _median_run(pr)
-                grid[task, p] = (r, _load_plan(sweep_dir, r))
+            if not pr:
+                continue
+            r = _median_run(pr)
+            plan, note = _load_plan(sweep_dir, r), ""
+            here = plan_rows(pr, sweep_dir)
+            if plan is None and here:
+                r = _median_run(here)
+                plan, note = _load_plan(sweep_dir, r), f", median of the {len(here)} of {len(pr)} runs here"
+            out[task, p] = (r, plan, note)
+    return out
+
+
+def plot_plan_snapshots(rows: list[dict], sweep_dir: Path, path: Path) -> Path | None:
+    """Start, goal and each planner's final state (median-cost seed), one row per task with
+    any run directory here (:func:`snapshot_runs`)."""
+    plt = _plt()
+    planners = planners_of(rows)
+    picked = snapshot_runs(rows, sweep_dir)
+    tasks = [t for t in tasks_of(rows) if any(v[1] is not None for k, v in picked.items() if k[0] == t)]
+    grid = {k: v[:2] for k, v in picked.items()}
+    of_here = {k: v[2] for k, v in picked.items()}
     if all(v[1] is None for v in grid.values()):
         return None
     cols = 2 + len(planners)
@@ -305,7 +325,8 @@ def plot_plan_snapshots(rows: list[dict], sweep_dir: Path, path: Path) -> Path |
                 continue
             _top(ax, goal, kind, vmax, faint=True)
             _top(ax, pl["states"][-1], kind, vmax)
-            _frame(ax, qs, f"{planner_label(p)} seed {r['seed']}\nfinal cost {float(r['final_cost']):.4f} m")
+            _frame(ax, qs, f"{planner_label(p)} seed {r['seed']}{of_here.get((task, p), '')}\n"
+                           f"final cost {float(r['final_cost']):.4f} m")
     fig.suptitle("Plans: start, goal (grey under each final) and final state of the median-cost seed; "
                  "top view", fontsize=10)
     fig.tight_layout(rect=(0, 0, 0.91, 1))
@@ -341,7 +362,8 @@ def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
         print(f"the plan figures show the {len(with_plan)} of {len(rows)} runs whose plan.npz is under {sweep_dir} "
               f"(tasks: {', '.join(tasks_of(with_plan))})")
     for name, fn in (("fig4_simplification.png", plot_simplification), ("plan_snapshots.png", plot_plan_snapshots)):
-        p = fn(with_plan, sweep_dir, out / name) if with_plan else None
+        # the snapshots pick each median over every row, and fall back to the runs here
+        p = fn(rows if fn is plot_plan_snapshots else with_plan, sweep_dir, out / name) if with_plan else None
         if p is None:
             print(f"skipped {name}: no run directory with plan.npz under {sweep_dir}")
         else:

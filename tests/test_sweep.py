@@ -159,6 +159,19 @@ def test_aggregate_keep_carries_the_runs_whose_directories_are_gone(tmp_path):
                                                 "final_cost.png", "plan_snapshots.png"]
     assert {r["task"] for r in plot.plan_rows(rows, new)} == {"cloth_side_fold", "rope_fold"}
     assert len(plot.plan_rows(rows, new)) == 9
+    # a snapshot shows the median over all rows where its run is here, else the median of those here
+    picked = plot.snapshot_runs(rows, new)
+    side = sorted((r for r in rows if r["task"] == "cloth_side_fold" and r["planner"] == "cem_random"),
+                  key=lambda r: float(r["final_cost"]))
+    assert len(side) == 6
+    r, plan, note = picked["cloth_side_fold", "cem_random"]
+    true_median = side[2]
+    assert not (new / true_median["run_dir"]).is_dir()  # seeds 4-5 cost 0.034-0.035, below the carried 0.08s
+    assert r["seed"] == "4" and note == ", median of the 2 of 6 runs here" and plan is not None
+    r, plan, note = picked["rope_fold", "cem_simple"]  # the median is a carried seed; only seed 0 is here
+    assert r["seed"] == "0" and note == ", median of the 1 of 4 runs here" and plan is not None
+    r, plan, note = picked["rope_fold", "cem_random"]  # no run of it here: no plan, no note
+    assert plan is None and note == ""
     text = make_results.make_results(new, out=tmp_path / "R.md", docs=tmp_path / "docs").read_text()
     assert f"from {len(rows)} finished runs (0 failed or unfinished; {len(rows) - 9} carried from an earlier table" in text
     assert "Drawn from the 9 runs whose directory is in the sweep (rope_fold, cloth_side_fold, seeds 0, 4, 5)" in text
