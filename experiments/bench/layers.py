@@ -37,30 +37,17 @@ DEFAULTS = {"dim": "40", "size": "paper", "distance": "default", "exclusion": "d
             "material": "jacobi"}
 
 
-def cell_distance(spacing: float, clearance: float) -> float:
-    """``distance=cell:H``: the contact distance, metres, at which a particle over the middle of
-    a cell of ``spacing`` metres rests ``clearance`` metres above the layer below,
-    max(8 mm, sqrt(spacing^2 / 2 + clearance^2)); at the default clearance
-    (:data:`kp_warp.sim.solver.CONTACT_CLEARANCE`) it is the rule,
-    :func:`kp_warp.sim.solver.cloth_contact_distance`, on grids coarser than the paper's."""
-    import math
-
-    from kp_warp.sim.solver import CLOTH_THICKNESS
-
-    return max(CLOTH_THICKNESS, math.sqrt(0.5 * spacing * spacing + clearance * clearance))
-
-
 def config(spacing: float, opts: dict):
     from kp_warp.sim.solver import cloth_solver_config
 
-    from kp_warp.sim.solver import CLOTH_THICKNESS
+    from kp_warp.sim.solver import CLOTH_THICKNESS, cloth_contact_distance
 
     over = {}
     d = opts["distance"]
     if d == "thickness":
         over["collision_distance"] = CLOTH_THICKNESS
     elif d.startswith("cell:"):
-        over["collision_distance"] = cell_distance(spacing, float(d[5:]))
+        over["collision_distance"] = cloth_contact_distance(spacing, clearance=float(d[5:]))
     elif d.startswith("scaled:"):
         over["collision_distance"] = float(d[7:]) * spacing
     elif d != "default":

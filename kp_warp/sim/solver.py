@@ -137,9 +137,10 @@ CONTACT_CLEARANCE = math.sqrt(CLOTH_THICKNESS**2 - 0.5 * CLOTH_SPACING**2)
 cells on the paper's grid, metres (6.7 mm): :func:`cloth_contact_distance` keeps it."""
 
 
-def cloth_contact_distance(spacing: float | None) -> float:
+def cloth_contact_distance(spacing: float | None, clearance: float | None = None) -> float:
     """Contact distance, metres, of a cloth grid of ``spacing`` metres (None: the paper's):
-    max(:data:`CLOTH_THICKNESS`, sqrt(spacing^2 / 2 + :data:`CONTACT_CLEARANCE`^2)).
+    max(:data:`CLOTH_THICKNESS`, sqrt(spacing^2 / 2 + clearance^2)), the clearance
+    :data:`CONTACT_CLEARANCE` unless given (``experiments.bench.layers distance=cell:H``).
 
     The contacts are between particles, so a layer is a lattice with holes: a particle above
     the middle of a square cell is s / sqrt(2) from its four corners. With the paper's 8 mm
@@ -148,6 +149,9 @@ def cloth_contact_distance(spacing: float | None) -> float:
     plane. At this distance a particle over a cell's centre rests as high above the lower
     layer as on the paper's grid, 6.7 mm, so the rule gives 8 mm at 6.25 mm and keeps 8 mm
     on finer grids (docs/sim.md, "Layers on coarse grids")."""
+    if clearance is not None:
+        s = CLOTH_SPACING if spacing is None else spacing
+        return max(CLOTH_THICKNESS, math.sqrt(0.5 * s * s + clearance * clearance))
     if spacing is None or spacing <= CLOTH_SPACING:
         return CLOTH_THICKNESS
     return math.sqrt(0.5 * spacing * spacing + CONTACT_CLEARANCE**2)
