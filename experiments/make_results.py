@@ -767,9 +767,86 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     return out
 
 
+STUDY_HEADINGS = ("## Closed loop under model mismatch, and planning on a coarse cloth",
+                  "## Where closed loop pays: a sweep of model mismatch")
+"""The headings of the sections :func:`update_study_sections` owns (:func:`mpc_section`'s and
+:func:`mismatch_section`'s)."""
+
+
+def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None, docs=None) -> Path:
+    """Rewrite only the MPC / coarse and mismatch sections of an existing RESULTS.md page.
+
+    A fresh clone has no sweep run directories (they are not in git), so regenerating the
+    whole page there would drop what only those directories know (the sweep's wall time,
+    the plan figures). This keeps every other line of ``page`` as it is and replaces each of
+    :data:`STUDY_HEADINGS`'s sections (heading to the next ``## `` heading) by the one the
+    given directories generate; a section with no directory given is kept, and a new one goes
+    where the old one was, else before ``## GPU``, else at the end. Each new section says the
+    commit it was generated at. Written atomically.
+
+    Raises:
+        FileNotFoundError: ``page`` does not exist.
+        ValueError: no directory given, or the directories generate nothing (no mpc.csv,
+            coarse.csv or mismatch.csv with rows).
+    """
+    from kp_warp.io import atomic_write_bytes
+
+    page = Path(page)
+    if not page.is_file():
+        raise FileNotFoundError(f"{page}: no page to update (run make_results on the sweep first)")
+    if mpc_dir is None and coarse_dir is None and mismatch_dir is None:
+        raise ValueError("give at least one of --mpc, --coarse, --mismatch")
+    if coarse_dir is not None and mpc_dir is None:
+        # the section holds both tables: rewriting it from the coarse curve alone would drop the MPC one
+        raise ValueError("--coarse rewrites the section that also holds the MPC table: give --mpc DIR too (on a fresh "
+                         "clone, a folder holding copies of docs/results/mpc.csv and docs/figures/mpc.png under figures/)")
+    docs = Path(docs) if docs else REPO / "docs"
+    new = {}
+    if mpc_dir is not None or coarse_dir is not None:
+        new[STUDY_HEADINGS[0]] = mpc_section(Path(mpc_dir) if mpc_dir else None, docs, page.parent,
+                                             Path(coarse_dir) if coarse_dir else None)
+    if mismatch_dir is not None:
+        new[STUDY_HEADINGS[1]] = mismatch_section(Path(mismatch_dir), docs, page.parent)
+    new = {h: ls for h, ls in new.items() if ls}
+    if not new:
+        raise ValueError(f"nothing to write: no study table with rows under {mpc_dir or coarse_dir or mismatch_dir}")
+    stamp = f"_This section was regenerated at `{git('rev-parse', '--short', 'HEAD')}` on {time.strftime('%Y-%m-%d %H:%M %Z')} (`make_results --studies-only`)._"
+    for h, ls in new.items():
+        assert ls[0] == h, (ls[0], h)
+        new[h] = [ls[0], "", stamp] + ls[1:]
+    lines = page.read_text().split("\n")
+    out, placed, i = [], set(), 0
+    while i < len(lines):
+        if lines[i] in new:
+            h = lines[i]
+            j = i + 1
+            while j < len(lines) and not lines[j].startswith("## "):
+                j += 1
+            out += new[h]
+            placed.add(h)
+            i = j
+            continue
+        if lines[i] == "## GPU":
+            for h in STUDY_HEADINGS:   # sections the page did not have yet, in their usual place
+                if h in new and h not in placed:
+                    out += new[h]
+                    placed.add(h)
+        out.append(lines[i])
+        i += 1
+    for h in STUDY_HEADINGS:
+        if h in new and h not in placed:
+            out += [""] + new[h]
+    atomic_write_bytes(page, "\n".join(out).encode())
+    return page
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("sweep_dir")
+    ap.add_argument("sweep_dir", nargs="?", help="the sweep's directory (not with --studies-only)")
+    ap.add_argument("--studies-only", action="store_true",
+                    help="rewrite only the MPC / coarse and mismatch sections of the existing page (--out, default "
+                         "RESULTS.md) from --mpc / --coarse / --mismatch, keeping every other line: for a fresh "
+                         "clone, which has no sweep run directories")
     ap.add_argument("--csv", default=None, help="sweep CSV (default SWEEP_DIR/results.csv)")
     ap.add_argument("--out", default=None, help="page to write (default RESULTS.md at the repository root)")
     ap.add_argument("--docs", default=None, help="where figures/ and results/ copies go (default docs/)")
@@ -781,6 +858,16 @@ def main(argv=None) -> None:
     ap.add_argument("--mismatch", default=None, help="the mismatch study's directory "
                                                      "(python -m experiments.studies.mismatch) (mismatch.csv, figures/)")
     a = ap.parse_args(argv)
+    if a.studies_only:
+        if a.sweep_dir is not None:
+            ap.error("--studies-only takes no sweep directory")
+        try:
+            print(f"wrote {update_study_sections(a.out or REPO / 'RESULTS.md', a.mpc, a.coarse, a.mismatch, a.docs)}")
+        except (FileNotFoundError, ValueError) as e:
+            ap.error(str(e))
+        return
+    if a.sweep_dir is None:
+        ap.error("a sweep directory is needed (or --studies-only)")
     print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note, mpc_dir=a.mpc, coarse_dir=a.coarse, mismatch_dir=a.mismatch)}")
 
 

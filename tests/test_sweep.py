@@ -543,3 +543,47 @@ def test_the_material_key_keeps_run_hashes():
             run = [f"task={task}", "planner=cem_simple"]
             assert h(*run) == h(*run, "~task.material")
             assert h(*run) != h(*run, "task.material=xpbd")
+
+
+def test_studies_only_rewrites_the_study_sections_and_keeps_every_other_line(tmp_path):
+    """``make_results --studies-only`` (for a fresh clone, which has no run directories):
+    the MPC / coarse section is replaced by the one the directories give, the mismatch
+    section is added before ``## GPU``, every other line stays, and bad input is refused by
+    name."""
+    d = tmp_path / "mpc"
+    d.mkdir()
+    head = "task,execution,arm,seed,final_cost,success,planning_seconds,replan_every\n"
+    (d / "mpc.csv").write_text(head + "".join(f"cloth_diagonal_fold,mismatched,{a},{s},{c},{s < k},1,5\n"
+                                              for a, c, k in [("open", 0.020, 1), ("mpc", 0.010, 3)]
+                                              for s in range(3)))
+    page = tmp_path / "RESULTS.md"
+    before = ["# Results", "", "header line", "", "## Timings", "", "kept timing line", "",
+              make_results.STUDY_HEADINGS[0], "", "the old MPC table", "", "## GPU", "", "gpu line", "",
+              "## Figures", "", "![x](x.png)"]
+    page.write_text("\n".join(before))
+    with pytest.raises(ValueError, match="give --mpc"):
+        make_results.update_study_sections(page, coarse_dir=d, docs=tmp_path / "docs")
+    with pytest.raises(FileNotFoundError, match="no page"):
+        make_results.update_study_sections(tmp_path / "none.md", mpc_dir=d, docs=tmp_path / "docs")
+    with pytest.raises(ValueError, match="nothing to write"):
+        make_results.update_study_sections(page, mpc_dir=tmp_path / "empty", docs=tmp_path / "docs")
+    assert page.read_text() == "\n".join(before)   # a refused call leaves the page as it was
+    make_results.update_study_sections(page, mpc_dir=d, docs=tmp_path / "docs")
+    after = page.read_text().split("\n")
+    assert "the old MPC table" not in after and after.count(make_results.STUDY_HEADINGS[0]) == 1
+    assert "| 1/3 | 3/3 |" in "\n".join(after) and "regenerated at" in "\n".join(after)
+    kept = [ln for ln in before if ln and ln != "the old MPC table"]
+    assert [ln for ln in after if ln in kept] == kept   # every other line, in its order
+    assert all(ln in after for ln in ("header line", "kept timing line", "gpu line", "![x](x.png)"))
+    assert after.index(make_results.STUDY_HEADINGS[0]) < after.index("## GPU")
+    # the mismatch section, absent before, goes before ## GPU
+    mm = tmp_path / "mm"
+    mm.mkdir()
+    (mm / "mismatch.csv").write_text(
+        "task,factor,value,execution,arm,seed,final_cost,final_fraction,success,planning_seconds\n"
+        + "".join(f"cloth_diagonal_fold,friction,0.3,friction0.3,{a},{s},{c},0.1,{a == 'mpc'},1\n"
+                  for a, c in [("open", 0.03), ("mpc", 0.01)] for s in range(3)))
+    make_results.update_study_sections(page, mismatch_dir=mm, docs=tmp_path / "docs")
+    after2 = page.read_text().split("\n")
+    assert after2.index(make_results.STUDY_HEADINGS[1]) < after2.index("## GPU")
+    assert "| 1/3 | 3/3 |" in "\n".join(after2)           # the MPC section kept from the previous call
