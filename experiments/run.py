@@ -273,7 +273,7 @@ def results_record(cfg: DictConfig, run: Run, wall: float) -> dict:
         "cem": spec.cem.record() if spec.name != "scripted" else None,
         "mode": spec.mode, "replan_every": spec.replan_every,
         "planner_model": spec.model, "coarse_dim": spec.coarse_dim, "warm_start": spec.warm_start,
-        "reextract": spec.reextract,
+        "reextract": spec.reextract, "fine_iterations": spec.fine_iterations,
         "planning_particles": int((run.coarse_task or task).model.particle_count),
         "mismatch": mismatch.active, "execute": mismatch.record(),
         "key_particles": subs[-1]["key_particles"],
@@ -347,6 +347,8 @@ def config_hash(cfg: DictConfig) -> str:
         c["planner"].pop("warm_start")
     if (c.get("planner") or {}).get("reextract") is False:
         c["planner"].pop("reextract")
+    if (c.get("planner") or {}).get("fine_iterations") == 0:
+        c["planner"].pop("fine_iterations")
     if (c.get("task") or {}).get("material") == "jacobi":
         c["task"].pop("material")
     if (c.get("task") or {}).get("chain") == "paper":

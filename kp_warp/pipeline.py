@@ -57,6 +57,12 @@ class PlannerSpec:
             the reached state itself (Alg. 1 run on it as if it were the goal: its
             corners, creases and ridges) join the candidates, which only grow within a
             subgoal; False: the goal's key particles throughout, as the paper.
+        fine_iterations: model="coarse" only: after each plan made on the coarse cloth,
+            this many more CEM iterations on the task's own cloth (the executed one's
+            nominal model), warm-started from the coarse plan (its first sample and first
+            mean; with ``cem.keep_elites`` > 0 its last elites re-enter), at the first
+            variance the coarse plan's last elites spread over (their mean per-dimension
+            variance). 0: the coarse plan is executed as it is.
     """
 
     name: str
@@ -70,6 +76,7 @@ class PlannerSpec:
     coarse_dim: int | None = None
     warm_start: str = "none"
     reextract: bool = False
+    fine_iterations: int = 0
 
     def __post_init__(self):
         if self.name not in PLANNER_KINDS:
@@ -124,6 +131,14 @@ class PlannerSpec:
         elif self.coarse_dim is not None:
             raise ValueError(f"planner.coarse_dim={self.coarse_dim!r} is set but planner.model=full; "
                              f"set planner.model=coarse to plan on the coarse cloth")
+        f = self.fine_iterations
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not float(f).is_integer() or f < 0:
+            raise ValueError(f"planner.fine_iterations must be an integer >= 0, got {f!r}")
+        self.fine_iterations = int(f)
+        if self.fine_iterations and self.model != "coarse":
+            raise ValueError(f"planner.fine_iterations={self.fine_iterations} refines a coarse plan on the task's "
+                             "cloth: it needs planner.model=coarse (with model=full every iteration already runs "
+                             "there; raise planner.cem.iterations instead)")
 
 
 @dataclass
@@ -262,7 +277,8 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
                      seed: int, start_qd: np.ndarray | None = None, progress=None,
                      make_refine: Callable | None = None,
                      init_plan: np.ndarray | None = None,
-                     reextract: Callable[[np.ndarray], np.ndarray] | None = None) -> tuple[PlanResult, RolloutResult]:
+                     reextract: Callable[[np.ndarray], np.ndarray] | None = None,
+                     fine: Scene | None = None) -> tuple[PlanResult, RolloutResult]:
     """CEM for one subgoal (paper Sec. III-D), open loop or closed loop.
 
     Open loop (``spec.mode="open_loop"``, the paper): one plan over the horizon, made on
@@ -295,6 +311,9 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
             shifted mean and elites keep their picks: each pick value is re-encoded to its
             particle's slot in the grown set. The result's actions are encoded over the
             last set, ``extra["candidates_per_plan"]`` lists each plan's.
+        fine: with ``spec.fine_iterations`` > 0, the scene each plan is refined on after it
+            is made on ``planning`` (the task's own cloth, nominal model, over the same
+            pick slots; :func:`refine_on_fine`); None: no refinement.
 
     Returns:
         The :class:`PlanResult` over ``execution.candidates`` (open loop: the plan itself,
@@ -329,6 +348,8 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
                         init_mean=mean, init_elites=kept, init_plan=init_plan if r == 0 else None, **moving)
         if refine is not None:
             refined += refine.history
+        if fine is not None and spec.fine_iterations > 0:
+            plan = refine_on_fine(plan, fine, state, state_qd if moving else None, spec, seed + 7 * r + 3)
         k = min(k_exec, horizon - done) if mpc else (plan.steps or horizon)
         ex = execution.sim.rollout(state, plan.actions[None, :k], execution.candidates, record=True,
                                    start_qd=state_qd)
@@ -363,6 +384,44 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
     result = PlanResult(executed, np.asarray(execution.candidates), cost, history, seconds, rollouts,
                         horizon, extra)
     return result, trajectory
+
+
+def refine_on_fine(plan: PlanResult, fine: Scene, start: np.ndarray, start_qd: np.ndarray | None,
+                   spec: PlannerSpec, seed: int) -> PlanResult:
+    """``spec.fine_iterations`` CEM iterations on the fine scene, warm-started from a plan
+    made on a coarse one (``PlannerSpec.fine_iterations``).
+
+    The coarse plan is the first sample and the first mean, so the result costs at most
+    what the coarse plan costs on the fine cloth; with ``spec.cem.keep_elites`` > 0 its
+    last elites re-enter too. The first variance is the mean per-dimension variance of
+    those elites (the spread the coarse search ended at; ``spec.cem.init_var`` when there
+    is at most one elite), floored at 1e-4.
+
+    Args:
+        plan: the coarse plan; its actions (T, 4) hold pick slots of ``fine.candidates``.
+        fine: the task's own cloth, its candidates and metric.
+        start: (N, 3) the fine cloth's start, metres; ``start_qd`` its velocities (None: at rest).
+
+    Returns:
+        The refined :class:`PlanResult`: its cost is the fine model's; cost history,
+        iteration seconds and rollouts are the coarse plan's followed by the refinement's;
+        ``extra["coarse_cost"]`` is the coarse plan's own predicted cost.
+    """
+    from kp_warp.planners.cem import cem_plan
+
+    horizon = plan.actions.shape[0]
+    elites = np.asarray(plan.extra.get("elites", np.zeros((0, horizon, 4))))
+    var = float(np.mean(np.var(elites, axis=0))) if len(elites) > 1 else float(spec.cem.init_var)
+    cfg = replace(spec.cem, iterations=spec.fine_iterations, init_var=max(var, 1e-4))
+    moving = {} if start_qd is None else {"start_qd": np.asarray(start_qd, dtype=np.float64)}
+    fp = cem_plan(fine.sim, np.asarray(start, dtype=np.float64), fine.candidates, fine.metric, horizon, cfg, seed=seed,
+                  init_plan=np.asarray(plan.actions, dtype=np.float64),
+                  init_elites=elites if len(elites) else None, **moving)
+    return replace(fp, cost_history=list(plan.cost_history) + list(fp.cost_history),
+                   iteration_seconds=list(plan.iteration_seconds) + list(fp.iteration_seconds),
+                   rollouts=plan.rollouts + fp.rollouts,
+                   extra={**fp.extra, "coarse_cost": float(plan.cost),
+                          **{k: v for k, v in plan.extra.items() if k not in fp.extra}})
 
 
 def grow_candidates(candidates: np.ndarray, extra: np.ndarray) -> np.ndarray:
@@ -551,9 +610,11 @@ def run_pipeline(task: Task, spec: PlannerSpec, seed: int = 0, workers: int | No
                                                     **spec.simplify).key_particles
                         return np.asarray(found, dtype=np.int64)
                 try:
+                    fine = Scene(sim, x_cand, metric) if cmap is not None and spec.fine_iterations else None
                     plan, ex = plan_and_execute(planning, Scene(ex_sim, x_cand, metric), start, task.horizon, spec,
                                                 seed + 1000 * k, start_qd=start_qd, progress=cb,
-                                                make_refine=make_refine, init_plan=init_plan, reextract=reextract)
+                                                make_refine=make_refine, init_plan=init_plan, reextract=reextract,
+                                                fine=fine)
                 finally:
                     close()
                 if cmap is not None:

@@ -226,3 +226,46 @@ def test_the_coarse_task_keeps_the_tasks_overrides():
     assert coarse.object_size_m == pytest.approx(task.object_size_m)
     # explicit arguments go on top of the task's
     assert make_coarse_task(task, 6, solver={"friction": 0.5}).solver.damping == 1.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(fine_iterations=1), "needs planner.model=coarse"),
+    (dict(model="coarse", coarse_dim=6, fine_iterations=-1), "fine_iterations"),
+    (dict(model="coarse", coarse_dim=6, fine_iterations=1.5), "fine_iterations"),
+    (dict(model="coarse", coarse_dim=6, fine_iterations=True), "fine_iterations"),
+])
+def test_bad_fine_iterations_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        PlannerSpec("cem_simple", **kwargs)
+
+
+def test_fine_iterations_refine_the_coarse_plan_on_the_fine_cloth(side_fold, same_size_coarse_task, monkeypatch):
+    """``fine_iterations=1``: after the coarse plan, one CEM iteration on the task's own
+    cloth, from that plan. Its cost is the fine cloth's and at most what the coarse plan
+    (the same one, found without refinement) costs there; its history and rollouts are the
+    coarse plan's followed by the refinement's; and the fine cloth is planned on."""
+    from dataclasses import replace
+
+    from conftest import RecordingSimulator
+
+    task = side_fold
+    coarse = same_size_coarse_task(task, 6)
+    base = _coarse_spec()
+    plain = run_pipeline(task, base, seed=2, workers=1, coarse_task=coarse).subgoals[0]
+    calls = []
+    make_fine, make_coarse = task.simulator, coarse.simulator
+    monkeypatch.setattr(task, "simulator", lambda workers=None: RecordingSimulator(make_fine(workers), calls, "fine"))
+    monkeypatch.setattr(coarse, "simulator", lambda workers=None: RecordingSimulator(make_coarse(workers), calls, "coarse"))
+    r = run_pipeline(task, replace(base, fine_iterations=1), seed=2, workers=1, coarse_task=coarse)
+    sg = r.subgoals[0]
+    assert {(c.kind, c.sim) for c in calls} == {("plan", "coarse"), ("plan", "fine"), ("exec", "fine")}
+    np.testing.assert_array_equal(sg.candidates, plain.candidates)
+    assert sg.plan.cost_history[:2] == plain.plan.cost_history and len(sg.plan.cost_history) == 3
+    assert sg.plan.rollouts == plain.plan.rollouts + 8 and len(sg.plan.iteration_seconds) == 3
+    assert sg.plan.extra["coarse_cost"] == pytest.approx(plain.plan.cost, abs=0)
+    sim = make_fine(1)
+    metric = task.subgoals[0].make_metric(task.start_q)
+    on_fine = float(metric(sim.rollout(task.start_q, plain.plan.actions[None], plain.candidates).final_q)[0])
+    sim.close()
+    assert sg.plan.cost <= on_fine + 1e-9            # the coarse plan is the refinement's first sample
+    assert r.final_cost == pytest.approx(sg.plan.cost, abs=1e-6)   # executed on the model it was refined on

@@ -115,6 +115,18 @@ def test_mpc_false_runs_the_coarse_curve_alone(tmp_path):
     coarse = _rows(out / "coarse.csv")
     assert sorted(r["model"] for r in coarse) == ["coarse", "full"]
     assert all(r["success"] in ("True", "False") and r["material"] == "jacobi" for r in coarse)
+    # coarse_fine_iterations=0,1 adds the refined arm in cells of its own; the others are reused
+    full_cell = out / "cells" / "coarse__cloth_side_fold__nominal__full__seed0.json"
+    before = full_cell.stat().st_mtime_ns
+    assert S.main(["preset=tiny", "seeds=1", "mpc=false", "coarse_task=cloth_side_fold", "coarse_dims=6", f"dir={out}",
+                   "workers=1", "task.settle_steps=5", "plot=true", "coarse_fine_iterations=0,1"]) == 0
+    assert full_cell.stat().st_mtime_ns == before
+    coarse = {r["model"]: r for r in _rows(out / "coarse.csv")}
+    assert set(coarse) == {"coarse", "coarse+fine1", "full"}
+    assert coarse["coarse+fine1"]["fine_iterations"] == "1" and coarse["coarse"]["fine_iterations"] == "0"
+    assert int(coarse["coarse+fine1"]["rollouts"]) > int(coarse["coarse"]["rollouts"])
+    assert (out / "cells" / "coarse__cloth_side_fold__nominal__coarse_fine1_M6__seed0.json").exists()
+    assert (out / "figures" / "coarse.png").exists()
 
 
 def test_reextract_adds_an_mpc_arm_at_mpcs_budget(tmp_path, capsys):

@@ -360,6 +360,13 @@ def test_coarse_curve_from_its_own_dir_needs_both_arms_to_fold(tmp_path):
     assert "| 15 x 15 | 225 | 0.0180 | 50.0 | 6.0x | -10% | 3 | 3/3 |" in text
     assert "| 10 x 10 | 100 | 0.0210 | 40.0 | 7.5x | +5% | 3 | 2/3 |" in text
     assert "**met at M = 15**" in text                     # M = 10 folds 2 of 3: not both folding
+    # a refined arm (planner.fine_iterations) is a line of its own, not merged into its M
+    ref = "".join(f"cloth_diagonal_fold,coarse+fine1,10,100,1600,{s},0.019,True,55,xpbd\n" for s in range(3))
+    (d / "coarse.csv").write_text(head + full + m10 + ref)
+    text = "\n".join(make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=d))
+    assert "| 10 x 10 | 100 | 0.0210 | 40.0 | 7.5x | +5% | 3 | 2/3 |" in text
+    assert "| 10 x 10, then 1 iteration on the full cloth | 100 | 0.0190 | 55.0 | 5.5x | -5% | 3 | 3/3 |" in text
+    assert "**met at M = 10 (then 1 on the full cloth)**" in text
     (d / "coarse.csv").write_text(head + full.replace("True", "False") + m15)
     text = "\n".join(make_results.mpc_section(None, tmp_path / "docs", tmp_path, coarse_dir=d))
     assert "**missed**" in text

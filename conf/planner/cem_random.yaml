@@ -28,5 +28,6 @@ mode: open_loop     # open_loop (the paper) | mpc: replan every replan_every act
 replan_every: null  # K, actions executed between replans (mode=mpc)
 model: full         # full: plan on the task's object | coarse: on a coarse_dim x coarse_dim cloth of the same size (cloth tasks)
 coarse_dim: null    # M, the coarse cloth's side in particles (model=coarse; >= 4, below the task's)
+fine_iterations: 0  # model=coarse: CEM iterations on the task's own cloth after each coarse plan, warm-started from it (0: none)
 reextract: false    # mode=mpc over key particles: at each replan the reached state's own key particles join the candidates
 warm_start: ${oc.select:planner.budget.${task.kind}.warm_start,none}   # none: the first CEM mean is 0 (the paper) | scripted: start from the scripted policy over these candidates; a preset may set it per object kind (planner.budget.<kind>.warm_start)

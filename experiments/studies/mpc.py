@@ -5,6 +5,7 @@ cloths (issue 12): ``python -m experiments.studies.mpc``.
         [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
         [stretch=0.7] [bend=0.7] [mass=1.3] [friction=0.5]
         [coarse_task=cloth_side_fold] [coarse_dims=15,25,40] [coarse_fine_dim=null] [coarse=true]
+        [coarse_fine_iterations=0]
         [arms=open,mpc] [executions=nominal,mismatched] [mpc=true] [plot=true] [HYDRA_OVERRIDE ...]
 
 **The MPC study**: every task x {nominal, mismatched} execution x {open loop, MPC} x seed.
@@ -30,6 +31,9 @@ for each M in ``coarse_dims`` below the fine cloth's side, and on the full cloth
 and scored on the full cloth, nominal model; the fine cloth's side is ``coarse_fine_dim``
 (default the preset's ``task.dim``). It reports executed cost and planning seconds
 (``planning_seconds``: the CEM iterations' wall time) against M.
+``coarse_fine_iterations=0,K`` adds, beside the plain coarse plans (0), each coarse plan
+refined by K CEM iterations on the full cloth (``planner.fine_iterations=K``), an arm of its
+own (model ``coarse+fineK``, cells ``coarse_fineK_M<M>``); cells already made are reused.
 
 Each cell (one run) writes ``DIR/cells/NAME.json`` atomically: its settings, its config
 hash and experiments.run's results record. A cell whose file holds this config's hash
@@ -59,7 +63,7 @@ DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
     "replan_every": "5", "stretch": "0.7", "bend": "0.7", "mass": "1.3", "friction": "0.5",
     "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": "true",
-    "arms": "open,mpc", "executions": "nominal,mismatched", "mpc": "true", "plot": "true",
+    "coarse_fine_iterations": "0", "arms": "open,mpc", "executions": "nominal,mismatched", "mpc": "true", "plot": "true",
 }
 """The study's own keys and their defaults."""
 EXECUTIONS = ("nominal", "mismatched")
@@ -72,7 +76,7 @@ MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "success", "pla
 """The last four are the execution model's settings (results.json's ``execute``; friction
 empty where the task's own is kept), so that RESULTS.md states what was run."""
 COARSE_COLUMNS = ["task", "model", "coarse_dim", "planning_particles", "particles", "seed", "final_cost",
-                  "success", "planning_seconds", "wall_seconds", "rollouts", "material"]
+                  "success", "planning_seconds", "wall_seconds", "rollouts", "material", "fine_iterations"]
 
 
 def mpc_budget(population: int, elites: int, iterations: int, horizon: int, replan_every: int) -> dict:
@@ -156,9 +160,13 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
         skipped = [m for m in dims if not 4 <= m < side]
         if skipped:
             print(f"coarse curve: skipping M = {skipped} (needs 4 <= M < the fine cloth's {side})", file=sys.stderr)
-        for m in sorted(set(dims) - set(skipped)):
-            arms.append(("coarse", task, "nominal", "coarse", m,
-                         [*fine, "planner.model=coarse", f"planner.coarse_dim={m}"]))
+        fis = int_list(opts["coarse_fine_iterations"], "coarse_fine_iterations")
+        if min(fis) < 0:
+            raise ValueError(f"coarse_fine_iterations must be >= 0, got {fis}")
+        for fi, m in ((fi, m) for fi in dict.fromkeys(fis) for m in sorted(set(dims) - set(skipped))):
+            arms.append(("coarse", task, "nominal", "coarse" if fi == 0 else f"coarse_fine{fi}_M", m,
+                         [*fine, "planner.model=coarse", f"planner.coarse_dim={m}"]
+                         + ([f"planner.fine_iterations={fi}"] if fi else [])))
         arms.append(("coarse", task, "nominal", "full", None, fine))
     if not arms:
         raise ValueError("nothing to run: mpc=false and coarse=false")
@@ -170,8 +178,10 @@ def _row(record: dict, columns: list[str]) -> dict:
     r = record["results"]
     replans = [s["replans"] for s in r["subgoals"]]
     ex = r.get("execute", {})
+    fi = int(r.get("fine_iterations") or 0)   # runs before the option: none
     values = {**record, **r, **{k: ex.get(k) for k in ("stretch_scale", "bend_scale", "mass_scale")},
-              "friction": ex.get("solver", {}).get("friction"), "model": r["planner_model"], "replans": max(replans),
+              "friction": ex.get("solver", {}).get("friction"), "fine_iterations": fi,
+              "model": r["planner_model"] + (f"+fine{fi}" if fi else ""), "replans": max(replans),
               "coarse_dim": record["coarse_dim"] or int(round(math.sqrt(r["planning_particles"])))}
     return {c: values.get(c) for c in columns}
 
@@ -238,13 +248,16 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.4))
     for ax, key, label in ((axes[0], "final_cost", "executed cost (m)"),
                            (axes[1], "planning_seconds", "planning seconds")):
-        for model, marker in (("coarse", "o"), ("full", "s")):
+        models = sorted({mo for _, mo in groups}, key=lambda mo: (mo == "full", mo))
+        for model, marker in zip(models, "o^vDs" if len(models) <= 5 else "o" * len(models)):
             pts = [(m, stats([r[key] for r in rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]))
                    for m, mo in groups if mo == model]
+            label = ("planned on the full cloth" if model == "full" else "planned on M x M" if model == "coarse"
+                     else f"planned on M x M, then {model.split('+fine')[1]} on the full cloth")
             if pts:
-                ax.errorbar([p[0] for p in pts], [p[1][0] for p in pts], yerr=[p[1][1] for p in pts], marker=marker,
-                            capsize=3, linestyle="-" if model == "coarse" else "none",
-                            label="planned on M x M" if model == "coarse" else "planned on the full cloth")
+                ax.errorbar([p[0] for p in pts], [p[1][0] for p in pts], yerr=[p[1][1] for p in pts],
+                            marker="s" if model == "full" else marker, capsize=3,
+                            linestyle="none" if model == "full" else "-", label=label)
         ax.set_xlabel("planning cloth side M (particles)")
         ax.set_ylabel(label)
         ax.legend(fontsize=8)
