@@ -652,6 +652,26 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
     return lines
 
 
+def planned_on(rows: list[dict]) -> str:
+    """A sentence on the cloth the plans were made on and the material, from a study CSV's
+    ``planner_model``, ``coarse_dim``, ``fine_iterations`` and ``material`` columns ("" when
+    the CSV predates them)."""
+    models = {(r.get("planner_model"), r.get("coarse_dim"), r.get("fine_iterations")) for r in rows}
+    materials = sorted({r.get("material") for r in rows if r.get("material")})
+    if not any(m[0] for m in models):
+        return ""
+    parts = []
+    for model, dim, fine in sorted(models, key=str):
+        if model == "coarse":
+            parts.append(f"a {dim} x {dim} cloth (`planner.model=coarse`)"
+                         + (f", each plan then refined by {fine} CEM iteration(s) on the task's cloth"
+                            if fine not in (None, "", "0", 0) else ""))
+        else:
+            parts.append("the task's own cloth")
+    return (" The plans were made on " + " / ".join(parts)
+            + (f"; cloth material {' / '.join(materials)}." if materials else "."))
+
+
 def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[str]:
     """Issue 19's mismatch sweep (``python -m experiments.studies.mismatch``), from
     ``mismatch.csv`` in ``mismatch_dir``: per task and execution model, open loop against MPC,
@@ -668,8 +688,8 @@ def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[s
              f"From `python -m experiments.studies.mismatch` ({mismatch_dir}; docs/results/mismatch.csv). Plans are "
              "made on the task's model and executed on one that differs in one factor: every spring's stiffness "
              "(`stiffnessS`, x S), the ground friction (`frictionF`, the coefficient F) or every mass (`massM`, "
-             "x M). MPC replans from the state reached at the open loop's planning rollouts.", "",
-             M.markdown_table(rows), ""]
+             "x M). MPC replans from the state reached at the open loop's planning rollouts."
+             + planned_on(rows), "", M.markdown_table(rows), ""]
     for task in dict.fromkeys(r["task"] for r in rows):
         cmp = {e: M.compare(rows, task, e) for e in dict.fromkeys(r["execution"] for r in rows if r["task"] == task)
                if e != "nominal"}

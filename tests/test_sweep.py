@@ -594,3 +594,15 @@ def test_studies_only_rewrites_the_study_sections_and_keeps_every_other_line(tmp
     after2 = page.read_text().split("\n")
     assert after2.index(make_results.STUDY_HEADINGS[1]) < after2.index("## GPU")
     assert "| 1/3 | 3/3 |" in "\n".join(after2)           # the MPC section kept from the previous call
+
+
+def test_planned_on_says_which_cloth_the_plans_were_made_on():
+    """The mismatch section's sentence on the planning cloth, from the CSV's columns; none
+    for a CSV that predates them."""
+    rows = [{"planner_model": "coarse", "coarse_dim": "15", "fine_iterations": "", "material": "xpbd"}]
+    assert make_results.planned_on(rows) == (" The plans were made on a 15 x 15 cloth (`planner.model=coarse`); "
+                                             "cloth material xpbd.")
+    rows[0]["fine_iterations"] = "1"
+    assert "refined by 1 CEM iteration(s) on the task's cloth" in make_results.planned_on(rows)
+    assert make_results.planned_on([{"planner_model": "full", "material": ""}]) == " The plans were made on the task's own cloth."
+    assert make_results.planned_on([{"task": "t"}]) == ""

@@ -64,7 +64,8 @@ PAYS_COST = 0.30
 PAYS_P = 0.05
 """... with Welch's p on the costs below this."""
 COLUMNS = ["task", "factor", "value", "execution", "arm", "seed", "final_cost", "final_fraction", "success",
-           "planning_seconds", "wall_seconds", "rollouts", "stretch_scale", "bend_scale", "mass_scale", "friction"]
+           "planning_seconds", "wall_seconds", "rollouts", "stretch_scale", "bend_scale", "mass_scale", "friction",
+           "material", "planner_model", "coarse_dim", "fine_iterations"]
 
 
 def factor_overrides(factor: str, value: float) -> list[str]:

@@ -252,12 +252,13 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
         for model, marker in zip(models, "o^vDs" if len(models) <= 5 else "o" * len(models)):
             pts = [(m, stats([r[key] for r in rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]))
                    for m, mo in groups if mo == model]
-            label = ("planned on the full cloth" if model == "full" else "planned on M x M" if model == "coarse"
-                     else f"planned on M x M, then {model.split('+fine')[1]} on the full cloth")
+            k = model.split("+fine")[1] if "+fine" in model else ""
+            legend = ("planned on the full cloth" if model == "full" else "planned on M x M" if model == "coarse"
+                      else f"planned on M x M, then {k} CEM iteration{'s' if k != '1' else ''} on the full cloth")
             if pts:
                 ax.errorbar([p[0] for p in pts], [p[1][0] for p in pts], yerr=[p[1][1] for p in pts],
                             marker="s" if model == "full" else marker, capsize=3,
-                            linestyle="none" if model == "full" else "-", label=label)
+                            linestyle="none" if model == "full" else "-", label=legend)
         ax.set_xlabel("planning cloth side M (particles)")
         ax.set_ylabel(label)
         ax.legend(fontsize=8)
