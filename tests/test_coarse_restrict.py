@@ -1,0 +1,41 @@
+"""experiments.studies.coarse_restrict: the idle motion of the task's cloth and of the coarse
+cloth restricted from it, from a hand-made run directory."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.studies import coarse_restrict as CR
+
+
+def _run_dir(tmp_path, states, kind="cloth"):
+    d = tmp_path / "run"
+    d.mkdir()
+    np.savez(d / "plan.npz", states=states)
+    (d / "results.json").write_text(json.dumps({"task": "cloth_diagonal_fold", "kind": kind,
+                                                "particles": states.shape[1], "material": "xpbd"}))
+    return d
+
+
+def test_a_flat_cloth_at_rest_stays_put_on_both_cloths(tmp_path):
+    from kp_warp.tasks import make_task
+
+    task = make_task("cloth_diagonal_fold", dim=12, material="xpbd", settle_steps=5)
+    lifted = task.start_q.copy()
+    lifted[:, 1] += 0.05                              # dropped from 5 cm: both fall about as far
+    d = _run_dir(tmp_path, np.stack([task.start_q, lifted]).astype(np.float32))
+    rows = CR.idle_motion(d, 6, [0, 1])
+    assert [r["state"] for r in rows] == [0, 1]
+    assert rows[0]["fine_max_mm"] < 1.0 and rows[0]["coarse_max_mm"] < 1.0
+    assert rows[1]["fine_mean_mm"] > 5 and rows[1]["coarse_mean_mm"] > 5
+    assert rows[1]["coarse_mean_mm"] == pytest.approx(rows[1]["fine_mean_mm"], rel=0.5)
+
+
+def test_bad_input_is_refused_by_name(tmp_path, capsys):
+    d = _run_dir(tmp_path, np.zeros((2, 144, 3), np.float32), kind="rope")
+    with pytest.raises(ValueError, match="cloth run"):
+        CR.idle_motion(d, 6, [0])
+    assert CR.main([str(tmp_path / "nowhere")]) == 2
+    assert CR.main([str(d), "colour=red"]) == 2
+    assert "unknown option 'colour'" in capsys.readouterr().err
