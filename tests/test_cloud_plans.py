@@ -115,8 +115,8 @@ def test_bad_cloud_options_fail_before_anything_is_built(overrides, message):
 
 
 def test_indexed_runs_keep_their_config_hash():
-    """cloud.cost=null, planner.cem.stop_cost=null, planner.warm_start=none and
-    planner.reextract=false leave the hash of the runs made before those options existed (a sweep resumes on it); setting any
+    """cloud.cost=null, planner.cem.stop_cost=null, planner.warm_start=none,
+    planner.reextract=false and planner.fine_iterations=0 leave the hash of the runs made before those options existed (a sweep resumes on it); setting any
     of them changes it."""
     import hashlib
 
@@ -131,6 +131,7 @@ def test_indexed_runs_keep_their_config_hash():
     c["planner"]["cem"].pop("stop_cost")
     assert c["planner"].pop("warm_start") == "none"
     assert c["planner"].pop("reextract") is False
+    assert c["planner"].pop("fine_iterations") == 0
     old = hashlib.sha256(json.dumps(c, sort_keys=True, default=str).encode()).hexdigest()[:16]
     assert R.config_hash(cfg) == old
     assert R.config_hash(_compose(["task=rope_fold", "cloud.cost=chamfer"])) != old
@@ -139,6 +140,8 @@ def test_indexed_runs_keep_their_config_hash():
     assert R.config_hash(_compose(["task=rope_fold", "planner.mode=mpc", "planner.replan_every=5"])) != \
         R.config_hash(_compose(["task=rope_fold", "planner.mode=mpc", "planner.replan_every=5",
                                 "planner.reextract=true"]))
+    coarse = ["task=cloth_side_fold", "planner.model=coarse", "planner.coarse_dim=6"]
+    assert R.config_hash(_compose(coarse)) != R.config_hash(_compose(coarse + ["planner.fine_iterations=1"]))
 
 
 def test_custom_cloud_goal_plans_by_its_own_cloud(tmp_path, side16):
