@@ -620,6 +620,7 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
                   + (" folded |" if folds else ""),
                   "|---|---|---|---|---|---|---|" + ("---|" if folds else "")]
         from experiments.studies.cells import flag
+        from experiments.studies.mpc import fine_iterations_of, fine_suffix
 
         rate = lambda rs: sum(flag(r["success"]) for r in rs) / len(rs)  # noqa: E731
         hits = []
@@ -632,15 +633,14 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
                 continue
             c = np.mean([float(r["final_cost"]) for r in rs])
             ts = np.mean([float(r["planning_seconds"]) for r in rs])
-            refined = model.split("+fine")[1] if "+fine" in model else None
-            label = (f"full ({rs[0]['particles']} particles)" if m == "full" else f"{m} x {m}" + (
-                f", then {refined} iteration{'s' if refined != '1' else ''} on the full cloth" if refined else ""))
+            label = f"full ({rs[0]['particles']} particles)" if m == "full" else f"{m} x {m}{fine_suffix(model)}"
             n_folded = sum(flag(r["success"]) for r in rs) if folds else None
             lines.append(f"| {label} | {rs[0]['planning_particles']} | {_f(c)} | {ts:.1f} | {f_time / ts:.1f}x | "
                          f"{(c / f_cost - 1) * 100:+.0f}% | {len(rs)} |" + (f" {n_folded}/{len(rs)} |" if folds else ""))
             both_fold = not folds or (full and rate(rs) >= 0.9 and rate(full) >= 0.9)
             if m != "full" and f_time / ts >= 5 and c <= 1.2 * f_cost and both_fold:
-                hits.append(m if not refined else f"{m} (then {refined} on the full cloth)")
+                k = fine_iterations_of(model)
+                hits.append(f"{m} (then {k} on the full cloth)" if k else m)
         lines += ["", "Target: at some M, at least 5x faster planning with an executed cost within 20% of planning "
                   "on the full cloth" + (", both folding (at least 90% of the seeds each)" if folds else "")
                   + f": **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**."

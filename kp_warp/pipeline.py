@@ -348,7 +348,7 @@ def plan_and_execute(planning: Scene, execution: Scene, start: np.ndarray, horiz
                         init_mean=mean, init_elites=kept, init_plan=init_plan if r == 0 else None, **moving)
         if refine is not None:
             refined += refine.history
-        if fine is not None and spec.fine_iterations > 0:
+        if fine is not None:
             plan = refine_on_fine(plan, fine, state, state_qd if moving else None, spec, seed + 7 * r + 3)
         k = min(k_exec, horizon - done) if mpc else (plan.steps or horizon)
         ex = execution.sim.rollout(state, plan.actions[None, :k], execution.candidates, record=True,

@@ -1,20 +1,27 @@
 """experiments.studies.coarse_restrict: the idle motion of the task's cloth and of the coarse
 cloth restricted from it, from a hand-made run directory."""
 
-import json
-
 import numpy as np
 import pytest
 
 from experiments.studies import coarse_restrict as CR
 
 
-def _run_dir(tmp_path, states, kind="cloth"):
+def _run_dir(tmp_path, states, task="cloth_diagonal_fold"):
+    """A run directory as experiments.run writes it: its resolved config.yaml and plan.npz."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from experiments.common import REPO
+
     d = tmp_path / "run"
     d.mkdir()
     np.savez(d / "plan.npz", states=states)
-    (d / "results.json").write_text(json.dumps({"task": "cloth_diagonal_fold", "kind": kind,
-                                                "particles": states.shape[1], "material": "xpbd"}))
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base=None):
+        cfg = compose(config_name="config", overrides=[f"task={task}", "task.dim=12", "task.material=xpbd",
+                                                       "task.settle_steps=5"] if task.startswith("cloth")
+                      else [f"task={task}"])
+    (d / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     return d
 
 
@@ -33,7 +40,7 @@ def test_a_flat_cloth_at_rest_stays_put_on_both_cloths(tmp_path):
 
 
 def test_bad_input_is_refused_by_name(tmp_path, capsys):
-    d = _run_dir(tmp_path, np.zeros((2, 144, 3), np.float32), kind="rope")
+    d = _run_dir(tmp_path, np.zeros((2, 41, 3), np.float32), task="rope_fold")
     with pytest.raises(ValueError, match="cloth run"):
         CR.idle_motion(d, 6, [0])
     assert CR.main([str(tmp_path / "nowhere")]) == 2

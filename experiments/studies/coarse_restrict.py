@@ -2,8 +2,8 @@
 
     python -m experiments.studies.coarse_restrict RUN_DIR [coarse_dim=15] [states=0,5,10,15]
 
-Reads ``RUN_DIR/plan.npz`` and ``RUN_DIR/results.json`` of a cloth run of
-``experiments.run`` (its task, grid and material), restricts the executed states after the
+Reads ``RUN_DIR/plan.npz`` and ``RUN_DIR/config.yaml`` of a cloth run of
+``experiments.run`` (its task is rebuilt as the run built it, overrides included), restricts the executed states after the
 given numbers of actions to the M x M cloth that ``planner.model=coarse`` plans on
 (:class:`kp_warp.planners.coarse.CoarseMap`, as an MPC replan starts), and simulates one idle
 action (nothing held) from rest on both cloths. It prints, per state, how far the particles
@@ -24,18 +24,19 @@ import numpy as np
 def idle_motion(run_dir: Path, coarse_dim: int, states: list[int]) -> list[dict]:
     """Per state index k: {"state", "fine_mean_mm", "fine_max_mm", "coarse_mean_mm",
     "coarse_max_mm"}, the displacement over one idle action from rest."""
+    from omegaconf import OmegaConf
+
+    from experiments.run import build_task
     from kp_warp.pipeline import make_coarse_task
     from kp_warp.planners.coarse import CoarseMap
     from kp_warp.sim.actions import encode_pick
-    from kp_warp.tasks import make_task
 
     plan = np.load(run_dir / "plan.npz")
-    res = json.loads((run_dir / "results.json").read_text())
-    if res.get("kind") != "cloth":
-        raise ValueError(f"{run_dir}: a cloth run is needed, got kind {res.get('kind')!r}")
-    dim = int(round(np.sqrt(res["particles"])))
-    task = make_task(res["task"], dim=dim, material=res.get("material") or "jacobi")
-    coarse = make_coarse_task(task, coarse_dim)
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    if cfg.task.kind != "cloth":
+        raise ValueError(f"{run_dir}: a cloth run is needed, got kind {cfg.task.kind!r}")
+    task = build_task(cfg, "cpu")
+    coarse = make_coarse_task(task, coarse_dim)   # as experiments.run builds the coarse planning task
     cmap = CoarseMap.between(task.rest_q, coarse.rest_q, task.faces)
     fine_sim, coarse_sim = task.simulator(1), coarse.simulator(1)
     idle = np.zeros((1, 1, 4))

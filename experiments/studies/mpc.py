@@ -48,6 +48,7 @@ Any argument that is not one of the keys above is a Hydra override for every run
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 from pathlib import Path
@@ -77,6 +78,19 @@ MPC_COLUMNS = ["task", "execution", "arm", "seed", "final_cost", "success", "pla
 empty where the task's own is kept), so that RESULTS.md states what was run."""
 COARSE_COLUMNS = ["task", "model", "coarse_dim", "planning_particles", "particles", "seed", "final_cost",
                   "success", "planning_seconds", "wall_seconds", "rollouts", "material", "fine_iterations"]
+
+
+def fine_iterations_of(model: str) -> int:
+    """K of a coarse.csv ``model`` "coarse+fineK" (refined by K CEM iterations on the full
+    cloth); 0 for "coarse" and "full"."""
+    return int(model.split("+fine")[1]) if "+fine" in model else 0
+
+
+def fine_suffix(model: str) -> str:
+    """The refinement of a coarse.csv ``model`` as words: ", then K iteration(s) on the full
+    cloth" ("" for none)."""
+    k = fine_iterations_of(model)
+    return f", then {k} iteration{'s' if k != 1 else ''} on the full cloth" if k else ""
 
 
 def mpc_budget(population: int, elites: int, iterations: int, horizon: int, replan_every: int) -> dict:
@@ -249,12 +263,10 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
     for ax, key, label in ((axes[0], "final_cost", "executed cost (m)"),
                            (axes[1], "planning_seconds", "planning seconds")):
         models = sorted({mo for _, mo in groups}, key=lambda mo: (mo == "full", mo))
-        for model, marker in zip(models, "o^vDs" if len(models) <= 5 else "o" * len(models)):
+        for model, marker in zip(models, itertools.cycle("o^vD")):
             pts = [(m, stats([r[key] for r in rows if (int(r["coarse_dim"]), r["model"]) == (m, model)]))
                    for m, mo in groups if mo == model]
-            k = model.split("+fine")[1] if "+fine" in model else ""
-            legend = ("planned on the full cloth" if model == "full" else "planned on M x M" if model == "coarse"
-                      else f"planned on M x M, then {k} CEM iteration{'s' if k != '1' else ''} on the full cloth")
+            legend = "planned on the full cloth" if model == "full" else "planned on M x M" + fine_suffix(model)
             if pts:
                 ax.errorbar([p[0] for p in pts], [p[1][0] for p in pts], yerr=[p[1][1] for p in pts],
                             marker="s" if model == "full" else marker, capsize=3,
