@@ -1,4 +1,4 @@
-"""Picking: one held particle per instance (paper Eq. 1, REFERENCE.md "Action").
+"""Picking: one held particle per instance (paper Eq. 1, docs/paper.md "Action").
 
 A held particle is kinematic: its inverse mass is 0 for every constraint, and it moves by
 the picker's delta every substep. ``pick_index[b] = -1`` means None (nothing held).

@@ -1,6 +1,6 @@
 """Rest geometry shared by the simulator, the simplifier and the tasks.
 
-Conventions (REFERENCE.md): metres, y is up, the ground is y = 0. Objects are centred on
+Conventions (docs/paper.md): metres, y is up, the ground is y = 0. Objects are centred on
 the origin in x-z. A cloth particle index is ``row * cols + col``; ``col`` runs along +x
 and ``row`` along +z.
 """

@@ -5,7 +5,7 @@
 Hydra stops at ``experiments/``; this module takes a :class:`~kp_warp.tasks.Task` and a
 :class:`PlannerSpec` and returns a :class:`RunResult`.
 
-Planning and execution may use different models (issue 12): the plan may be made on a
+Planning and execution may use different models: the plan may be made on a
 coarse cloth of the same size (``PlannerSpec.model="coarse"``,
 :mod:`kp_warp.planners.coarse`) and executed on another simulator (a mismatched model,
 :mod:`kp_warp.sim.mismatch`). What is executed is what is scored.

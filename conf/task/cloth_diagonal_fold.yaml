@@ -1,4 +1,4 @@
-# REFERENCE.md task: cloth diagonal fold. 90 x 90 grid, 0.00625 m spacing.
+# docs/paper.md task: cloth diagonal fold. 90 x 90 grid, 0.00625 m spacing.
 _target_: kp_warp.tasks.make_task
 name: cloth_diagonal_fold
 kind: cloth

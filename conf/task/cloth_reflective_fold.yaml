@@ -1,4 +1,4 @@
-# REFERENCE.md task: cloth reflective fold. 100 x 100 grid, 0.00625 m spacing.
+# docs/paper.md task: cloth reflective fold. 100 x 100 grid, 0.00625 m spacing.
 _target_: kp_warp.tasks.make_task
 name: cloth_reflective_fold
 kind: cloth

@@ -1,4 +1,4 @@
-# REFERENCE.md task: cloth side fold. 100 x 100 grid, 0.00625 m spacing.
+# docs/paper.md task: cloth side fold. 100 x 100 grid, 0.00625 m spacing.
 _target_: kp_warp.tasks.make_task
 name: cloth_side_fold
 kind: cloth

@@ -1,4 +1,4 @@
-# REFERENCE.md task: rope_straighten. Object: 41-particle rope, 0.5 m.
+# docs/paper.md task: rope_straighten. Object: 41-particle rope, 0.5 m.
 _target_: kp_warp.tasks.make_task
 name: rope_straighten
 kind: rope

@@ -1,4 +1,4 @@
-"""Cross-entropy method over open-loop action sequences (paper Sec. IV-A; REFERENCE.md
+"""Cross-entropy method over open-loop action sequences (paper Sec. IV-A; docs/paper.md
 "CEM as the authors ran it"): one plan of dimension 4T, Gaussian samples clipped to
 [-1, 1], mean and variance refitted to the elites with no smoothing, and the best sample
 so far kept in the population (elitism) and returned."""

@@ -16,7 +16,7 @@ all by nearest particle at rest (3-D rest positions, metres):
   restricts to the flat coarse cloth at rest exactly, and any affine motion of the fine
   cloth to the same motion of the coarse one; nearest-particle snapping started each coarse
   plan with edge strains of -38% to +23% (40 to 25), a spring-back the fine cloth does not
-  have (issue 19). Each subgoal's, and each MPC replan's, coarse planning starts from the
+  have. Each subgoal's, and each MPC replan's, coarse planning starts from the
   executed fine state (positions and velocities) restricted this way.
 
 Array code only (NumPy, SciPy's KD-tree); no simulation.

@@ -1,4 +1,4 @@
-"""The paper's normalised action (Eq. 1; REFERENCE.md "Action") and its decoding."""
+"""The paper's normalised action (Eq. 1; docs/paper.md "Action") and its decoding."""
 
 from __future__ import annotations
 

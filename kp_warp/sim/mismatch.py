@@ -3,7 +3,7 @@
 A plan is made on the task's :class:`~kp_warp.sim.model.Model` and
 :class:`~kp_warp.sim.solver.SolverConfig`; :func:`execution_model` builds the pair it is
 executed on from a :class:`Mismatch`, so that one can ask how much a plan relies on the
-planning model being exact (issue 12).
+planning model being exact.
 
 What a scale means in this solver. A spring family is either position based (XPBD
 compliance 0; stiffness k in [0, 1], the fraction of the violation removed per

@@ -225,7 +225,7 @@ def build_rope(
 ) -> Model:
     """A rope of ``n`` particles: stretch springs (i, i+1), bend springs (i, i+2).
 
-    Defaults are REFERENCE.md's straightening config (stretch 0.9, bend 0.8, mass 0.5);
+    Defaults are docs/paper.md's straightening config (stretch 0.9, bend 0.8, mass 0.5);
     folding uses stretch 0.95, bend 0.95, mass 0.8. ``mass`` is the per-particle mass, kg.
     ``radius`` is the ground clearance of a particle, metres. ``pinned``: particle indices
     given inverse mass 0 (fixed in space), e.g. ``[0, n - 1]`` for a rope hung by its ends.
@@ -253,7 +253,7 @@ def cloth_resolution_parameters(spacing: float) -> dict:
     cloth is the same material at any resolution (docs/sim.md, "Coarser cloths").
 
     The reference is the paper's 6.25 mm grid with 1 kg per particle and bend compliance
-    1e-4 m/N (REFERENCE.md). At spacing s:
+    1e-4 m/N (docs/paper.md). At spacing s:
 
     - mass per area is kept: a particle weighs (s / 6.25 mm)^2 kg (inverse mass the inverse);
     - bending energy per area is kept: a two-apart spring's length change under a curvature
@@ -277,7 +277,7 @@ CLOTH_MATERIALS = ("jacobi", "xpbd")
 """The cloth materials (docs/sim.md, "One material at every grid"):
 
 - ``"jacobi"`` (the default, what every result so far ran): rigid stretch and shear springs
-  (PBD stiffness 0.8 / 0.9, REFERENCE.md); the cloth's stretch is what the Jacobi solve
+  (PBD stiffness 0.8 / 0.9, docs/paper.md); the cloth's stretch is what the Jacobi solve
   leaves unconverged, so each grid needs its own solve (``kp_warp.sim.solver.COARSE_CLOTH_SOLVE``);
 - ``"xpbd"``: stretch and shear springs of a physical compliance,
   :data:`XPBD_CLOTH_COMPLIANCE` at every spacing; the solve is a convergence setting
@@ -328,7 +328,7 @@ def build_cloth(
     shear_compliance: float = 0.0,
     material: str = "jacobi",
 ) -> Model:
-    """A rows x cols grid cloth (REFERENCE.md): neighbour (stretch 0.8), diagonal (shear 0.9)
+    """A rows x cols grid cloth (docs/paper.md): neighbour (stretch 0.8), diagonal (shear 0.9)
     and two-apart (bend 1.0) springs; flat at y = 0.005 m.
 
     ``bend_compliance`` (m/N) softens the two-apart springs so the cloth can crease; with 0

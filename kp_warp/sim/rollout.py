@@ -21,7 +21,7 @@ from kp_warp.sim.solver import Solver, SolverConfig
 from kp_warp.sim.state import Control, State
 
 DT = 0.01
-"""Sim step, seconds (REFERENCE.md)."""
+"""Sim step, seconds (docs/paper.md)."""
 
 
 @dataclass

@@ -544,7 +544,7 @@ def fit_residual(q: np.ndarray, faces: np.ndarray, points: np.ndarray, gap: floa
 
 
 def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_rounds: int = 8) -> CloudFit:
-    """An indexed goal for a cloth from a top-view cloud of its goal (issue 21, item 2).
+    """An indexed goal for a cloth from a top-view cloud of its goal.
 
     Fold prior (:func:`fold_prior`), then :func:`refine` (``refine_rounds`` rounds; 0
     keeps the prior), kept if it lowers the residual enough (:data:`REFINE_GAIN`). The cloud is checked first (:func:`validate_cloud`).

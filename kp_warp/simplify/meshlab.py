@@ -1,4 +1,4 @@
-"""Optional backend: pymeshlab's quadric edge collapse, the authors' tool (REFERENCE.md).
+"""Optional backend: pymeshlab's quadric edge collapse, the authors' tool (docs/paper.md).
 
 pymeshlab (GPL-3) is never imported by the library itself: each call runs in a fresh
 child process (multiprocessing "spawn"), because pymeshlab keeps state between calls in one

@@ -1,4 +1,4 @@
-"""Plan toward a camera's view of the goal instead of the indexed goal (issue 21, item 3).
+"""Plan toward a camera's view of the goal instead of the indexed goal.
 
 A task's subgoal holds an indexed goal: where each particle must go. A robot's user has a
 depth camera's top view of the goal, an unordered cloud that shows only the upper layer.

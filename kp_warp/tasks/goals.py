@@ -1,6 +1,6 @@
 """Goal configurations of the six tasks, built in pure NumPy (no simulator).
 
-These are the "index-copy goals" of REFERENCE.md ("The six tasks"): a group of particles
+These are the "index-copy goals" of docs/paper.md ("The six tasks"): a group of particles
 is copied onto the mirrored rest positions of another group, with a small +y offset per
 layer. They are not settled by a simulator; once the tasks can settle them, the settled
 goals replace these for planning, and the simplifier (``kp_warp.simplify``) accepts both.
@@ -24,7 +24,7 @@ from kp_warp.geometry import (
 )
 
 LAYER_OFFSET = 0.05
-"""Height added per folded layer in the index-copy cloth goals, metres (REFERENCE.md)."""
+"""Height added per folded layer in the index-copy cloth goals, metres (docs/paper.md)."""
 
 
 @dataclass
@@ -75,7 +75,7 @@ def _walk(angles: np.ndarray, spacing: float) -> np.ndarray:
 
 
 def rope_crumpled_start(n: int = 41, seed: int = 0, end_to_end: float = 0.22) -> np.ndarray:
-    """Crumpled rope start for the straightening task (REFERENCE.md, task 1).
+    """Crumpled rope start for the straightening task (docs/paper.md, task 1).
 
     A planar random walk in x-z with every neighbour distance equal to ``ROPE_SPACING``;
     the turning amplitude is bisected so the end-to-end distance is ``end_to_end``.
@@ -121,7 +121,7 @@ ROPE_FOLD_CORNERS_Z = np.array([0.0, 3.0, 6.0, 6.0, 6.0, 3.0, 0.0]) * np.sqrt(3.
 
 
 def rope_fold_goal(n: int = 41, crossing_lift: float = ROPE_SPACING) -> np.ndarray:
-    """Rope folding goal: the crossed triangle of REFERENCE.md (task 2).
+    """Rope folding goal: the crossed triangle of docs/paper.md (task 2).
 
     The polyline ``x = [-3, 0, 3, 0, -3, 0, 3] / 60``, ``z = [0, 3, 6, 6, 6, 3, 0] * sqrt(3) / 60``
     has corners at arc lengths 0, 6, 12, 15, 18, 24, 30 (x 0.5 / 30 m, total 0.5 m); its
@@ -259,7 +259,7 @@ def cloth_underneath_fold_goal(dim: int = 100, spacing: float = CLOTH_SPACING) -
     :func:`cloth_reflective_fold_goal`; ``pairs`` = [(b, the a particle it lies on, or the
     c particle where no a is beneath), (a, the c particle it lies on)]. The authors reused
     the reflective pairs, which charge the tucked goal two layer gaps for b over c and so
-    score the reflective fold better than the tuck (REFERENCE.md task 6).
+    score the reflective fold better than the tuck (docs/paper.md task 6).
     """
     return _z_fold(dim, "underneath", a_on_top=False, spacing=spacing)
 
@@ -272,7 +272,7 @@ CLOTH_GOALS = {
 }
 
 CLOTH_DIMS = {"diagonal": 90, "side": 100, "reflective": 100, "underneath": 100}
-"""Cloth side per task, particles (REFERENCE.md)."""
+"""Cloth side per task, particles (docs/paper.md)."""
 
 
 def cloth_quarter_fold_goal(dim: int = 100, spacing: float = CLOTH_SPACING) -> FoldGoal:
@@ -303,7 +303,7 @@ CHAINS = {
     "tuck": {"underneath": ["quarter", "underneath"]},
 }
 """The intermediate goals each cloth task plans through, by chain. ``paper``: the authors'
-(paper Sec. III-D, REFERENCE.md), where the underneath fold goes through the reflective
+(paper Sec. III-D, docs/paper.md), where the underneath fold goes through the reflective
 goal, whose top layer ``a`` the last subgoal must then move under the layer it lies on.
 ``tuck``: the underneath fold as two folds, ``a`` onto ``b`` (:func:`cloth_quarter_fold_goal`)
 and that stack flipped onto ``c``, so no subgoal swaps two layers."""

@@ -109,7 +109,7 @@ class TermsMetric:
 
 @dataclass
 class EndpointLengthError(TermsMetric):
-    """Rope straightening: | ||p_0 - p_{N-1}|| - L |, metres (REFERENCE.md task 1).
+    """Rope straightening: | ||p_0 - p_{N-1}|| - L |, metres (docs/paper.md task 1).
 
     Attributes:
         length: L, the rope's rest length, metres.
@@ -169,7 +169,7 @@ class BipartiteDistance:
 
 @dataclass
 class FoldDistance(TermsMetric):
-    """Cloth fold distance (REFERENCE.md tasks 3-6), metres:
+    """Cloth fold distance (docs/paper.md tasks 3-6), metres:
 
         sum_k mean_i ||q[upper_k,i] - q[lower_k,i]||                          (the paper's form)
         + order_weight * sum_k mean_i max(0, margin - (y[upper_k,i] - y[lower_k,i]))  (only between moving layers)
@@ -232,7 +232,7 @@ class FoldDistance(TermsMetric):
 @dataclass
 class VisibleChamfer:
     """Two-sided Chamfer distance from what a camera above the table would see of each
-    configuration to a goal cloud seen the same way (issue 21, item 3), metres:
+    configuration to a goal cloud seen the same way, metres:
 
         cost[b] = 1/2 mean_{p in S_b} min_{c in C} ||p - c|| + 1/2 mean_{c in C} min_{p in S_b} ||p - c||
 
@@ -347,7 +347,7 @@ as well in the plane as one on it, so the cost alone cannot tell them apart."""
 
 
 def fold_success(cost: float, object_size: float, layer_order: float | None) -> bool:
-    """Issue 17's success: cost <= :data:`SUCCESS_COST_FRACTION` x the object's size, and
+    """A run's success: cost <= :data:`SUCCESS_COST_FRACTION` x the object's size, and
     a layer order of at least :data:`SUCCESS_LAYER_ORDER` where the task has folded layers
     (``layer_order`` None: a rope, no layers)."""
     if not np.isfinite(cost) or cost > SUCCESS_COST_FRACTION * object_size:

@@ -1,4 +1,4 @@
-"""The six tasks of the paper (Sec. IV-B; REFERENCE.md "The six tasks") and custom goals.
+"""The six tasks of the paper (Sec. IV-B; docs/paper.md "The six tasks") and custom goals.
 
 A :class:`Task` bundles the object (a sim ``Model`` and solver settings), its start
 configuration, and the ordered subgoals it plans through (paper Sec. III-D). Goals are
