@@ -1,14 +1,23 @@
 """``RESULTS.md`` from a sweep: ``python -m experiments.make_results SWEEP_DIR [--out RESULTS.md]``.
 
 Every number and every verdict in the page is computed here from the sweep's CSV
-(``SWEEP_DIR/results.csv``) and its log (``SWEEP_DIR/sweep.json``, for the wall time);
-nothing is simulated again and no claim is written by hand. The paper's claims are
+(``SWEEP_DIR/results.csv``, else ``SWEEP_DIR/sweep.csv``) and its log (``SWEEP_DIR/sweep.json``,
+for the wall time and the machine); nothing is simulated again. The paper's claims are
 encoded in :data:`PAPER_CLAIMS` and :data:`PAPER_ELEMENTS`, and each is checked against our
 numbers with Welch's 95% interval of the difference of mean final costs
 (:func:`experiments.aggregate.welch_ci`). Where we disagree, the page says so.
 
+What the table cannot know (each task's command and wall time, what the snapshots show) is
+read from ``docs/results/sweep_notes.yaml`` (:data:`NOTES`), written by hand, and the page
+marks it as such.
+
 The figures of ``SWEEP_DIR/figures`` (``python -m experiments.plot``) and the CSV are
 copied into ``docs/figures/`` and ``docs/results/`` so the page renders from the repository.
+A directory without figures (a clone holds no run directories, so it cannot redraw the two
+figures read from ``plan.npz``) keeps the copies already in ``docs/figures/`` and the page
+shows those. On such a clone the page is regenerated from the tables in docs/results alone::
+
+    python -m experiments.make_results docs/results --mpc docs/results --mismatch docs/results
 """
 
 from __future__ import annotations
@@ -25,6 +34,10 @@ import numpy as np
 from experiments.aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
 from experiments.common import REPO, cpu_name, git
 from experiments.plot import planner_label, planners_of, tasks_of
+
+NOTES = Path("results") / "sweep_notes.yaml"
+"""The hand-written notes of the sweep, relative to the docs folder (keys: ``machine``, ``rows``,
+``plan_figures``, ``snapshots``, ``findings``; see the file)."""
 
 WARM_LABEL = {"none": "mean 0", "scripted": "scripted"}
 """The scale table's 'first plan' column: a CEM run's first sampling mean (``planner.warm_start``)."""
@@ -73,6 +86,30 @@ def _g(x: float) -> str:
     if x is None or not np.isfinite(x):
         return "n/a"
     return f"{x:.3g}"
+
+
+def _anchor(heading: str) -> str:
+    """The fragment GitHub gives a markdown heading (``## Key particles (x)`` -> ``#key-particles-x``)."""
+    text = heading.lstrip("#").strip().lower()
+    return "#" + "".join(c for c in text if c.isalnum() or c in " -_").replace(" ", "-")
+
+
+def _pointer(*keys) -> str:
+    """An RFC 6901 JSON pointer to ``keys`` (``~`` and ``/`` escaped)."""
+    return "".join("/" + str(k).replace("~", "~0").replace("/", "~1") for k in keys)
+
+
+def _jlink(text: str, path: Path, out_parent: Path, *keys) -> str:
+    """``text`` as a link into the JSON file that holds the number, at its JSON pointer."""
+    return f"[{text}]({os.path.relpath(path, out_parent)}#{_pointer(*keys)})"
+
+
+def load_notes(docs: Path) -> dict:
+    """The hand-written notes of the sweep (:data:`NOTES` under ``docs``); {} when absent."""
+    import yaml
+
+    path = Path(docs) / NOTES
+    return (yaml.safe_load(path.read_text()) or {}) if path.exists() else {}
 
 
 def costs(rows, task, planner) -> np.ndarray:
@@ -129,8 +166,15 @@ def scale_section(rows) -> list[str]:
     return out + [""]
 
 
+KEY_HEADING = "## Key particles (paper Sec. IV-C.1, Fig. 4)"
+PLANNER_HEADING = "## Planners: final cost (paper Sec. IV-C.2, Fig. 7)"
+GAP_HEADING = "### The gap grows with the task's difficulty"
+SNAPSHOT_HEADING = "## What the plans do"
+
+
 def _key_table(rows, scale: str) -> tuple[list[str], list[str]]:
-    out = [f"| task | particles | paper | ours: N_S | ours: key particles | verdict |",
+    """The key-particle table of ``rows`` and the tasks whose size differs from the paper's."""
+    out = ["| task | particles | paper | ours: N_S | ours: key particles | verdict |",
            "|---|---|---|---|---|---|"]
     disagreements = []
     for t in tasks_of(rows):
@@ -152,16 +196,17 @@ def _key_table(rows, scale: str) -> tuple[list[str], list[str]]:
         else:
             v = (f"**differs** (median {med:g} vs {paper[0]} {paper[1]}"
                  + (f"; equal in {hits} of {len(ours)} runs)" if hits else ")"))
-            disagreements.append(f"{t} ({scale}, {parts} particles): the simplified model has {_counts(ours)} "
-                                 f"{paper[1]}, the paper {paper[0]}.")
+            disagreements.append(t)
         out.append(f"| {t} | {parts} | {paper[0]} {paper[1]} | {_counts(n_el)} | {_counts(n_key)} | {v} |")
     return out + [""], disagreements
 
 
-def key_section(rows, paper_rows=None) -> tuple[list[str], list[str]]:
+def key_section(rows, paper_rows=None, figure: list[str] = ()) -> tuple[list[str], list[str]]:
     """Key-particle counts of the sweep's runs (last subgoal) and, if given, of the
-    simplification-only run at the paper's scale (``experiments.studies.simplify_paper``)."""
-    out = ["## Key particles (paper Sec. IV-C.1, Fig. 4)", "",
+    simplification-only run at the paper's scale (``experiments.studies.simplify_paper``),
+    with ``figure`` (markdown lines) below; and the disagreements with the paper, one line
+    per scale naming the tasks (the numbers stay in the tables)."""
+    out = [KEY_HEADING, "",
            "The paper reports the simplified model's size: key particles for the rope, triangles for the "
            "cloth. Ours is N_S (rope: corners = key particles; cloth: triangles) and the key particles kept "
            "after the geodesic filter, for the last subgoal.", ""]
@@ -176,10 +221,15 @@ def key_section(rows, paper_rows=None) -> tuple[list[str], list[str]]:
             final += [r for r in rs if r["subgoal"] == name]
         lines, dis = _key_table(final, "paper scale")
         out += ["### At the paper's scale (simplification only, `experiments.studies.simplify_paper`)", ""] + lines
-        disagreements += dis
+        if dis:
+            disagreements.append(f"The simplified model's size differs from the paper's at the paper's scale: "
+                                 f"{', '.join(dis)} ([Key particles]({_anchor(KEY_HEADING)})).")
     lines, dis = _key_table(rows, "sweep scale")
-    out += ["### In the sweep (its goals, at the sweep's scale)", ""] + lines
-    return out, disagreements + dis
+    out += ["### In the sweep (its goals, at the sweep's scale)", ""] + lines + list(figure)
+    if dis:
+        disagreements.append(f"The simplified model's size differs from the paper's at the sweep's scale: "
+                             f"{', '.join(dis)} ([Key particles]({_anchor(KEY_HEADING)})).")
+    return out, disagreements
 
 
 def summary_section(rows) -> list[str]:
@@ -310,72 +360,102 @@ def reference_section(rows, docs: Path, out_parent: Path) -> list[str]:
     return out + [""]
 
 
-def planner_section(rows) -> tuple[list[str], list[str]]:
-    out = ["## Planners: final cost (paper Sec. IV-C.2, Fig. 7)", "",
-           "Executed final cost in metres (the task metric after running the plan), mean over seeds with a "
-           "95% Student-t interval; lower is better. *Winner* is the lowest mean; the margin is to the "
-           "runner-up, with Welch's 95% interval of the difference.", ""]
+def planner_section(rows, figures: list[str] = (), findings: dict | None = None) -> tuple[list[str], list[str]]:
+    """Per task: the winner and each of the paper's claims as Welch comparisons of mean final
+    cost, then the task's hand-written ``findings``; the gap across the three-layer folds;
+    ``figures`` (markdown lines) under the intro. Returns the lines and the disagreements
+    (words and a link to the table; the numbers stay in it)."""
+    findings = findings or {}
+    out = [PLANNER_HEADING, "",
+           "Each table compares two planners' mean executed final costs (the summary table's means) with "
+           "Welch's 95% interval of the difference A − B and its p; the percentage is of B's mean. *Winner* is "
+           "the lowest mean, the runner-up the next.", ""]
+    plan_gap = []
+    for t in tasks_of(rows):
+        for p in planners_of([r for r in rows if r["task"] == t and r["planner"] != "scripted"]):
+            last = [floats(r["cost_history"])[-1] for r in rows
+                    if r["task"] == t and r["planner"] == p and r["cost_history"]]
+            if last and _f(float(np.mean(last))) != _f(float(np.mean(costs(rows, t, p)))):
+                plan_gap.append((t, p, float(np.mean(last))))
+    if plan_gap:
+        out += ["Where a CEM planner's mean best cost at its last iteration (last subgoal, the planning model's) "
+                "differs from its mean executed final cost:", "", "| task | planner | mean best cost at the last CEM "
+                "iteration, last subgoal (m) |", "|---|---|---|"]
+        out += [f"| {t} | {planner_label(p)} | {_f(c)} |" for t, p, c in plan_gap] + [""]
+    else:
+        out += ["On every task each CEM planner's mean best cost at its last iteration (last subgoal, the planning "
+                "model's) equals its mean executed final cost to the digits shown.", ""]
+    out += list(figures)
     disagreements = []
     for t in tasks_of(rows):
-        tr = [r for r in rows if r["task"] == t]
-        ps = planners_of(tr)
-        out += [f"### {t}", "", "| planner | n | mean final cost (m) | 95% CI (m) | mean best cost at the last CEM iteration, last subgoal (m) |",
-                "|---|---|---|---|---|"]
-        means = {}
-        for p in ps:
-            c = costs(rows, t, p)
-            m, lo, hi, n = mean_ci(c)
-            means[p] = float(m)
-            last = [floats(r["cost_history"])[-1] for r in tr if r["planner"] == p and r["cost_history"]]
-            out.append(f"| {planner_label(p)} | {int(n)} | {_f(float(m))} | [{_f(float(lo))}, {_f(float(hi))}] | "
-                       f"{_f(float(np.mean(last))) if last else 'n/a'} |")
+        ps = planners_of([r for r in rows if r["task"] == t])
+        means = {p: float(np.mean(costs(rows, t, p))) for p in ps if len(costs(rows, t, p))}
         ranked = sorted(means, key=lambda p: (not np.isfinite(means[p]), means[p]))
+        pairs = [(a, b, words) for task, a, b, words in PAPER_CLAIMS if task == t and a in means and b in means]
+        out += [f"### {t}", ""]
+        winner_row = None
         if len(ranked) >= 2:
             w, r2 = ranked[0], ranked[1]
-            a, b = costs(rows, t, w), costs(rows, t, r2)
-            d, lo, hi, p = welch_ci(a, b)
-            sig = "significant" if np.isfinite(hi) and hi < 0 else "not significant"
-            out += ["", f"Winner: **{planner_label(w)}**, {_f(-d)} m ({_g(-d / np.mean(b) * 100)}%) below "
-                        f"the runner-up {planner_label(r2)} ({planner_label(w)} − {planner_label(r2)}: "
-                        f"{diff_text(a, b)}; {sig} at 95%)."]
-        out += ["", "| paper's claim | ours | numbers |", "|---|---|---|"]
-        for task, a, b, words in PAPER_CLAIMS:
-            if task != t or a not in means or b not in means:
-                continue
-            v, nums = verdict(costs(rows, t, a), costs(rows, t, b))
-            out.append(f"| {words} | {v if v.startswith('agrees') else '**' + v + '**'} | {nums} |")
-            if v.startswith("disagrees"):
-                disagreements.append(f"{t}: the paper says {words}; we measure {planner_label(a)} − "
-                                     f"{planner_label(b)} = {nums} ({v}).")
+            out += [f"Winner: **{planner_label(w)}**; runner-up {planner_label(r2)}.", ""]
+            if not any({a, b} == {w, r2} for a, b, _ in pairs):
+                d, lo, hi, pv = welch_ci(costs(rows, t, w), costs(rows, t, r2))
+                sig = "significant" if np.isfinite(hi) and hi < 0 else "not significant"
+                winner_row = (w, r2, None, f"{sig} at 95%")
+        out += ["| A − B | the paper says | ours | mean difference (m) | % of B | 95% CI (m) | Welch p |",
+                "|---|---|---|---|---|---|---|"]
+        for a, b, words, v in ([winner_row] if winner_row else []) + [(a, b, words, None) for a, b, words in pairs]:
+            ca, cb = costs(rows, t, a), costs(rows, t, b)
+            if v is None:
+                v, _ = verdict(ca, cb)
+                if v.startswith("disagrees"):
+                    disagreements.append(f"{t}: the paper says {words}; ours **{v}** ([{t}](#{t})).")
+                v = v if v.startswith("agrees") else f"**{v}**"
+            d, lo, hi, pv = welch_ci(ca, cb)
+            mb = float(np.mean(cb))
+            rel = d / mb * 100 if mb else np.nan
+            both = " (winner and runner-up)" if len(ranked) >= 2 and {a, b} == set(ranked[:2]) else ""
+            out.append(f"| {planner_label(a)} − {planner_label(b)}{both} | {words or '–'} | {v} | {_f(d)} | "
+                       f"{'+' if rel > 0 else ''}{_g(rel)}% | [{_f(lo)}, {_f(hi)}] | {_g(pv)} |")
         out.append("")
+        if findings.get(t):
+            out += [f"- {x}" for x in findings[t]] + [""]
     gaps = []
     for t in GAP_TASKS:
         a, b = costs(rows, t, "cem_original"), costs(rows, t, "cem_simple")
         if len(a) and len(b):
             gaps.append((t, welch_ci(a, b)))
     if len(gaps) == len(GAP_TASKS):
-        out += ["### The gap grows with the task's difficulty", "",
+        out += [GAP_HEADING, "",
                 "The paper: the CEM(Original) − CEM(Simple) gap grows from side to reflective to underneath folding.",
                 "", "| task | CEM(Original) − CEM(Simple) (m) | 95% CI (m) |", "|---|---|---|"]
         out += [f"| {t} | {_f(g[0])} | [{_f(g[1])}, {_f(g[2])}] |" for t, g in gaps]
         grows = all(gaps[i][1][0] < gaps[i + 1][1][0] for i in range(len(gaps) - 1))
-        out += ["", f"Ours: the mean gap {'grows' if grows else '**does not grow**'} in that order "
-                f"({' → '.join(_f(g[0]) for _, g in gaps)} m)" + ("." if grows else
-                                                                   ", which disagrees with the paper."), ""]
+        out += ["", f"Ours: the mean gap {'grows' if grows else '**does not grow**'} in that order"
+                + ("." if grows else ", which disagrees with the paper."), ""]
         if not grows:
-            disagreements.append("the CEM(Original) − CEM(Simple) gap does not grow from side to reflective to "
-                                 f"underneath folding ({' → '.join(_f(g[0]) for _, g in gaps)} m).")
+            disagreements.append("The CEM(Original) − CEM(Simple) gap does not grow from side to reflective to "
+                                 f"underneath folding ([the gap]({_anchor(GAP_HEADING)})).")
     return out, disagreements
+
+
+def machine_words(sweep_log: dict, notes: dict) -> str:
+    """The machine the sweep's runs ran on: from ``sweep.json``'s invocations, else the notes'
+    ``machine``, else this machine (``experiments.common.cpu_name``), said to be this one."""
+    inv = sweep_log.get("invocations", [])
+    names = [i.get("cpu_name") for i in inv if i.get("cpu_name")]
+    if names:
+        return (f"{_counts(names)}, {_counts([i.get('cpu_count') for i in inv])} cores, "
+                f"{_counts([i.get('n_jobs') for i in inv])} runs in parallel (sweep.json)")
+    if notes.get("machine"):
+        return " ".join(str(notes["machine"]).split())
+    return f"not recorded; this page was generated on {cpu_name()}, {os.cpu_count()} cores"
 
 
 def timing_section(rows, sweep_log: dict, paper_rows=None, n_carried: int = 0) -> list[str]:
     inv = sweep_log.get("invocations", [])
-    jobs = _counts([i.get("n_jobs") for i in inv]) if inv else "unknown"
-    cpus = _counts([i.get("cpu_count") for i in inv]) if inv else str(os.cpu_count())
     out = ["## Timings", "",
-           f"Machine: {_counts([i.get('cpu_name') for i in inv if i.get('cpu_name')], '') or cpu_name()}, {cpus} cores (shared with other work while the sweep ran), {jobs} runs "
-           "in parallel, each on one rollout thread (`workers=1`) when more than one ran at a time. "
-           "The paper: Xeon E5-2650 with a GTX 1070, 8 rollout processes.", "",
+           "Ours on the machine of [Provenance](#provenance); the paper's on a Xeon E5-2650 with a GTX 1070, "
+           "8 rollout processes.", "",
            "| quantity | paper | ours (measured) | ours at the paper's scale (extrapolated) |",
            "|---|---|---|---|"]
     for kind in ("rope", "cloth"):
@@ -409,18 +489,17 @@ def timing_section(rows, sweep_log: dict, paper_rows=None, n_carried: int = 0) -
                        f"{_counts([r['particles'] for r in pr])} particles) | measured at that scale |")
     wall = np.array([float(r["wall_seconds"]) for r in rows if r["wall_seconds"]])
     out.append("")
+    runs = (f"{len(rows)} finished runs add up to {wall.sum() / 60:.1f} min of run time "
+            f"(median {np.median(wall):.1f} s per run)")
     if inv:
         total = sum(float(i.get("wall_seconds", 0)) for i in inv)
         out.append(f"The sweep took **{total / 60:.1f} min** of wall time over {len(inv)} invocation(s) of "
-                   f"`python -m experiments.sweep` (n_jobs {_counts([i.get('n_jobs') for i in inv])}); its "
-                   f"{len(rows)} finished runs add up to {wall.sum() / 60:.1f} min of run time "
-                   f"(median {np.median(wall):.1f} s per run)."
+                   f"`python -m experiments.sweep` (n_jobs {_counts([i.get('n_jobs') for i in inv])}); its {runs}."
                    + (f" sweep.json logs only the invocations that ran in this directory; {n_carried} of the runs "
                       "were carried from an earlier table, and their invocations are not in it."
                       if n_carried else ""))
     else:
-        out.append(f"No sweep.json was found, so the sweep's wall time is unknown; its {len(rows)} runs add up to "
-                   f"{wall.sum() / 60:.1f} min of run time.")
+        out.append(f"The {runs}; each task's wall time is in [Provenance](#provenance).")
     return out + [""]
 
 
@@ -431,7 +510,9 @@ def copy_artifacts(sweep_dir: Path, csv_path: Path, docs: Path, prefix: str) -> 
     figs = []
     for p in sorted((sweep_dir / "figures").glob("*.png")):
         figs.append(atomic_write_bytes(docs / "figures" / f"{prefix}{p.name}", p.read_bytes()))
-    csv_copy = atomic_write_bytes(docs / "results" / f"{prefix.rstrip('_') or 'sweep'}.csv", csv_path.read_bytes())
+    csv_copy = docs / "results" / f"{prefix.rstrip('_') or 'sweep'}.csv"
+    if not (csv_copy.exists() and csv_copy.resolve() == Path(csv_path).resolve()):   # the table itself: no copy
+        atomic_write_bytes(csv_copy, csv_path.read_bytes())
     return figs, csv_copy
 
 
@@ -454,8 +535,11 @@ FIGURE_CAPTIONS = {
 }
 
 
-def grad_section(docs: Path) -> list[str]:
-    """cem_grad against cem_simple, from ``docs/results/bench_grad_*.json`` (experiments.bench.grad)."""
+def grad_section(docs: Path, out_parent: Path | None = None) -> list[str]:
+    """cem_grad against cem_simple, from ``docs/results/bench_grad_*.json`` (experiments.bench.grad);
+    every number read from a JSON file is a link to it at its JSON pointer (``out_parent``: the
+    page's folder, default the repository's)."""
+    out_parent = Path(out_parent) if out_parent is not None else REPO
     files = sorted((docs / "results").glob("bench_grad_*.json"))
     if not files:
         return []
@@ -471,15 +555,22 @@ def grad_section(docs: Path) -> list[str]:
         data = json.loads(f.read_text())
         if "budgets" in data:
             b = data["budgets"]
-            verdicts.append(f"- {f.name}: cloth {data['dim']} x {data['dim']} particles (the paper's size), "
-                            f"{b['cloth']['population']} samples x {b['cloth']['iterations']} iterations; rope "
-                            f"{b['rope']['population']} x {b['rope']['iterations']}.")
+            at = lambda text, *keys: _jlink(text, f, out_parent, *keys)  # noqa: E731
+            verdicts.append(f"- {f.name}: cloth {at(str(data['dim']), 'dim')} x {data['dim']} particles (the paper's "
+                            f"size), {at(str(b['cloth']['population']), 'budgets', 'cloth', 'population')} samples x "
+                            f"{at(str(b['cloth']['iterations']), 'budgets', 'cloth', 'iterations')} iterations; rope "
+                            f"{at(str(b['rope']['population']), 'budgets', 'rope', 'population')} x "
+                            f"{at(str(b['rope']['iterations']), 'budgets', 'rope', 'iterations')}.")
         for task, t in data["tasks"].items():
-            for r in t["rows"]:
+            for i, r in enumerate(t["rows"]):
+                at = lambda key, text: _jlink(text, f, out_parent, "tasks", task, "rows", i, key)  # noqa: E731
                 reach = r["grad_rollouts_to_reach"]
-                lines.append(f"| {task} | {r['seed']} | {_f(r['simple_cost'])} | {_f(r['grad_cost'])} | "
-                             f"{reach if reach is not None else 'not reached'} | {r['simple_rollouts']} | "
-                             f"{r['simple_wall_s']:.1f} / {r['grad_wall_s']:.1f} |")
+                lines.append(f"| {task} | {r['seed']} | {at('simple_cost', _f(r['simple_cost']))} | "
+                             f"{at('grad_cost', _f(r['grad_cost']))} | "
+                             f"{at('grad_rollouts_to_reach', str(reach)) if reach is not None else 'not reached'} | "
+                             f"{at('simple_rollouts', str(r['simple_rollouts']))} | "
+                             f"{at('simple_wall_s', format(r['simple_wall_s'], '.1f'))} / "
+                             f"{at('grad_wall_s', format(r['grad_wall_s'], '.1f'))} |")
             fracs = [r["grad_rollouts_to_reach"] / r["simple_rollouts"] for r in t["rows"]
                      if r["grad_rollouts_to_reach"] is not None]
             n = len(t["rows"])
@@ -490,18 +581,26 @@ def grad_section(docs: Path) -> list[str]:
                             + (f", after {np.mean(fracs):.2f} of the budget on average (max {max(fracs):.2f})"
                                if fracs else "")
                             + f": the 0.5 target is **{'met' if met else 'missed'}**.")
-    tape = [(task, r) for f in files for task, t in json.loads(f.read_text())["tasks"].items() for r in t["rows"]
-            if r.get("tape_gap_m") is not None]
+    tape = [(f, task, i, r) for f in files for task, t in json.loads(f.read_text())["tasks"].items()
+            for i, r in enumerate(t["rows"]) if r.get("tape_gap_m") is not None]
     if tape:
         lines_t = ["", "What the tape's missing self-collision costs (cem_grad's refinements, per run): the tape's error "
                    "on elites the full simulator scored, and the improvement the Adam steps made on the tape against "
                    "the improvement left once the refined samples are re-scored with self-collision on.", "",
                    "| task | seed | mean abs(tape − full) on the same elites (m) | gain on the tape (m) | gain re-scored (m) | "
                    "refined samples |", "|---|---|---|---|---|---|"]
-        lines_t += [f"| {task} | {r['seed']} | {_f(r['tape_gap_m'])} | {_f(r['tape_gain_m'])} | {_f(r['full_gain_m'])} | "
-                    f"{r['refined_samples']} |" for task, r in tape]
+        for f, task, i, r in tape:
+            at = lambda key, text: _jlink(text, f, out_parent, "tasks", task, "rows", i, key)  # noqa: E731
+            lines_t.append(f"| {task} | {r['seed']} | {at('tape_gap_m', _f(r['tape_gap_m']))} | "
+                           f"{at('tape_gain_m', _f(r['tape_gain_m']))} | {at('full_gain_m', _f(r['full_gain_m']))} | "
+                           f"{at('refined_samples', str(r['refined_samples']))} |")
         lines += lines_t
     return lines + [""] + verdicts + [""]
+
+
+def _is_docs(d: Path | None, docs: Path) -> bool:
+    """Whether study directory ``d`` is the docs' own ``results`` folder (nothing to copy)."""
+    return d is not None and Path(d).resolve() == (Path(docs) / "results").resolve()
 
 
 def _by(rows, **match) -> np.ndarray:
@@ -543,10 +642,11 @@ def _folded(rows: list[dict], **where) -> tuple[int, int]:
 
 
 def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: Path | None = None) -> list[str]:
-    """Issue 12's study (``python -m experiments.studies.mpc``), from ``mpc.csv`` in
+    """The MPC study (``python -m experiments.studies.mpc``), from ``mpc.csv`` in
     ``mpc_dir`` and ``coarse.csv`` in ``coarse_dir`` (default ``mpc_dir``): open loop against
     MPC on the nominal and the mismatched model, and the executed cost, folds and planning
-    time against the coarse cloth's side."""
+    time against the coarse cloth's side. A directory without ``figures/`` (docs/results on a
+    clone) shows the figure already in ``docs/figures``."""
     from kp_warp.io import atomic_write_bytes
 
     coarse_dir = coarse_dir if coarse_dir is not None else mpc_dir
@@ -557,9 +657,12 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
         return []
     rows = read_csv(mpc_csv) if has(mpc_csv) else []
     coarse_rows = read_csv(coarse_csv) if has(coarse_csv) else []
-    sources = " and ".join(dict.fromkeys(str(d) for d, r in ((mpc_dir, rows), (coarse_dir, coarse_rows)) if r)) or str(mpc_dir)
+    sources = [str(d) for d, r in ((mpc_dir, rows), (coarse_dir, coarse_rows)) if r and not _is_docs(d, docs)]
+    sources = " and ".join(dict.fromkeys(sources))
     lines = ["## Closed loop under model mismatch, and planning on a coarse cloth", "",
-             f"From `python -m experiments.studies.mpc` ({sources}); the CSVs are copied to docs/results/."]
+             f"From `python -m experiments.studies.mpc`"
+             + (f" ({sources}; the CSVs are copied to docs/results/)." if sources else " (docs/results/mpc.csv, "
+                "docs/results/coarse.csv).")]
     if rows:
         lines[-1] += (f" Plans are made on the task's model; *mismatched* executes them on {mismatch_words(rows)}. "
                       f"MPC replans every {_setting(rows, 'replan_every', arm='mpc')} actions from the state reached, "
@@ -568,7 +671,7 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
         lines[-1] += " The open loop against MPC comparison was not part of these runs."
     lines.append("")
     for d, name, fig, found in ((mpc_dir, "mpc.csv", "mpc.png", rows), (coarse_dir, "coarse.csv", "coarse.png", coarse_rows)):
-        if found:   # an empty CSV (a study that skipped this part) never replaces a real copy
+        if found and not _is_docs(d, docs):   # an empty CSV (a study that skipped this part) never replaces a real copy
             atomic_write_bytes(docs / "results" / name, (d / name).read_bytes())
             if (d / "figures" / fig).exists():
                 atomic_write_bytes(docs / "figures" / fig, (d / "figures" / fig).read_bytes())
@@ -594,13 +697,12 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
                     won = 100 * (fm[0] / fm[1] - fo[0] / fo[1])
                 lines.append(line)
                 if e == "mismatched" and t.startswith("cloth"):
-                    cost = (f"{_g(-rel)}% below open loop's" if rel <= 0 else f"{_g(rel)}% above open loop's")
-                    rate = "" if won is None else f" and its success rate {won:+.0f} points"
+                    rate = "" if won is None else f": MPC's success rate {won:+.0f} points against open loop's"
                     met = -rel >= 30 or (won is not None and won >= 30)
-                    verdicts.append(f"- {t}: under mismatch MPC's mean executed cost is {cost}{rate} (target: 30% "
-                                    f"below, or 30 points more success): **{'met' if met else 'missed'}**.")
+                    verdicts.append(f"- {t} under mismatch{rate}; target (MPC's mean executed cost 30% below open "
+                                    f"loop's, or 30 points more success) **{'met' if met else 'missed'}**.")
         lines += [""] + verdicts + [""]
-        if (mpc_dir / "figures" / "mpc.png").exists():
+        if (mpc_dir / "figures" / "mpc.png").exists() or (docs / "figures" / "mpc.png").exists():
             lines += [f"![mpc]({os.path.relpath(docs / 'figures' / 'mpc.png', out_parent)})", "",
                       "Mean executed final cost (± one sample standard deviation over seeds) of open loop and MPC, on the "
                       "nominal and the mismatched model.", ""]
@@ -646,7 +748,7 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
                   + f": **{'met at M = ' + ', '.join(hits) if hits else 'missed'}**."
                   + ("" if folds else " Read it with the success table: a cost ratio between plans that both leave "
                                       "the cloth unfolded says nothing about folding."), ""]
-        if (coarse_dir / "figures" / "coarse.png").exists():
+        if (coarse_dir / "figures" / "coarse.png").exists() or (docs / "figures" / "coarse.png").exists():
             lines += [f"![coarse]({os.path.relpath(docs / 'figures' / 'coarse.png', out_parent)})", "",
                       "Executed cost on the full cloth and planning time against the planning cloth's side.", ""]
     return lines
@@ -673,9 +775,10 @@ def planned_on(rows: list[dict]) -> str:
 
 
 def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[str]:
-    """Issue 19's mismatch sweep (``python -m experiments.studies.mismatch``), from
-    ``mismatch.csv`` in ``mismatch_dir``: per task and execution model, open loop against MPC,
-    and where closed loop pays by the issue's bar."""
+    """The mismatch sweep (``python -m experiments.studies.mismatch``), from ``mismatch.csv``
+    in ``mismatch_dir``: per task and execution model, open loop against MPC, and where closed
+    loop pays (:func:`experiments.studies.mismatch.compare`'s bar). A directory without
+    ``figures/`` shows the figure already in ``docs/figures``."""
     from experiments.studies import mismatch as M
     from kp_warp.io import atomic_write_bytes
 
@@ -683,9 +786,12 @@ def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[s
     rows = read_csv(path) if path.exists() else []
     if not rows:
         return []
-    atomic_write_bytes(docs / "results" / "mismatch.csv", path.read_bytes())
+    here = _is_docs(mismatch_dir, docs)
+    if not here:
+        atomic_write_bytes(docs / "results" / "mismatch.csv", path.read_bytes())
     lines = ["## Where closed loop pays: a sweep of model mismatch", "",
-             f"From `python -m experiments.studies.mismatch` ({mismatch_dir}; docs/results/mismatch.csv). Plans are "
+             f"From `python -m experiments.studies.mismatch` ({'' if here else f'{mismatch_dir}; '}"
+             "docs/results/mismatch.csv). Plans are "
              "made on the task's model and executed on one that differs in one factor: every spring's stiffness "
              "(`stiffnessS`, x S), the ground friction (`frictionF`, the coefficient F) or every mass (`massM`, "
              "x M). MPC replans from the state reached at the open loop's planning rollouts."
@@ -701,19 +807,111 @@ def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[s
         lines.append(f"- {task}: closed loop pays under " + (", ".join(pays) if pays else "none of the models")
                      + f" ({len(cmp)} compared).")
     fig = mismatch_dir / "figures" / "mismatch.png"
-    if fig.exists():
+    if fig.exists() and not here:
         atomic_write_bytes(docs / "figures" / "mismatch.png", fig.read_bytes())
+    if (docs / "figures" / "mismatch.png").exists():
         lines += ["", f"![mismatch]({os.path.relpath(docs / 'figures' / 'mismatch.png', out_parent)})", "",
                   "Executed cost against each factor (mean ± one standard deviation over seeds), one line per arm; "
                   "dashed, the nominal model's mean."]
     return lines + [""]
 
 
+def snapshot_section(rows, figure: list[str], notes: dict) -> list[str]:
+    """The plan-snapshot figure and, per task and planner, the run each panel shows (the
+    median-cost seed, :func:`experiments.plot.snapshot_runs`'s pick over every row) with its
+    cost from the table and what the panel shows (the notes' ``snapshots``, hand-written)."""
+    from experiments.plot import _median_run
+
+    if not figure:
+        return []
+    words = notes.get("snapshots") or {}
+    out = [SNAPSHOT_HEADING, ""] + list(figure)
+    if not words:
+        return out
+    out += ["The panels' runs, from the table, and what each panel shows (written by hand from the figure; "
+            "layer order: the share of each folded layer on the layer below).", "",
+            "| task | planner | seed | final cost (m) | % of size | layer order | the final state |",
+            "|---|---|---|---|---|---|---|"]
+    for t in tasks_of(rows):
+        for p in planners_of(rows):
+            pr = [r for r in rows if r["task"] == t and r["planner"] == p]
+            if not pr or not (words.get(t) or {}).get(p):
+                continue
+            r = _median_run(pr)
+            c = float(r["final_cost"])
+            size = float(r["object_size_m"]) if r.get("object_size_m") else np.nan
+            order = _g(float(r["layer_order"])) if r.get("layer_order") else "–"
+            out.append(f"| {t} | {planner_label(p)} | {r['seed']} | {_f(c)} | {_g(100 * c / size)}% | {order} | "
+                       f"{words[t][p]} |")
+    return out + [""]
+
+
+def provenance_section(command: str, csv_copy: Path, rel, all_rows, rows, carried, sweep_log: dict,
+                       notes: dict, note: str | None, notes_path: Path) -> list[str]:
+    """Short bullets: the command and commit that made the page, the runs it reads, the code
+    each task's rows ran (the table's ``commit``), the notes' commands and wall times, the
+    machine."""
+    seeds = sorted({int(r["seed"]) for r in rows})
+    out = ["## Provenance", "",
+           f"- Page: `{command}` at `{git('rev-parse', '--short', 'HEAD')}`; every table is computed from "
+           f"[{csv_copy.name}]({rel(csv_copy)}) and the study tables named in each section. Paper numbers are "
+           "from Sec. IV-C.",
+           f"- Runs: {len(rows)} finished ({len(all_rows) - len(rows)} failed or unfinished), seeds {len(seeds)} "
+           f"({seeds[0]}–{seeds[-1]}); " + ("read from the table alone, no run directory here."
+                                            if len(carried) == len(rows) else
+                                            f"{len(carried)} carried from an earlier table without their run "
+                                            f"directories, {len(rows) - len(carried)} with theirs." if carried
+                                            else "every run with its directory."),
+           f"- Machine: {machine_words(sweep_log, notes)}. Device: "
+           f"{_counts([str(r['device']) for r in rows])} (the table's `device`)."]
+    if note:
+        out.append(f"- Note, written by hand: {note}")
+    by_task = dict(notes.get("rows") or {})
+    out += ["", "How each task's rows were made: the code (the table's `commit`, with its count of runs)"
+            + (f", and the commands and wall times written by hand in [{NOTES.name}]({rel(notes_path)})." if by_task
+               else "."), ""]
+    groups = [k for k in by_task if k != "all"]
+    listed = {t for k in groups for t in k.split(", ")}
+    for key in groups + [t for t in tasks_of(rows) if t not in listed]:
+        tasks = key.split(", ")
+        code = _counts(["`" + str(r["commit"]) + "`" for r in rows if r["task"] in tasks and r.get("commit")],
+                       "unknown")
+        out.append(f"- {key}: code {code}.")
+        out += [f"  - {x}" for x in by_task.get(key) or []]
+    if by_task.get("all"):
+        out.append("- Every task:")
+        out += [f"  - {x}" for x in by_task["all"]]
+    out += ["", "To make a sweep and its page: `python -m experiments.sweep sweep=NAME` (resumable), "
+            "`python -m experiments.studies.simplify_paper sweeps/NAME/simplify_paper.csv`, "
+            "`python -m experiments.make_results sweeps/NAME`; docs/sweep.md.", ""]
+    return out
+
+
+def _arg(path) -> str:
+    """A path for the command line the page names: relative to the repository when inside it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else str(path)
+
+
+def _figure_lines(fig: Path | None, stem: str, caption: str, rel) -> list[str]:
+    return [f"![{stem}]({rel(fig)})", "", caption, ""] if fig is not None else []
+
+
 def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "sweep_",
                  note: str | None = None, mpc_dir=None, coarse_dir=None, mismatch_dir=None) -> Path:
+    """Write the page (``out``, default RESULTS.md) from ``sweep_dir``; see the module docstring.
+
+    The command the provenance bullets name is rebuilt from these arguments."""
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
+    if csv_path is None and not (sweep_dir / "results.csv").exists() and (sweep_dir / "sweep.csv").exists():
+        csv_path = sweep_dir / "sweep.csv"   # docs/results on a clone: the sweep's table copy
+    command = " ".join(["python -m experiments.make_results", _arg(sweep_dir)]
+                       + [f"--{k} {_arg(v)}" for k, v in (("csv", csv_path if csv_path and Path(csv_path).name != "sweep.csv"
+                                                     else None), ("out", out), ("docs", docs), ("mpc", mpc_dir),
+                                                    ("coarse", coarse_dir), ("mismatch", mismatch_dir)) if v]
+                       + (["--note ..."] if note else []))
     csv_path = Path(csv_path) if csv_path else sweep_dir / "results.csv"
     out = Path(out) if out else REPO / "RESULTS.md"
     docs = Path(docs) if docs else REPO / "docs"
@@ -723,72 +921,76 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
         raise ValueError(f"{csv_path} holds no finished run")
     log_path = sweep_dir / "sweep.json"
     sweep_log = json.loads(log_path.read_text()) if log_path.exists() else {}
-    figs, csv_copy = copy_artifacts(sweep_dir, csv_path, docs, prefix)
+    notes = load_notes(docs)
+    copied, csv_copy = copy_artifacts(sweep_dir, csv_path, docs, prefix)
     simp_path = sweep_dir / "simplify_paper.csv"
     paper_rows = read_csv(simp_path) if simp_path.exists() else None
-    if paper_rows:
-        from kp_warp.io import atomic_write_bytes as _w
-
-        _w(docs / "results" / "simplify_paper.csv", simp_path.read_bytes())
+    if paper_rows and not _is_docs(sweep_dir, docs):
+        atomic_write_bytes(docs / "results" / "simplify_paper.csv", simp_path.read_bytes())
     rel = lambda p: os.path.relpath(p, out.parent)  # noqa: E731
-    seeds = sorted({int(r["seed"]) for r in rows})
     # rows of an earlier table (experiments.aggregate --keep): no run directory here
     is_here = [(sweep_dir / r["run_dir"]).is_dir() for r in rows]
     carried = [r for r, h in zip(rows, is_here) if not h]
     here = [r for r, h in zip(rows, is_here) if h]
-    lines = ["# Results", "",
-             f"Generated by `python -m experiments.make_results {sweep_dir}` on "
-             f"{time.strftime('%Y-%m-%d %H:%M %Z')} from {len(rows)} finished runs "
-             f"({len(all_rows) - len(rows)} failed or unfinished"
-             + (f"; {len(carried)} carried from an earlier table, without their run directories"
-                if 0 < len(carried) < len(rows) else "") + "); the runs used the code at commit "
-             f"{_counts(['`' + str(r['commit']) + '`' for r in rows if r.get('commit')], '') or _counts(['`' + str(i.get('code', 'unknown')) + '`' for i in sweep_log.get('invocations', [])], '') or 'unknown'}, "
-             f"this page was generated at `{git('rev-parse', '--short', 'HEAD')}`. "
-             f"Every number and verdict below is computed from the sweep table [{csv_copy.name}]({rel(csv_copy)}); "
-             "nothing here is written by hand. Paper numbers are from Sec. IV-C.", "",
-             f"Seeds: {len(seeds)} ({seeds[0]}–{seeds[-1]}). Tasks: {', '.join(tasks_of(rows))}.", ""]
-    if note:
-        # the one hand-written paragraph, marked as such: what the table cannot know about itself
-        lines += [f"> **Note, written by hand at generation:** {note}", ""]
-    lines += ["Reproduce with `python -m experiments.sweep sweep=NAME` (resumable), "
-              "`python -m experiments.studies.simplify_paper sweeps/NAME/simplify_paper.csv` and "
-              "`python -m experiments.make_results sweeps/NAME`; see docs/sweep.md.", ""]
-    lines += scale_section(rows) + summary_section(rows) + success_section(rows)
-    lines += reference_section(rows, docs, out.parent)
-    key_lines, key_dis = key_section(rows, paper_rows)
-    plan_lines, plan_dis = planner_section(rows)
-    dis = key_dis + plan_dis
-    lines += ["## Where we disagree with the paper", ""]
-    lines += ([f"- {d}" for d in dis] if dis else ["Nowhere: every checked claim holds in our sweep."])
-    lines += ["", "Our scale is not the paper's wherever the scale table differs from 200 samples (rope) / "
-              "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
-    lines += key_lines + plan_lines + timing_section(rows, sweep_log, paper_rows, len(carried)) + grad_section(docs)
-    if mpc_dir is not None or coarse_dir is not None:
-        lines += mpc_section(Path(mpc_dir) if mpc_dir else None, docs, out.parent,
-                             Path(coarse_dir) if coarse_dir else None)
-    if mismatch_dir is not None:
-        lines += mismatch_section(Path(mismatch_dir), docs, out.parent)
-    gpu = [r for r in rows if str(r["device"]).startswith("cuda")]
-    lines += ["## GPU", "", (f"{len(gpu)} runs of this sweep ran on a GPU ({_counts([r['device'] for r in gpu])})."
-                             if gpu else "No GPU was lent to this task, so no paper-scale GPU run was made; "
-                                         "every run above ran on the CPU."), ""]
-    failed = [r for r in all_rows if r["status"] != "ok"]
-    if failed:
-        lines += ["## Runs that did not finish", ""]
-        lines += [f"- `{r['run_dir']}`: {r['status']} {r['error']}" for r in failed] + [""]
-    lines += ["## Figures", ""]
-    for p in figs:
-        stem = p.stem[len(prefix):] if p.stem.startswith(prefix) else p.stem
-        caption = FIGURE_CAPTIONS.get(stem, stem)
-        if stem in PLAN_FIGURES and 0 < len(carried) < len(rows):
+    # each figure: the sweep's copy, else the one docs/figures already holds (a clone cannot redraw them all)
+    figs = {p.stem[len(prefix):]: p for p in copied}
+    for stem in FIGURE_CAPTIONS:
+        if stem not in figs and (docs / "figures" / f"{prefix}{stem}.png").exists():
+            figs[stem] = docs / "figures" / f"{prefix}{stem}.png"
+
+    shown_plan_figure = []   # the first plan figure's caption says which runs; the other refers to it
+
+    def figure(stem: str) -> list[str]:
+        if stem not in figs:
+            return []
+        caption = FIGURE_CAPTIONS[stem]
+        if stem in PLAN_FIGURES and shown_plan_figure and (0 < len(carried) < len(rows) or not copied):
+            caption += f" Drawn from the runs of the [{shown_plan_figure[0]}]({_anchor(SNAPSHOT_HEADING)}) figure."
+        elif stem in PLAN_FIGURES and not copied and notes.get("plan_figures"):
+            caption += " " + " ".join(str(notes["plan_figures"]).split())
+        elif stem in PLAN_FIGURES and 0 < len(carried) < len(rows):
             caption += (f" Drawn from the {len(here)} runs whose directory is in the sweep "
                         f"({', '.join(tasks_of(here))}, seeds {_seed_span(here)}); the {len(carried)} runs carried "
                         "from an earlier table have no plan.npz here.")
             if stem == "plan_snapshots":
                 caption += (" Where a median run is one of those, the panel shows the median of the runs that are "
                             "here, and its title says so.")
-        lines += [f"![{stem}]({rel(p)})", "", caption, ""]
-    atomic_write_bytes(out, "\n".join(lines).encode())
+        if stem in PLAN_FIGURES:
+            shown_plan_figure.append(stem)
+        return _figure_lines(figs[stem], stem, caption, rel)
+
+    findings = notes.get("findings") or {}
+    lines = ["# Results", "",
+             f"Goal-conditioned action space reduction (CEM(Simple)) against CEM(Original), CEM(Random) and the "
+             f"scripted policy on {len(tasks_of(rows))} tasks, {len({r['seed'] for r in rows})} seeds each; the "
+             "paper's claims checked against ours. Lower cost is better; costs are metres of the task metric. How "
+             "the page was made is in [Provenance](#provenance).", ""]
+    lines += summary_section(rows) + success_section(rows)
+    lines += snapshot_section(rows, figure("plan_snapshots"), notes)
+    key_lines, key_dis = key_section(rows, paper_rows, figure("fig4_simplification"))
+    plan_lines, plan_dis = planner_section(rows, figure("final_cost") + figure("fig7_cost_per_iteration"), findings)
+    dis = key_dis + plan_dis
+    lines += ["## Where we disagree with the paper", ""]
+    lines += ([f"- {d}" for d in dis] if dis else ["Nowhere: every checked claim holds in our sweep."])
+    lines += ["", "Our scale is not the paper's wherever the [scale table](#scale) differs from 200 samples (rope) / "
+              "333 samples (cloth), 30 iterations and 8100–10 000 cloth particles; verdicts hold for our scale.", ""]
+    lines += scale_section(rows) + key_lines + plan_lines
+    ref = reference_section(rows, docs, out.parent)
+    if ref and findings.get("reachable_bound"):
+        ref = ref[:-1] + [""] + [f"- {x}" for x in findings["reachable_bound"]] + [""]
+    lines += ref
+    lines += timing_section(rows, sweep_log, paper_rows, len(carried)) + grad_section(docs, out.parent)
+    if mpc_dir is not None or coarse_dir is not None:
+        lines += mpc_section(Path(mpc_dir) if mpc_dir else None, docs, out.parent,
+                             Path(coarse_dir) if coarse_dir else None)
+    if mismatch_dir is not None:
+        lines += mismatch_section(Path(mismatch_dir), docs, out.parent)
+    failed = [r for r in all_rows if r["status"] != "ok"]
+    if failed:
+        lines += ["## Runs that did not finish", ""]
+        lines += [f"- `{r['run_dir']}`: {r['status']} {r['error']}" for r in failed] + [""]
+    lines += provenance_section(command, csv_copy, rel, all_rows, rows, carried, sweep_log, notes, note, docs / NOTES)
+    atomic_write_bytes(out, "\n".join(lines).rstrip("\n").encode() + b"\n")
     return out
 
 
@@ -806,7 +1008,7 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
     the plan figures). This keeps every other line of ``page`` as it is and replaces each of
     :data:`STUDY_HEADINGS`'s sections (heading to the next ``## `` heading) by the one the
     given directories generate; a section with no directory given is kept, and a new one goes
-    where the old one was, else before ``## GPU``, else at the end. Each new section says the
+    where the old one was, else before ``## Provenance`` (``## GPU`` on an older page), else at the end. Each new section says the
     commit it was generated at. Written atomically.
 
     Raises:
@@ -851,7 +1053,7 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
             placed.add(h)
             i = j
             continue
-        if lines[i] == "## GPU":
+        if lines[i] in ("## Provenance", "## GPU"):
             for h in STUDY_HEADINGS:   # sections the page did not have yet, in their usual place
                 if h in new and h not in placed:
                     out += new[h]

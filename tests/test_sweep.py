@@ -173,7 +173,8 @@ def test_aggregate_keep_carries_the_runs_whose_directories_are_gone(tmp_path):
     r, plan, note = picked["rope_fold", "cem_random"]  # no run of it here: no plan, no note
     assert plan is None and note == ""
     text = make_results.make_results(new, out=tmp_path / "R.md", docs=tmp_path / "docs").read_text()
-    assert f"from {len(rows)} finished runs (0 failed or unfinished; {len(rows) - 9} carried from an earlier table" in text
+    assert (f"Runs: {len(rows)} finished (0 failed or unfinished), seeds 6 (0–5); {len(rows) - 9} carried from an "
+            "earlier table without their run directories, 9 with theirs.") in text
     assert "Drawn from the 9 runs whose directory is in the sweep (rope_fold, cloth_side_fold, seeds 0, 4, 5)" in text
     assert f"{len(rows) - 9} of the runs were carried from an earlier table" not in text  # no sweep.json here
     # a file that is not a sweep table is refused by name
@@ -277,11 +278,11 @@ def test_make_results_states_scale_verdicts_and_disagreements(tmp_path):
     assert "rope_fold: the paper says" not in dis
     assert "Winner: **CEM(Simple)**" in text and "Winner: **CEM(Original)**" in text
     assert "failed RuntimeError: went non-finite" in text
-    assert "written by hand" not in text.split("nothing here is written by hand")[1]
+    assert "written by hand" not in text   # no notes file under this docs folder, no --note
     # a note, when given, is shown under the header and marked as hand-written
     noted = make_results.make_results(sd, out=tmp_path / "NOTED.md", docs=tmp_path / "docs",
                                       note="these runs predate the fidelity fix").read_text()
-    assert "> **Note, written by hand at generation:** these runs predate the fidelity fix" in noted
+    assert "- Note, written by hand: these runs predate the fidelity fix" in noted.split("## Provenance")[1]
 
 
 def test_success_counts_runs_within_five_percent_of_the_object_size():
@@ -318,7 +319,8 @@ def test_mpc_section_computes_the_targets(tmp_path):
     # the settings are the CSV's, not the study's defaults
     assert "0.6x stretch, 0.8x bend stiffness, 1.2x mass and ground friction 0.4" in text
     assert "MPC replans every 3 actions" in text
-    assert "MPC's mean executed cost is 38.1% below open loop's (target: 30% below, or 30 points more success): **met**" in text
+    assert ("- cloth_side_fold under mismatch; target (MPC's mean executed cost 30% below open loop's, or 30 points "
+            "more success) **met**.") in text
     assert "| 10 x 10 | 100 | 0.1100 | 10.0 | 6.0x | +10% | 1 |" in text
     assert "**met at M = 10**" in text and (tmp_path / "docs" / "results" / "coarse.csv").exists()
 
@@ -337,7 +339,8 @@ def test_mpc_section_counts_folds_and_says_when_mpc_is_worse(tmp_path):
     (d / "coarse.csv").write_text("task,model,coarse_dim,planning_particles,particles,seed,final_cost,planning_seconds\n")
     text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
     assert "| 2/5 | 4/5 |" in text
-    assert "cost is 9.09% above open loop's and its success rate +40 points" in text and "**met**" in text
+    assert "| +9.09% |" in text and "under mismatch: MPC's success rate +40 points against open loop's" in text
+    assert "**met**" in text
     assert "not part of this study" in text and "**missed**" not in text and "coarse.png" not in text
     (d / "mpc.csv").write_text(head + body.replace(",True,", ",False,"))
     text = "\n".join(make_results.mpc_section(d, tmp_path / "docs", tmp_path))
