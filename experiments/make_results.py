@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 from collections import Counter
 from pathlib import Path
 
@@ -856,8 +855,10 @@ def provenance_section(command: str, csv_copy: Path, rel, all_rows, rows, carrie
            f"- Page: `{command}` at `{git('rev-parse', '--short', 'HEAD')}`; every table is computed from "
            f"[{csv_copy.name}]({rel(csv_copy)}) and the study tables named in each section. Paper numbers are "
            "from Sec. IV-C.",
-           f"- Runs: {len(rows)} finished ({len(all_rows) - len(rows)} failed or unfinished), seeds {len(seeds)} "
-           f"({seeds[0]}–{seeds[-1]}); " + ("read from the table alone, no run directory here."
+           f"- Runs: {len(rows)} finished ({len(all_rows) - len(rows)} failed or unfinished), {len(seeds)} seeds "
+           f"({seeds[0]}–{seeds[-1]}); " + ("read from the table alone: run directories are not in git, so a clone "
+                                            "regenerates the page with this command, and the figures drawn from "
+                                            "them are the copies in docs/figures."
                                             if len(carried) == len(rows) else
                                             f"{len(carried)} carried from an earlier table without their run "
                                             f"directories, {len(rows) - len(carried)} with theirs." if carried
@@ -905,13 +906,13 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
+    command = " ".join(["python -m experiments.make_results", _arg(sweep_dir)]
+                       + [f"--{k} {_arg(v)}" for k, v in (("csv", csv_path), ("out", out), ("docs", docs),
+                                                          ("mpc", mpc_dir), ("coarse", coarse_dir),
+                                                          ("mismatch", mismatch_dir)) if v]
+                       + (["--note ..."] if note else []))
     if csv_path is None and not (sweep_dir / "results.csv").exists() and (sweep_dir / "sweep.csv").exists():
         csv_path = sweep_dir / "sweep.csv"   # docs/results on a clone: the sweep's table copy
-    command = " ".join(["python -m experiments.make_results", _arg(sweep_dir)]
-                       + [f"--{k} {_arg(v)}" for k, v in (("csv", csv_path if csv_path and Path(csv_path).name != "sweep.csv"
-                                                     else None), ("out", out), ("docs", docs), ("mpc", mpc_dir),
-                                                    ("coarse", coarse_dir), ("mismatch", mismatch_dir)) if v]
-                       + (["--note ..."] if note else []))
     csv_path = Path(csv_path) if csv_path else sweep_dir / "results.csv"
     out = Path(out) if out else REPO / "RESULTS.md"
     docs = Path(docs) if docs else REPO / "docs"
@@ -1037,7 +1038,7 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
     new = {h: ls for h, ls in new.items() if ls}
     if not new:
         raise ValueError(f"nothing to write: no study table with rows under {mpc_dir or coarse_dir or mismatch_dir}")
-    stamp = f"_This section was regenerated at `{git('rev-parse', '--short', 'HEAD')}` on {time.strftime('%Y-%m-%d %H:%M %Z')} (`make_results --studies-only`)._"
+    stamp = f"_This section: regenerated at `{git('rev-parse', '--short', 'HEAD')}` by `make_results --studies-only`._"
     for h, ls in new.items():
         assert ls[0] == h, (ls[0], h)
         new[h] = [ls[0], "", stamp] + ls[1:]

@@ -139,7 +139,7 @@ def test_the_generated_page_has_short_paragraphs_and_no_repeated_column(tmp_path
     # the machine the runs ran on, from sweep.json, in the provenance bullets, which come last
     prov = text.split("## Provenance")[1]
     assert "- Machine: Test CPU, 4 cores, 2 runs in parallel (sweep.json)." in prov and "## " not in prov
-    assert "GPU" not in text and "lent" not in text
+    assert "GPU" not in text and not re.search(r"\blent\b", text)
     order = [text.index(h) for h in ("## Summary", "## Success", "## Where we disagree", "## Key particles",
                                      "## Planners", "## Timings", "## Provenance")]
     assert order == sorted(order)
@@ -171,7 +171,7 @@ def test_a_clone_without_run_directories_shows_the_figures_and_notes_docs_hold(t
     assert "- A finding about the rope." in text.split("### rope_fold")[1].split("### ")[0]
     prov = text.split("## Provenance")[1]
     assert f"`python -m experiments.make_results {tables_dir} --out {tmp_path / 'RESULTS.md'} --docs {docs}`" in prov
-    assert "- Machine: Old CPU, 2 cores." in prov and "read from the table alone, no run directory here" in prov
+    assert "- Machine: Old CPU, 2 cores." in prov and "read from the table alone: run directories are not in git" in prov
     assert "  - `python -m experiments.sweep tasks=rope_fold`, 7 min" in prov
     assert long_paragraphs(text) == [] and duplicate_columns(text) == []
     # the summary and success tables and the snapshot figure first; each figure in its section

@@ -173,7 +173,7 @@ def test_aggregate_keep_carries_the_runs_whose_directories_are_gone(tmp_path):
     r, plan, note = picked["rope_fold", "cem_random"]  # no run of it here: no plan, no note
     assert plan is None and note == ""
     text = make_results.make_results(new, out=tmp_path / "R.md", docs=tmp_path / "docs").read_text()
-    assert (f"Runs: {len(rows)} finished (0 failed or unfinished), seeds 6 (0–5); {len(rows) - 9} carried from an "
+    assert (f"Runs: {len(rows)} finished (0 failed or unfinished), 6 seeds (0–5); {len(rows) - 9} carried from an "
             "earlier table without their run directories, 9 with theirs.") in text
     assert "Drawn from the 9 runs whose directory is in the sweep (rope_fold, cloth_side_fold, seeds 0, 4, 5)" in text
     assert f"{len(rows) - 9} of the runs were carried from an earlier table" not in text  # no sweep.json here

@@ -1,7 +1,7 @@
 # What docs/results/sweep.csv cannot know about the sweep that made it, written by hand and
 # read by `python -m experiments.make_results` (RESULTS.md shows it, marked as hand-written).
-# Numbers a row of sweep.csv holds (a run's seed, cost, layer order) are not repeated here:
-# make_results computes them from the table.
+# The snapshot table's seeds, costs and layer orders are not written here: make_results
+# computes them from the table.
 
 # The machine of the runs in the sweep directory (its sweep.json); used when the directory
 # with that log is not here.
@@ -35,8 +35,8 @@ rows:
 # The two figures drawn from each run's plan.npz, which a clone without the run directories
 # cannot redraw: which runs they show.
 plan_figures: >-
-  Drawn from the 44 runs whose directory was in sweeps/s17 (every task, seeds 0, 2-9); the
-  other 196 rows were carried from an earlier table and had no plan.npz there.
+  Drawn from the 44 runs whose directories sweeps/s17 holds (every task, seeds 0, 2-9); the
+  other 196 rows come from an earlier table, without plan.npz.
 
 # What the median snapshots show (docs/figures/sweep_plan_snapshots.png, from above and from
 # the side), per task and planner.
@@ -84,7 +84,7 @@ findings:
   cloth_side_fold:
     - "From mean 0 every arm misses the side fold (seed 0: CEM(Simple) 0.194 m, CEM(Original) 0.177 m), so the cloth rows start from the scripted policy (docs/planners.md)."
     - "With that warm start a CEM plan is never worse than the scripted plan over its own candidates, so a cloth task's 'planner beats the scripted policy' verdict is partly by construction: CEM(Simple)'s mean is the scripted start improved by CEM."
-    - "CEM(Simple) ends at 5.4-9.5% of the side in all ten seeds. The one side fold under 5% is CEM(Random) seed 1: it carried left-edge particles 8 and 37 rows down (320 and 1482), not corners."
+    - "CEM(Simple) ends at 5.4-9.5% of the side in all ten seeds. The one side fold under 5% is CEM(Random) seed 1 (0.0296 m, layer order 0.99): it carried left-edge particles 8 and 37 rows down (320 and 1482), not corners."
     - "The hand-made plans agree: carrying the corners alone ends at 11% of the side and CEM from there over the six key particles at 5.7%, while carrying the edge's middle first reaches the side fold's reachable bound. So CEM(Simple)'s misses are the key particles' action space at T = 15, not the physics or the metric."
   cloth_reflective_fold:
     - "No reflective run folds: the side subgoal it starts from already ends above 5% of the side for CEM(Simple) (the side fold's misses), and the second subgoal cannot undo a bunched first layer."
