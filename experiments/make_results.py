@@ -827,8 +827,8 @@ def snapshot_section(rows, figure: list[str], notes: dict) -> list[str]:
     out = [SNAPSHOT_HEADING, ""] + list(figure)
     if not words:
         return out
-    out += ["The panels' runs, from the table, and what each panel shows (written by hand from the figure; "
-            "layer order: the share of each folded layer on the layer below).", "",
+    out += ["The panels' runs, from the table, and what each final state shows (written by hand from the figure "
+            "and the runs; layer order: the share of each folded layer on the layer below).", "",
             "| task | planner | seed | final cost (m) | % of size | layer order | the final state |",
             "|---|---|---|---|---|---|---|"]
     for t in tasks_of(rows):

@@ -64,7 +64,7 @@ snapshots:
   cloth_reflective_fold:
     cem_simple: the three-layer strip over the goal's band, its top layer's free edge about 0.02 m short of the fold line, the left fold bowed; layers at 5, 20 and 30-40 mm, one ridge to 65 mm
     cem_original: the stack 0.09 m right of the goal's band, crumpled to 75 mm, its layers mixed
-    cem_random: the strip on the band at the top and skewed right below, crumpled to 70 mm
+    cem_random: "no panel (sweeps/s17 lacks this run's directory); the run itself: the strip on the band at the top and skewed right below, crumpled to 70 mm"
     scripted: the strip's outline with wavy edges, the layers mixed up to 55 mm
   cloth_underneath_fold:
     cem_simple: a flat three-layer stack on the goal's band at 5, 15 and 25 mm, in the reflective fold's order
