@@ -75,3 +75,34 @@ def test_wrong_names_fail_clearly():
         make_task("cloth_sideways")
     with pytest.raises(ValueError, match="unknown planner"):
         PlannerSpec(name="cem_best")
+
+
+CEM_PLANNERS = [p for p in PLANNERS if p.startswith("cem_")]
+
+
+@pytest.mark.parametrize("preset", sorted(p.stem for p in Path(CONF, "preset").glob("*.yaml")))
+@pytest.mark.parametrize("planner", CEM_PLANNERS)
+def test_the_budget_block_sets_each_cem_setting(preset, planner):
+    """Under every preset, ``++planner.budget.<kind>.<key>`` reaches what the planner reads
+    (``planner.cem.*``, ``planner.warm_start``) for the task's kind, and leaves the other
+    kind's resolved values as they were."""
+    values = {"population": 37, "elites": 5, "iterations": 3, "sampler": "icem", "warm_start": "scripted"}
+    reads = {"warm_start": ("warm_start",)}
+    for task, kind, other in (("rope_fold", "rope", "cloth"), ("cloth_side_fold", "cloth", "rope")):
+        base = [f"preset={preset}", f"task={task}", f"planner={planner}"]
+        before = _compose(base)
+        for key, value in values.items():
+            path = reads.get(key, ("cem", key))
+            cfg = _compose(base + [f"++planner.budget.{kind}.{key}={value}"])
+            assert OmegaConf.select(cfg.planner, ".".join(path)) == value, (key, kind)
+            cfg = _compose(base + [f"++planner.budget.{other}.{key}={value}"])
+            assert OmegaConf.select(cfg.planner, ".".join(path)) == OmegaConf.select(before.planner, ".".join(path))
+
+
+def test_the_cem_planners_share_one_base():
+    """The CEM planner files hold only what tells them apart; base/cem.yaml is not a planner."""
+    assert "base" not in PLANNERS and Path(CONF, "planner", "base", "cem.yaml").exists()
+    for planner in CEM_PLANNERS:
+        own = OmegaConf.load(Path(CONF, "planner", f"{planner}.yaml"))
+        assert own.defaults[0] == "base/cem@_here_", planner
+        assert set(own) - {"defaults", "name", "candidates", "refine"} == set(), planner

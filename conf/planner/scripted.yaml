@@ -9,5 +9,5 @@ cem:
   _target_: kp_warp.planners.CEMConfig
   population: 2
   elites: 1
-  iterations: 1
+  iterations: ${oc.select:planner.budget.${task.kind}.iterations,1}   # unused (the policy does not iterate); follows a preset's budget like the CEM planners'
 simplify: {}

@@ -9,4 +9,5 @@ planner:
     rope: {population: 100, elites: 10}
     cloth: {population: 64, elites: 8, sampler: icem}
   cem:
-    iterations: 15
+    # 15 for both kinds; ++planner.budget.<kind>.iterations sets one kind's (base/cem.yaml)
+    iterations: ${oc.select:planner.budget.${task.kind}.iterations,15}

@@ -11,11 +11,11 @@
 # The cloth is planned with iCEM's sampler (coloured noise + elite memory; docs/planners.md)
 # at 100 samples x 10 iterations per subgoal, 10 elites: 1000 rollouts, a few minutes per
 # subgoal on 2 cores. The paper's sampler folded no diagonal cloth at this budget
-# (RESULTS.md, docs/results/sampler.md): `++planner.budget.cloth.sampler=paper` brings it back.
+# (RESULTS.md, docs/results/sampler.md): `planner.budget.cloth.sampler=paper` brings it back.
 # Each cloth CEM plan starts from the scripted policy over its own candidates
-# (planner.warm_start=scripted, docs/planners.md "Warm start"): from mean 0 every planner
-# failed the side fold at this budget. `++planner.budget.cloth.warm_start=none` (or
-# `planner.warm_start=none`) starts from mean 0, as the paper.
+# (planner.budget.cloth.warm_start=scripted, docs/planners.md "Warm start"): from mean 0
+# every planner failed the side fold at this budget. `planner.budget.cloth.warm_start=none`
+# starts from mean 0, as the paper.
 # A full 240-run sweep at this budget takes many hours: docs/sweep.md says how to cut it.
 preset_name: sweep
 task:
@@ -24,5 +24,3 @@ planner:
   budget:
     rope: {population: 200, elites: 20, iterations: 30}
     cloth: {population: 100, elites: 10, iterations: 10, sampler: icem, warm_start: scripted}
-  cem:
-    iterations: ${planner.budget.${task.kind}.iterations}

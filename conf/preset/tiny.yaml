@@ -10,4 +10,5 @@ planner:
     rope: {population: 8, elites: 2}
     cloth: {population: 8, elites: 2}
   cem:
-    iterations: 2
+    # 2 for both kinds; ++planner.budget.<kind>.iterations sets one kind's (base/cem.yaml)
+    iterations: ${oc.select:planner.budget.${task.kind}.iterations,2}
