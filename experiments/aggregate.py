@@ -1,4 +1,4 @@
-"""One tidy CSV from a sweep directory: ``python -m experiments.aggregate SWEEP_DIR [--out CSV]``.
+"""One tidy CSV from a sweep directory: ``python -m experiments.aggregate dir=SWEEP_DIR [out=CSV] [keep=CSV]``.
 
 One row per run directory found under ``SWEEP_DIR`` (a directory holding ``results.json``,
 or a Hydra job directory ``.hydra/`` whose run has not finished). List-valued fields are
@@ -12,7 +12,6 @@ same numbers: :func:`mean_ci` (Student-t interval of a mean) and :func:`welch_ci
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
@@ -205,11 +204,11 @@ def carried_rows(keep_csv, rows: list[dict]) -> list[dict]:
     """
     keep_csv = Path(keep_csv)
     if not keep_csv.is_file():
-        raise FileNotFoundError(f"--keep {keep_csv}: no such sweep table")
+        raise FileNotFoundError(f"keep={keep_csv}: no such sweep table")
     old = read_csv(keep_csv)
     missing = [c for c in COLUMNS if old and c not in old[0]]
     if not old or missing:
-        raise ValueError(f"--keep {keep_csv} is not a sweep table (python -m experiments.aggregate writes one): "
+        raise ValueError(f"keep={keep_csv} is not a sweep table (python -m experiments.aggregate writes one): "
                          + (f"it lacks the columns {missing}" if old else "it holds no row"))
     have = {_run_key(r) for r in rows}
     return [{c: r[c] for c in COLUMNS} for r in ok_rows(old) if _run_key(r) not in have]
@@ -301,19 +300,21 @@ def welch_ci(a, b, level: float = 0.95):
     return d, d - half, d + half, p
 
 
+OPTIONS = {"dir": str, "out": str, "keep": str}
+"""The command's keys: the sweep directory; the CSV path (default DIR/results.csv); an
+earlier sweep table (e.g. docs/results/sweep.csv) whose finished runs are carried over where
+DIR has no run of the same task, planner and seed."""
+
+
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("sweep_dir")
-    ap.add_argument("--out", default=None, help="CSV path (default SWEEP_DIR/results.csv)")
-    ap.add_argument("--keep", default=None, help="an earlier sweep table (e.g. docs/results/sweep.csv) whose finished "
-                                                 "runs are carried over where SWEEP_DIR has no run of the same task, "
-                                                 "planner and seed")
-    a = ap.parse_args(argv)
-    out = aggregate(a.sweep_dir, a.out, keep=a.keep)
+    from experiments.common import parse_options
+
+    a = parse_options(argv, OPTIONS, __doc__, required=("dir",))
+    out = aggregate(a["dir"], a["out"], keep=a["keep"])
     rows = read_csv(out)
     n_ok = len(ok_rows(rows))
-    n_dirs = len(find_runs(Path(a.sweep_dir)))
-    carried = f", {len(rows) - n_dirs} carried from {a.keep}" if a.keep else ""
+    n_dirs = len(find_runs(Path(a["dir"])))
+    carried = f", {len(rows) - n_dirs} carried from {a['keep']}" if a["keep"] else ""
     print(f"wrote {out}: {len(rows)} runs, {n_ok} finished, {len(rows) - n_ok} failed or unfinished{carried}")
 
 

@@ -1,8 +1,10 @@
 """An example goal cloud: what a depth camera straight above the table sees of a settled
 fold, written as a goal file with ``goal_points`` in place of ``goal_q``.
 
-    python -m experiments.make_cloud_goal [--task side|diagonal] [--dim 40] [--points 2000]
-                                          [--noise 0.002] [--seed 0] [--out cloud_goal.npz]
+    python -m experiments.make_cloud_goal [task=side|diagonal] [dim=40] [points=2000]
+                                          [noise=0.002] [seed=0] [out=cloud_goal.npz]
+
+``dim``: particles a side, at the paper's cloth size; ``noise``: Gaussian, metres.
 
 The file holds ``rest_q`` (N, 3) and ``faces`` (F, 3) of the task's cloth, ``goal_points``
 (M, 3): the top surface of its settled goal (``kp_warp.tasks.make_task``), sampled on a
@@ -13,10 +15,6 @@ the file; they read ``goal_points`` and never ``true_goal_q``.
 """
 
 from __future__ import annotations
-
-import argparse
-
-import numpy as np
 
 
 def make_cloud_goal(task: str = "side", dim: int = 40, points: int = 2000, noise: float = 0.002,
@@ -31,21 +29,18 @@ def make_cloud_goal(task: str = "side", dim: int = 40, points: int = 2000, noise
             "goal_points": top_view_cloud(goal, t.faces, points, noise, seed), "true_goal_q": goal}
 
 
+OPTIONS = {"task": "side", "dim": 40, "points": 2000, "noise": 0.002, "seed": 0, "out": "cloud_goal.npz"}
+
+
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--task", choices=("side", "diagonal"), default="side")
-    ap.add_argument("--dim", type=int, default=40, help="particles a side, at the paper's cloth size")
-    ap.add_argument("--points", type=int, default=2000)
-    ap.add_argument("--noise", type=float, default=0.002, help="Gaussian noise, metres")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="cloud_goal.npz")
-    args = ap.parse_args(argv)
+    from experiments.common import parse_options
     from kp_warp.io import atomic_save_npz
 
-    arrays = make_cloud_goal(args.task, args.dim, args.points, args.noise, args.seed)
-    atomic_save_npz(args.out, **arrays)
-    print(f"wrote {args.out}: {len(arrays['goal_points'])} points of the settled {args.task} fold "
-          f"({args.dim} x {args.dim}), noise {args.noise * 1e3:g} mm")
+    a = parse_options(argv, OPTIONS, __doc__, choices={"task": ("side", "diagonal")})
+    arrays = make_cloud_goal(a["task"], a["dim"], a["points"], a["noise"], a["seed"])
+    atomic_save_npz(a["out"], **arrays)
+    print(f"wrote {a['out']}: {len(arrays['goal_points'])} points of the settled {a['task']} fold "
+          f"({a['dim']} x {a['dim']}), noise {a['noise'] * 1e3:g} mm")
 
 
 if __name__ == "__main__":

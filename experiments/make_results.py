@@ -1,4 +1,4 @@
-"""``RESULTS.md`` from a sweep: ``python -m experiments.make_results SWEEP_DIR [--out RESULTS.md]``.
+"""``RESULTS.md`` from a sweep: ``python -m experiments.make_results dir=SWEEP_DIR [out=RESULTS.md]``.
 
 Every number and every verdict in the page is computed here from the sweep's CSV
 (``SWEEP_DIR/results.csv``) and its log (``SWEEP_DIR/sweep.json``, for the wall time);
@@ -13,7 +13,6 @@ copied into ``docs/figures/`` and ``docs/results/`` so the page renders from the
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -865,36 +864,43 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
     return page
 
 
-def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("sweep_dir", nargs="?", help="the sweep's directory (not with --studies-only)")
-    ap.add_argument("--studies-only", action="store_true",
-                    help="rewrite only the MPC / coarse and mismatch sections of the existing page (--out, default "
-                         "RESULTS.md) from --mpc / --coarse / --mismatch, keeping every other line: for a fresh "
-                         "clone, which has no sweep run directories")
-    ap.add_argument("--csv", default=None, help="sweep CSV (default SWEEP_DIR/results.csv)")
-    ap.add_argument("--out", default=None, help="page to write (default RESULTS.md at the repository root)")
-    ap.add_argument("--docs", default=None, help="where figures/ and results/ copies go (default docs/)")
-    ap.add_argument("--note", default=None, help="a hand-written paragraph shown, marked as such, under the header "
-                                                 "(e.g. that the runs predate a simulator change)")
-    ap.add_argument("--mpc", default=None, help="the MPC study's directory (python -m experiments.studies.mpc) (mpc.csv, coarse.csv, figures/)")
-    ap.add_argument("--coarse", default=None, help="a directory whose coarse.csv (python -m experiments.studies.mpc "
-                                                   "mpc=false) replaces the MPC study's coarse curve")
-    ap.add_argument("--mismatch", default=None, help="the mismatch study's directory "
-                                                     "(python -m experiments.studies.mismatch) (mismatch.csv, figures/)")
-    a = ap.parse_args(argv)
-    if a.studies_only:
-        if a.sweep_dir is not None:
-            ap.error("--studies-only takes no sweep directory")
-        try:
-            print(f"wrote {update_study_sections(a.out or REPO / 'RESULTS.md', a.mpc, a.coarse, a.mismatch, a.docs)}")
-        except (FileNotFoundError, ValueError) as e:
-            ap.error(str(e))
-        return
-    if a.sweep_dir is None:
-        ap.error("a sweep directory is needed (or --studies-only)")
-    print(f"wrote {make_results(a.sweep_dir, a.out, a.csv, a.docs, note=a.note, mpc_dir=a.mpc, coarse_dir=a.coarse, mismatch_dir=a.mismatch)}")
+OPTIONS = {"dir": str, "studies_only": False, "csv": str, "out": str, "docs": str, "note": str, "mpc": str,
+           "coarse": str, "mismatch": str}
+"""The command's keys: ``dir`` the sweep's directory (not with ``studies_only=true``);
+``studies_only=true`` rewrites only the MPC / coarse and mismatch sections of the existing
+page (``out``, default RESULTS.md) from ``mpc`` / ``coarse`` / ``mismatch``, keeping every
+other line (for a fresh clone, which has no sweep run directories); ``csv`` the sweep CSV
+(default DIR/results.csv); ``out`` the page to write (default RESULTS.md at the repository
+root); ``docs`` where figures/ and results/ copies go (default docs/); ``note`` a
+hand-written paragraph shown, marked as such, under the header; ``mpc`` the MPC study's
+directory (``python -m experiments.studies.mpc``: mpc.csv, coarse.csv, figures/);
+``coarse`` a directory whose coarse.csv (``python -m experiments.studies.mpc mpc=false``)
+replaces the MPC study's coarse curve; ``mismatch`` the mismatch study's directory
+(``python -m experiments.studies.mismatch``: mismatch.csv, figures/)."""
 
+
+def main(argv=None) -> None:
+    import sys
+
+    from experiments.common import parse_options
+
+    a = parse_options(argv, OPTIONS, __doc__)
+
+    def fail(message: str):
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+    if a["studies_only"]:
+        if a["dir"] is not None:
+            fail("studies_only=true takes no dir")
+        try:
+            print(f"wrote {update_study_sections(a['out'] or REPO / 'RESULTS.md', a['mpc'], a['coarse'], a['mismatch'], a['docs'])}")
+        except (FileNotFoundError, ValueError) as e:
+            fail(str(e))
+        return
+    if a["dir"] is None:
+        fail("a sweep directory is needed: dir=SWEEP_DIR (or studies_only=true)")
+    print(f"wrote {make_results(a['dir'], a['out'], a['csv'], a['docs'], note=a['note'], mpc_dir=a['mpc'], coarse_dir=a['coarse'], mismatch_dir=a['mismatch'])}")
 
 if __name__ == "__main__":
     main()

@@ -1,4 +1,4 @@
-"""The sweep's figures: ``python -m experiments.plot SWEEP_DIR [--csv PATH] [--out DIR]``.
+"""The sweep's figures: ``python -m experiments.plot dir=SWEEP_DIR [csv=PATH] [out=DIR]``.
 
 Written atomically into ``SWEEP_DIR/figures`` (PNG):
 
@@ -17,13 +17,12 @@ Written atomically into ``SWEEP_DIR/figures`` (PNG):
 The first two come from the CSV alone. The last two also read each run's ``plan.npz``
 for the geometry (positions only; nothing is simulated again): they show only the runs
 whose directory is under SWEEP_DIR (rows carried from an earlier table by
-``experiments.aggregate --keep`` have none), and are skipped, with a message, when no run
+``experiments.aggregate keep=...`` have none), and are skipped, with a message, when no run
 directory is there.
 """
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -270,7 +269,7 @@ def snapshot_runs(rows: list[dict], sweep_dir: Path) -> dict:
     """The run each snapshot panel shows: (task, planner) -> (row, plan or None, title note).
 
     The run with the median final cost over every row of that task and planner. Where its
-    directory is not under ``sweep_dir`` (a row carried by ``experiments.aggregate --keep``),
+    directory is not under ``sweep_dir`` (a row carried by ``experiments.aggregate keep=...``),
     the median of the runs that are, with a note for the panel's title that says so."""
     out = {}
     for task in tasks_of(rows):
@@ -356,7 +355,7 @@ def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
     written = [plot_cost_per_iteration(rows, out / "fig7_cost_per_iteration.png"),
                plot_final_costs(rows, out / "final_cost.png")]
     # the figures drawn from plan.npz see only the runs whose directory is here: rows carried
-    # from an earlier table (experiments.aggregate --keep) have none
+    # from an earlier table (experiments.aggregate keep=...) have none
     with_plan = plan_rows(rows, sweep_dir)
     if 0 < len(with_plan) < len(rows):
         print(f"the plan figures show the {len(with_plan)} of {len(rows)} runs whose plan.npz is under {sweep_dir} "
@@ -371,13 +370,16 @@ def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
     return written
 
 
+OPTIONS = {"dir": str, "csv": str, "out": str}
+"""The command's keys: the sweep directory; the sweep CSV (default DIR/results.csv,
+aggregated if missing); the figure directory (default DIR/figures)."""
+
+
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("sweep_dir")
-    ap.add_argument("--csv", default=None, help="sweep CSV (default SWEEP_DIR/results.csv, aggregated if missing)")
-    ap.add_argument("--out", default=None, help="figure directory (default SWEEP_DIR/figures)")
-    a = ap.parse_args(argv)
-    for p in plot_sweep(a.sweep_dir, a.csv, a.out):
+    from experiments.common import parse_options
+
+    a = parse_options(argv, OPTIONS, __doc__, required=("dir",))
+    for p in plot_sweep(a["dir"], a["csv"], a["out"]):
         print(f"wrote {p}")
 
 

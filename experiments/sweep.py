@@ -2,7 +2,8 @@
 
     python -m experiments.sweep [sweep=NAME] [tasks=all|a,b] [planners=all|p,q] [seeds=10|0,3,7]
                                 [preset=sweep] [n_jobs=2] [launcher=joblib|slurm|basic]
-                                [dir=sweeps/NAME] [plot=true] [dry_run=false] [HYDRA_OVERRIDE ...]
+                                [dir=sweeps/NAME] [cpus=4] [gif=false] [plot=true] [dry_run=false]
+                                [HYDRA_OVERRIDE ...]
 
 The open-loop vs MPC study (nominal and mismatched execution, planning on coarse cloths) is
 its own command, ``python -m experiments.studies.mpc``.
@@ -47,20 +48,22 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.common import (PLANNER_CONFIGS, PLANNERS, REPO, TASKS, code_version, cpu_name, names, parse_bool,
-                                seed_list, split_options)
+from experiments.common import (PLANNER_CONFIGS, PLANNERS, REPO, TASKS, code_version, cpu_name, names,
+                                parse_options_and_overrides, seed_list)
 
 DEFAULTS = {
-    "sweep": "default", "tasks": "all", "planners": "all", "seeds": "10", "preset": "sweep", "n_jobs": "2",
-    "launcher": "joblib", "dir": None, "cpus": "4", "gif": "false", "plot": "true", "dry_run": "false",
+    "sweep": "default", "tasks": "all", "planners": "all", "seeds": "10", "preset": "sweep", "n_jobs": 2,
+    "launcher": "joblib", "dir": str, "cpus": 4, "gif": "false", "plot": True, "dry_run": False,
     "entry": "experiments.sweep_job",
 }
-"""The driver's own keys; ``cpus`` is the cores per Slurm job, ``entry`` the Hydra app."""
+"""The driver's own keys (:func:`experiments.common.parse_options`); ``cpus`` is the cores
+per Slurm job, ``entry`` the Hydra app, ``gif`` is passed to every run as it is typed."""
 
 
 def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
     """The driver's options and the Hydra overrides passed through to every run."""
-    opts, passthrough = split_options(argv, DEFAULTS, __doc__)
+    opts, passthrough = parse_options_and_overrides(argv, DEFAULTS, __doc__,
+                                                    choices={"launcher": ("joblib", "basic", "slurm")})
     if opts["dir"] is None:
         opts["dir"] = str(Path("sweeps") / opts["sweep"])
     return opts, passthrough
@@ -71,7 +74,7 @@ def multirun_command(opts: dict, passthrough: list[str]) -> list[str]:
     tasks = names(opts["tasks"], TASKS, "tasks")
     planners = names(opts["planners"], PLANNERS, "planners", PLANNER_CONFIGS)
     seeds = seed_list(opts["seeds"])
-    n_jobs = int(opts["n_jobs"])
+    n_jobs = opts["n_jobs"]
     if n_jobs < 1:
         raise ValueError(f"n_jobs must be >= 1, got {n_jobs}")
     launcher = opts["launcher"]
@@ -90,8 +93,8 @@ def multirun_command(opts: dict, passthrough: list[str]) -> list[str]:
         except ImportError:
             raise ValueError("launcher=slurm needs the optional 'slurm' extra: pip install hydra-submitit-launcher"
                              ) from None
-        cmd += ["hydra/launcher=slurm", f"hydra.launcher.cpus_per_task={int(opts['cpus'])}",
-                f"workers={int(opts['cpus'])}"]
+        cmd += ["hydra/launcher=slurm", f"hydra.launcher.cpus_per_task={opts['cpus']}",
+                f"workers={opts['cpus']}"]
     else:
         raise ValueError(f"launcher must be joblib, basic or slurm, got {launcher!r}")
     return cmd + passthrough
@@ -123,11 +126,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     sweep_dir = Path(opts["dir"]).resolve()
     print("$ " + shlex.join(cmd), flush=True)
-    if parse_bool(opts["dry_run"]):
+    if opts["dry_run"]:
         return 0
     sweep_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
-    if opts["launcher"] == "joblib" and int(opts["n_jobs"]) > 1:
+    if opts["launcher"] == "joblib" and opts["n_jobs"] > 1:
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")  # BLAS threads would oversubscribe the cores too
     code = code_version()  # before the runs: later commits do not reach runs already imported
@@ -140,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t0
     _log_invocation(sweep_dir, {"command": cmd, "started": time.strftime("%Y-%m-%dT%H:%M:%S%z",
                                                                           time.localtime(started)),
-                                "wall_seconds": wall, "returncode": rc, "n_jobs": int(opts["n_jobs"]),
+                                "wall_seconds": wall, "returncode": rc, "n_jobs": opts["n_jobs"],
                                 "launcher": opts["launcher"], "cpu_count": os.cpu_count(),
                                 "cpu_name": cpu_name(),
                                 "code": code, "code_dir": str(REPO)})
@@ -156,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         if r["status"] != "ok":
             print(f"  {r['status']}: {r['run_dir']} {r['error']}", flush=True)
-    if parse_bool(opts["plot"]) and n_ok:
+    if opts["plot"] and n_ok:
         from experiments.plot import plot_sweep
 
         for p in plot_sweep(sweep_dir, csv_path):

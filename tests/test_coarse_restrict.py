@@ -43,6 +43,10 @@ def test_bad_input_is_refused_by_name(tmp_path, capsys):
     d = _run_dir(tmp_path, np.zeros((2, 41, 3), np.float32), task="rope_fold")
     with pytest.raises(ValueError, match="cloth run"):
         CR.idle_motion(d, 6, [0])
-    assert CR.main([str(tmp_path / "nowhere")]) == 2
-    assert CR.main([str(d), "colour=red"]) == 2
-    assert "unknown option 'colour'" in capsys.readouterr().err
+    assert CR.main([f"run_dir={tmp_path / 'nowhere'}"]) == 2
+    for argv in ([f"run_dir={d}", "colour=red"], [str(d)], []):
+        with pytest.raises(SystemExit) as e:
+            CR.main(argv)
+        assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "unknown option 'colour'" in err and "expected key=value" in err and "missing run_dir" in err

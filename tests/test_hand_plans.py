@@ -42,12 +42,14 @@ def test_the_roles_are_the_moved_edges_corners_and_middle():
 
 
 def test_the_study_refuses_what_its_family_does_not_cover(capsys):
-    assert hp.main(["--task", "rope_fold"]) == 2
+    assert hp.main(["task=rope_fold"]) == 2
     assert "side fold" in capsys.readouterr().err
-    assert hp.main(["--horizon", "3"]) == 2
+    assert hp.main(["horizon=3"]) == 2
     assert "at least 4 actions" in capsys.readouterr().err
-    assert hp.main(["--orders", "AB,XYZ"]) == 2
+    assert hp.main(["orders=AB,XYZ"]) == 2
     assert "unknown pick order XYZ" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="candidates='all': expected one of roles, key"):
+        hp.main(["candidates=all"])
 
 
 def test_orders_keep_only_their_plans():
@@ -63,7 +65,7 @@ def test_the_study_runs_end_to_end_at_the_tiny_preset(tmp_path):
     import json
 
     out, report = tmp_path / "ref", tmp_path / "r.json"
-    assert hp.main(["--preset", "tiny", "--refine-iterations", "1", "--out", str(out), "--report", str(report)]) == 0
+    assert hp.main(["preset=tiny", "refine_iterations=1", f"out={out}", f"report={report}"]) == 0
     r = json.loads(report.read_text())
     assert r["plans"] == 264 and r["cem_refined_cost_m"] <= r["best_hand_plan"]["cost_m"]
     assert abs(r["replayed_cost_m"] - r["cem_refined_cost_m"]) <= 1e-6

@@ -141,7 +141,7 @@ def test_example_cloud_through_both_commands(tmp_path, settled):
     from experiments.make_cloud_goal import main as make_cloud
 
     p = tmp_path / "side_cloud.npz"
-    make_cloud(["--task", "side", "--points", "2000", "--out", str(p)])
+    make_cloud(["task=side", "points=2000", f"out={p}"])
     with np.load(p) as f:
         assert f["goal_points"].shape == (2000, 3) and "goal_q" not in f
         np.testing.assert_array_equal(f["true_goal_q"], settled["side"][1])

@@ -2,7 +2,7 @@
 against the true indexed goal, its residual, the key particles against the true goal's,
 and the time of fit + Alg. 1; ends with one line of JSON.
 
-    python -m experiments.bench.cloud [--dim 40] [--seeds 3] [--points 1000,2000,3000] [--noise 0.002]
+    python -m experiments.bench.cloud [dim=40] [seeds=3|0,2] [points=1000,2000,3000] [noise=0.002]
 
 Per cloud: ``err_mean_mm`` / ``err_max_mm`` = mean / max over particles of |fit_i - goal_i|;
 ``residual_mm`` = mean distance from a cloud point to the fit's visible surface (the fit
@@ -13,7 +13,6 @@ fitted key (and ``extra_rows_cols`` the other way round); ``fit_s`` + ``simplify
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -21,7 +20,7 @@ import numpy as np
 from experiments.bench.timing import emit
 
 
-def cloud_report(dim: int, seeds: int, points: list[int], noise: float) -> list[dict]:
+def cloud_report(dim: int, seeds: list[int], points: list[int], noise: float) -> list[dict]:
     from kp_warp.simplify import reduce_action_space
     from kp_warp.simplify.cloud import fit_cloud, key_particle_offsets, top_view_cloud
     from kp_warp.tasks import make_task
@@ -33,7 +32,7 @@ def cloud_report(dim: int, seeds: int, points: list[int], noise: float) -> list[
         spacing = float(np.linalg.norm(rest[1] - rest[0]))
         keys_true = reduce_action_space(rest, goal, faces).key_particles
         for m in points:
-            for seed in range(seeds):
+            for seed in seeds:
                 cloud = top_view_cloud(goal, faces, m, noise, seed)
                 fit = fit_cloud(rest, faces, cloud)
                 t0 = time.perf_counter()
@@ -56,15 +55,16 @@ def cloud_report(dim: int, seeds: int, points: list[int], noise: float) -> list[
     return rows
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--dim", type=int, default=40)
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--points", default="1000,2000,3000")
-    ap.add_argument("--noise", type=float, default=0.002)
-    args = ap.parse_args()
-    rows = cloud_report(args.dim, args.seeds, [int(p) for p in args.points.split(",")], args.noise)
-    out = {"bench": "cloud", "dim": args.dim, "noise_m": args.noise, "rows": rows}
+def main(argv=None) -> None:
+    from experiments.common import parse_options, seed_list
+
+    opts = parse_options(argv, {"dim": 40, "seeds": "3", "points": [1000, 2000, 3000], "noise": 0.002}, __doc__)
+    try:
+        seeds = seed_list(opts["seeds"])
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
+    rows = cloud_report(opts["dim"], seeds, opts["points"], opts["noise"])
+    out = {"bench": "cloud", "dim": opts["dim"], "noise_m": opts["noise"], "rows": rows}
     for fold in ("side", "diagonal"):
         r = [x for x in rows if x["fold"] == fold]
         out[f"{fold}_err_mean_mm"] = float(np.mean([x["err_mean_mm"] for x in r]))

@@ -44,11 +44,11 @@ from pathlib import Path
 import numpy as np
 
 from experiments.bench.timing import emit
-from experiments.common import REPO, names, parse_bool, seed_list, split_options
+from experiments.common import REPO, names, parse_options_and_overrides, seed_list
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
-DEFAULTS = {"full": "false", "seeds": "3", "tasks": "", "settings": "", "dir": "sweeps/bench_fold",
+DEFAULTS = {"full": False, "seeds": "3", "tasks": "", "settings": "", "dir": "sweeps/bench_fold",
             "planner": "cem_simple"}
 """The benchmark's own keys and their defaults (empty: the headline or full lists)."""
 PAPER_DIMS = {"cloth_diagonal_fold": 90, "cloth_side_fold": 100, "cloth_reflective_fold": 100,
@@ -138,8 +138,8 @@ def markdown(summary: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    base = FULL if parse_bool(opts["full"]) else HEADLINE
+    opts, passthrough = parse_options_and_overrides(argv, DEFAULTS, __doc__)
+    base = FULL if opts["full"] else HEADLINE
     try:
         settings = names(opts["settings"], list(ALL_SETTINGS), "settings") if opts["settings"] else list(base["settings"])
         tasks = names(opts["tasks"], list(PAPER_DIMS), "tasks") if opts["tasks"] else list(base["tasks"])

@@ -1,9 +1,12 @@
 """CEM(Simple) against gradient-refined CEM (``cem_grad``) at equal settings.
 
-    python -m experiments.bench.grad [--seeds 3] [--tasks rope_fold cloth_side_fold] [--dim 30]
+    python -m experiments.bench.grad [seeds=3|0,2] [tasks=rope_fold,cloth_side_fold] [dim=40]
+        [cloth_population=64] [cloth_elites=8] [cloth_iterations=15] [refine_elites=4]
+        [refine_steps=5] [lr=0.05] [workers=null]
 
 For each task and seed both planners run with the same population and iterations (the
-rope 200 x 30; cloth: 40 x 40 at the paper's size, 64 x 15 unless given). Reported per task:
+rope 200 x 30; cloth: ``dim`` x ``dim`` (the sweep and small presets' 40) at the paper's
+size, ``cloth_population`` x ``cloth_iterations``; ``refine_*`` and ``lr``: cem_grad's refinement). Reported per task:
 - the rollouts ``cem_grad`` needed to reach ``cem_simple``'s final cost (each gradient
   step counted as 3 rollouts: its taped forward pass plus the backward pass counted as
   2; re-scoring refined samples counted as 1), as a fraction of ``cem_simple``'s budget;
@@ -16,9 +19,9 @@ Ends with one line of JSON.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -77,20 +80,19 @@ def rollouts_to_reach(history, rollouts, target):
     return None
 
 
+OPTIONS = {"seeds": "3", "tasks": "rope_fold,cloth_side_fold", "dim": 40, "cloth_population": 64, "cloth_elites": 8,
+           "cloth_iterations": 15, "refine_elites": 4, "refine_steps": 5, "lr": 0.05, "workers": int}
+"""The command's keys (the module docstring)."""
+
+
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--tasks", nargs="+", default=["rope_fold", "cloth_side_fold"])
-    ap.add_argument("--dim", type=int, default=40, help="cloth side in particles (the sweep and small presets' "
-                                                        "40; the cloth keeps the paper's size in metres)")
-    ap.add_argument("--cloth-population", type=int, default=64)
-    ap.add_argument("--cloth-elites", type=int, default=8)
-    ap.add_argument("--cloth-iterations", type=int, default=15)
-    ap.add_argument("--refine-elites", type=int, default=4)
-    ap.add_argument("--refine-steps", type=int, default=5)
-    ap.add_argument("--lr", type=float, default=0.05)
-    ap.add_argument("--workers", type=int, default=None)
-    args = ap.parse_args(argv)
+    from experiments.common import TASKS, names, parse_options, seed_list
+
+    args = SimpleNamespace(**parse_options(argv, OPTIONS, __doc__))
+    try:
+        tasks, seeds = names(args.tasks, TASKS, "tasks"), seed_list(args.seeds)
+    except ValueError as e:
+        raise SystemExit(f"error: {e}") from None
     import warp as wp
 
     wp.config.quiet = True
@@ -101,10 +103,10 @@ def main(argv=None) -> dict:
     out = {"refine": refine, "dim": args.dim, "budgets": budgets, "tasks": {}}
     print(f"{'task':18s} {'seed':>4s} {'simple cost':>12s} {'grad cost':>10s} {'grad rollouts to reach':>23s} "
           f"{'budget':>7s} {'simple s':>9s} {'grad s':>8s}")
-    for name in args.tasks:
+    for name in tasks:
         budget = budgets[name.split("_")[0]]
         rows = []
-        for seed in range(args.seeds):
+        for seed in seeds:
             s = run(name, "cem_simple", seed, args.dim, budget, refine, args.workers)
             g = run(name, "cem_grad", seed, args.dim, budget, refine, args.workers)
             target = s["plan_cost"]
@@ -130,7 +132,7 @@ def main(argv=None) -> dict:
             "mean_grad_wall_s": float(np.mean([r["grad_wall_s"] for r in rows])),
         }
         t = out["tasks"][name]
-        print(f"  -> {name}: cem_grad reached cem_simple's cost in {t['seeds_reached']}/{args.seeds} seeds, "
+        print(f"  -> {name}: cem_grad reached cem_simple's cost in {t['seeds_reached']}/{len(seeds)} seeds, "
               f"mean {t['mean_fraction_of_budget_to_reach']} of the budget; wall {t['mean_simple_wall_s']:.1f} s "
               f"vs {t['mean_grad_wall_s']:.1f} s")
     print(json.dumps(out))

@@ -1,16 +1,17 @@
 """IK throughput on the waypoints of synthetic cloth folds, in waypoints per second.
 
-    python -m experiments.bench.ik [--repeats 3] [--device cpu] [--chunks 32 128 512]
-        [--threads 1 2]
+    python -m experiments.bench.ik [repeats=3] [device=cpu] [chunks=32,128,512] [threads=1,2]
+        [step_m=0.005]
 
 Each measurement solves every densified waypoint of a fold (chunked, each chunk seeded
-from the last solution; the IK stage of ``plan_to_trajectory``) and checks the result.
+from the last solution; the IK stage of ``plan_to_trajectory``) and checks the result;
+``step_m`` is the Cartesian waypoint spacing.
 Prints a table, then one JSON line with all rows.
 """
 
 from __future__ import annotations
 
-import argparse
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -32,14 +33,11 @@ def _waypoints(fold: str, step_m: float):
     return densify(plan_to_waypoints(plan, frame, GraspParams(), home[0]), step_m)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--chunks", type=int, nargs="+", default=[32, 128, 512])
-    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--step-m", type=float, default=0.005, help="Cartesian waypoint spacing")
-    args = ap.parse_args()
+def main(argv=None) -> None:
+    from experiments.common import parse_options
+
+    args = SimpleNamespace(**parse_options(argv, {"repeats": 3, "device": "cpu", "chunks": [32, 128, 512],
+                                                  "threads": [1, 2], "step_m": 0.005}, __doc__))
 
     import torch
 

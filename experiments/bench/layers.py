@@ -27,13 +27,12 @@ other ``SolverConfig`` field (e.g. ``solver.collision_every=3``); ``material``: 
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 
 
-DEFAULTS = {"dim": "40", "size": "paper", "distance": "default", "exclusion": "default",
-            "goals": "side,diagonal,reflective,underneath", "carry": "true",
+DEFAULTS = {"dim": 40, "size": "paper", "distance": "default", "exclusion": "default",
+            "goals": ["side", "diagonal", "reflective", "underneath"], "carry": True,
             "material": "jacobi"}
 
 
@@ -61,23 +60,20 @@ def config(spacing: float, opts: dict):
     return cloth_solver_config(spacing, material=opts["material"], **over)
 
 
-def solver_overrides(args: list[str]) -> dict:
-    """``solver.FIELD=VALUE`` arguments as SolverConfig overrides, each VALUE of its field's
-    type; anything else is a usage error."""
+def parse_args(argv: list[str] | None) -> dict:
+    """The bench's options (:data:`DEFAULTS`), with ``opts["solver"]`` the
+    ``solver.FIELD=VALUE`` arguments as SolverConfig overrides, each VALUE of its field's
+    type (every SolverConfig field with a default is a key)."""
     import dataclasses
 
+    from experiments.common import parse_options
     from kp_warp.sim.solver import SolverConfig
 
-    types = {f.name: type(getattr(SolverConfig(), f.name)) for f in dataclasses.fields(SolverConfig)}
-    out = {}
-    for a in args:
-        key, eq, value = a.partition("=")
-        field = key[len("solver."):]
-        if not (eq and key.startswith("solver.") and field in types):
-            raise SystemExit(f"unknown option {a!r}\n{__doc__}")
-        kind = types[field]
-        out[field] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
-    return out
+    fields = {f"solver.{f.name}": getattr(SolverConfig(), f.name) for f in dataclasses.fields(SolverConfig)}
+    fields = {k: v for k, v in fields.items() if isinstance(v, (bool, int, float, str))}
+    opts = parse_options(argv, {**DEFAULTS, **fields}, __doc__, choices={"size": ("paper", "spacing")})
+    opts["solver"] = {k[len("solver."):]: opts.pop(k) for k in fields if opts[k] != fields[k]}
+    return opts
 
 
 def spacing_of(name: str, dim: int, size: str) -> float:
@@ -132,19 +128,14 @@ def carry(dim: int, size: str, opts: dict) -> dict:
 
 
 def main(argv=None):
-    from experiments.common import split_options
-
-    opts, rest = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    opts["solver"] = solver_overrides(rest)
-    if opts["size"] not in ("paper", "spacing"):
-        raise SystemExit(__doc__)
+    opts = parse_args(argv)
     import warp as wp
 
     wp.config.quiet = True
-    dim = int(opts["dim"])
-    if opts["carry"].lower() in ("1", "true", "yes"):
+    dim = opts["dim"]
+    if opts["carry"]:
         print(json.dumps(carry(dim, opts["size"], opts)), flush=True)
-    for name in [g for g in opts["goals"].split(",") if g]:
+    for name in opts["goals"]:
         print(json.dumps(settled_goal(name, dim, opts["size"], opts)), flush=True)
 
 

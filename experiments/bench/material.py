@@ -28,11 +28,9 @@ One core (workers=1). The fidelity figures are deterministic; the seconds are no
 from __future__ import annotations
 
 import json
-import sys
 
-DEFAULTS = {"grids": "20,25,30,40,60,90,100", "materials": "xpbd,jacobi", "convergence": "true",
-            "convergence_dim": "20",
-            "population": "100", "population_dim": "40", "collision_every": ""}
+DEFAULTS = {"grids": [20, 25, 30, 40, 60, 90, 100], "materials": ["xpbd", "jacobi"], "convergence": True,
+            "convergence_dim": 20, "population": 100, "population_dim": 40, "collision_every": ""}
 
 BOUNDS = {"carry_mean_strain": 0.02, "carry_p99_strain": 0.25, "carry_snap_back_m": 0.01,
           "one_pick_fold_cost": 0.025, "fold_fixed_drift_m": 0.005}
@@ -100,35 +98,33 @@ def population_seconds(dim: int, material: str, batch: int, seed: int = 0) -> fl
 
 
 def main(argv=None):
-    from experiments.common import split_options
+    from experiments.common import parse_options
 
-    opts, rest = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    if rest:
-        raise SystemExit(f"unknown options {rest}\n{__doc__}")
+    opts = parse_options(argv, DEFAULTS, __doc__)
     import warp as wp
 
     wp.config.quiet = True
-    materials = [m for m in opts["materials"].split(",") if m]
+    materials = opts["materials"]
     try:
         cadences = [int(k) for k in opts["collision_every"].strip("[]").split(",") if k.strip()] or [None]
     except ValueError:
         cadences = [0]
     if any(k is not None and k < 1 for k in cadences):
         raise SystemExit(f"collision_every must be a comma list of integers >= 1, got {opts['collision_every']!r}")
-    for dim in [int(g) for g in opts["grids"].split(",") if g]:
+    for dim in opts["grids"]:
         for m in materials:
             for k in cadences:
                 print(json.dumps(carry(dim, m, collision_every=k)), flush=True)
-    batch = int(opts["population"])
+    batch = opts["population"]
     if batch > 0:
-        pdim = int(opts["population_dim"])
+        pdim = opts["population_dim"]
         times = {m: population_seconds(pdim, m, batch) for m in materials}
         first = materials[0]
         print(json.dumps({"population": batch, "dim": pdim, "seconds": {m: round(t, 3) for m, t in times.items()},
                           f"ratio_to_{first}": {m: round(t / times[first], 3) for m, t in times.items()}}),
               flush=True)
-    if opts["convergence"].lower() in ("1", "true", "yes"):
-        dim = int(opts["convergence_dim"])
+    if opts["convergence"]:
+        dim = opts["convergence_dim"]
         for m in materials:
             for k in (1, 2, 4, 8):
                 r = carry(dim, m, k, self_collision=False)

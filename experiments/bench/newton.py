@@ -105,7 +105,6 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -359,16 +358,14 @@ def row(name, r):
 
 
 def parse_args(argv):
-    opts = {"quick": "false", "sweep": "false"}
-    for a in argv:
-        k, _, v = a.partition("=")
-        if k not in opts or not v:
-            raise SystemExit(f"usage: python -m experiments.bench.newton [quick=true] [sweep=true]; got {a!r}")
-        opts[k] = v
-    return tuple(opts[k].lower() in ("1", "true", "yes") for k in ("quick", "sweep"))
+    """(quick, sweep) from ``key=value`` arguments (:func:`experiments.common.parse_options`)."""
+    from experiments.common import parse_options
+
+    opts = parse_options(argv, {"quick": False, "sweep": False}, __doc__)
+    return opts["quick"], opts["sweep"]
 
 
-def main(argv):
+def main(argv=None):
     quick, sweep = parse_args(argv)
     import_newton()
     wp.config.quiet = True
@@ -420,4 +417,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()

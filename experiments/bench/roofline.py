@@ -43,9 +43,9 @@ from pathlib import Path
 import numpy as np
 
 from experiments.bench.timing import emit, machine, print_table, timed
-from experiments.common import int_list, parse_bool, split_options
+from experiments.common import parse_options
 
-DEFAULTS = {"dim": "100", "batches": "1,64", "quick": "false", "instructions": "false", "variants": "false"}
+DEFAULTS = {"dim": 100, "batches": [1, 64], "quick": False, "instructions": False, "variants": False}
 
 FLOP_RULE = ("an add, subtract, multiply, divide or square root is one flop; compares, min / max, "
              "negation and integer work are none. Divisions and square roots are also counted on "
@@ -508,12 +508,12 @@ def limits(counts: dict, peaks: dict | None, bandwidth: dict, spring_instruction
 
 
 def main(argv=None):
-    opts, rest = split_options(sys.argv[1:] if argv is None else argv, DEFAULTS, __doc__)
-    if rest:
-        raise SystemExit(f"unknown arguments {rest}; options: {sorted(DEFAULTS)}")
-    quick = parse_bool(opts["quick"])
-    dim = 12 if quick else int(opts["dim"])
-    batches = [1, 2] if quick else int_list(opts["batches"], "batches")
+    opts = parse_options(argv, DEFAULTS, __doc__)
+    quick = opts["quick"]
+    dim = 12 if quick else opts["dim"]
+    batches = [1, 2] if quick else opts["batches"]
+    if not batches:
+        raise SystemExit("error: batches is empty")
     import warp as wp
 
     wp.config.quiet = True
@@ -579,7 +579,7 @@ def main(argv=None):
                  f"best {min(batches) * n * config.substeps / step[1] / 1e6:.2f}"))
     print_table("Achieved, one core (CPU time; median of trials, best beside it)", rows)
 
-    count_instructions = parse_bool(opts["instructions"])
+    count_instructions = opts["instructions"]
     ipi = None
     if count_instructions:
         from kernels import springs
@@ -609,7 +609,7 @@ def main(argv=None):
            "limits_particle_substeps_per_s": bounds,
            "paper_iteration_s_on_2_cores": {k: total / (2 * v) for k, v in {**bounds, "achieved": rate}.items()}}
     out["instructions_per_particle_iteration"] = ipi
-    if parse_bool(opts["variants"]):
+    if opts["variants"]:
         table = compare_variants(model, config, q, 3 if quick else 9, count_instructions)
         out["variants"] = table
         base = table["shipped"]["s_per_launch"]

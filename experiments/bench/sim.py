@@ -48,15 +48,11 @@ from experiments.bench.timing import emit, print_table, timed
 
 
 def parse_args(argv):
-    opts = {"device": "cpu", "quick": "false", "full": "false"}
-    for a in argv:
-        k, _, v = a.partition("=")
-        if k not in opts or not v:
-            raise SystemExit("usage: python -m experiments.bench.sim [device=cpu|cuda] [quick=true] [full=true]; "
-                             f"got {a!r}")
-        opts[k] = v
-    yes = ("1", "true", "yes")
-    return opts["device"], opts["quick"].lower() in yes, opts["full"].lower() in yes
+    """(device, quick, full) from ``key=value`` arguments (:func:`experiments.common.parse_options`)."""
+    from experiments.common import parse_options
+
+    opts = parse_options(argv, {"device": "cpu", "quick": False, "full": False}, __doc__)
+    return opts["device"], opts["quick"], opts["full"]
 
 
 COLD_SCRIPT = r"""
@@ -266,7 +262,7 @@ def numpy_speedup(cloth, device, rng, quick, out, rows):
 
 
 def main(argv=None):
-    device, quick, full = parse_args(sys.argv[1:] if argv is None else argv)
+    device, quick, full = parse_args(argv)
     import warp as wp
 
     wp.config.quiet = True

@@ -1,19 +1,18 @@
 """Timings of Alg. 1 on the six task goals; ends with one line of JSON.
 
-    python -m experiments.bench.simplify [--repeats 3] [--settled]
+    python -m experiments.bench.simplify [repeats=3] [settled=false]
 
 ``rope_s`` / ``cloth_s``: the mean over the rope / cloth tasks of one full Alg. 1 run on
-the index-copy goals (best of ``--repeats``); ``rope_fold_per_call_s``: the mean of 5
+the index-copy goals (best of ``repeats``); ``rope_fold_per_call_s``: the mean of 5
 calls on the rope folding goal. With pymeshlab importable, it also times the authors' tool
 in the same run (``pymeshlab_speedup`` = its time over ours) and prints both error curves.
-``--settled`` adds the settled paper-size goals (``kp_warp.tasks.make_task``, cached after
+``settled=true`` adds the settled paper-size goals (``kp_warp.tasks.make_task``, cached after
 the first build): Alg. 1's choice, its threshold and the goal's layer gap, and the whole
 error curve up to 32 triangles (``settled``).
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -56,14 +55,12 @@ def settled_report(repeats: int) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    from experiments.common import parse_options
     from experiments.simplify import TASK_GOALS, task_goal
     from kp_warp.simplify import reduce_action_space
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--settled", action="store_true", help="also the settled paper-size goals")
-    args = ap.parse_args()
+    opts = parse_options(argv, {"repeats": 3, "settled": False}, __doc__)
     try:
         import pymeshlab  # noqa: F401
 
@@ -77,7 +74,7 @@ def main() -> None:
     for name in TASK_GOALS:
         rest_q, goal_q, faces = task_goal(name)
         best, res = np.inf, None
-        for _ in range(args.repeats):
+        for _ in range(opts["repeats"]):
             res = reduce_action_space(rest_q, goal_q, faces)
             best = min(best, res.seconds)
         (rope_t if faces is None else cloth_t).append(best)
@@ -115,8 +112,8 @@ def main() -> None:
     out["cloth_s"] = float(np.mean(cloth_t))
     if have_meshlab and ml_t:
         out["pymeshlab_speedup"] = float(np.sum(ml_t) / np.sum(list(out["ours_full_curve_s"].values())))
-    if args.settled:
-        out["settled"] = settled_report(args.repeats)
+    if opts["settled"]:
+        out["settled"] = settled_report(opts["repeats"])
     emit(out)
 
 

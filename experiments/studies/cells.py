@@ -141,9 +141,7 @@ def run_or_read(make_cells, opts: dict, passthrough: list[str], out_dir: Path, d
         (cells, records, failed), or None after printing the error (a bad option, or no
         cell files to report).
     """
-    from experiments.common import parse_bool
-
-    if not parse_bool(opts.get("report_only", "false")):
+    if not opts.get("report_only", False):
         return compose_and_run(make_cells, opts, passthrough, out_dir, desc)
     records = [json.loads(p.read_text()) for p in sorted((out_dir / "cells").glob(f"{study}__*.json"))]
     if not records:
@@ -153,16 +151,17 @@ def run_or_read(make_cells, opts: dict, passthrough: list[str], out_dir: Path, d
 
 
 def study_main(argv, defaults: dict, doc: str, make_cells, desc: str, study: str):
-    """A study command's start: its options over ``defaults`` (``split_options``; ``-h``
-    prints ``doc``), its resolved ``dir``, and its cells run or read back
-    (:func:`run_or_read`).
+    """A study command's start: its options over ``defaults``
+    (:func:`experiments.common.parse_options_and_overrides`: every other argument is a
+    Hydra override of every run; ``-h`` prints ``doc``), its resolved ``dir``, and its cells
+    run or read back (:func:`run_or_read`).
 
     Returns:
         (opts, out_dir, cells, records, failed), or None after printing the error.
     """
-    from experiments.common import split_options
+    from experiments.common import parse_options_and_overrides
 
-    opts, passthrough = split_options(sys.argv[1:] if argv is None else argv, defaults, doc)
+    opts, passthrough = parse_options_and_overrides(argv, defaults, doc)
     out_dir = Path(opts["dir"]).resolve()
     done = run_or_read(make_cells, opts, passthrough, out_dir, desc, study)
     return None if done is None else (opts, out_dir, *done)

@@ -38,14 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list
+from experiments.common import TASKS, cpu_name, git, names, seed_list
 from experiments.studies.cells import Cell, finish, fmt, study_main, write_csv
 from kp_warp.tasks.metrics import fold_success
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/cloud_plans", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
     "planner": "cem_simple", "arms": "indexed,fitted,chamfer", "points": "2000", "noise": "0.002",
-    "plot": "true", "report_only": "false",
+    "plot": True, "report_only": False,
 }
 """The study's own keys and their defaults."""
 ARMS = ("indexed", "fitted", "chamfer")
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     if rows:
         print(markdown_table(rows))
         write_report(out_dir / "cloud_plans.md", rows, records)
-        if parse_bool(opts["plot"]):
+        if opts["plot"]:
             for seed in sorted({r["seed"] for r in rows}):
                 plot_runs(records, out_dir / "figures" / f"cloud_plans_seed{seed}.png", seed)
     return finish(records, cells, failed, out_dir)

@@ -1,6 +1,6 @@
-"""Can the coarse planning cloth hold an executed state? (issue 19, the MPC-on-coarse miss)
+"""Can the coarse planning cloth hold an executed state (why MPC on a coarse cloth misses)?
 
-    python -m experiments.studies.coarse_restrict RUN_DIR [coarse_dim=15] [states=0,5,10,15]
+    python -m experiments.studies.coarse_restrict run_dir=RUN_DIR [coarse_dim=15] [states=0,5,10,15]
 
 Reads ``RUN_DIR/plan.npz`` and ``RUN_DIR/config.yaml`` of a cloth run of
 ``experiments.run`` (its task is rebuilt as the run built it, overrides included), restricts the executed states after the
@@ -59,19 +59,12 @@ def idle_motion(run_dir: Path, coarse_dim: int, states: list[int]) -> list[dict]
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    if not argv or argv[0].startswith("-") or "=" in argv[0]:
-        print(__doc__, file=sys.stderr)
-        return 2
-    opts = {"coarse_dim": "15", "states": "0,5,10,15"}
-    for a in argv[1:]:
-        k, _, v = a.partition("=")
-        if k not in opts:
-            print(f"unknown option {k!r}; expected one of {sorted(opts)}", file=sys.stderr)
-            return 2
-        opts[k] = v
+    from experiments.common import parse_options
+
+    opts = parse_options(argv, {"run_dir": Path, "coarse_dim": 15, "states": [0, 5, 10, 15]}, __doc__,
+                         required=("run_dir",))
     try:
-        rows = idle_motion(Path(argv[0]), int(opts["coarse_dim"]), [int(s) for s in opts["states"].split(",")])
+        rows = idle_motion(opts["run_dir"], opts["coarse_dim"], opts["states"])
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -80,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"| {r['state']} | {r['fine_mean_mm']:.1f} / {r['fine_max_mm']:.1f} | "
               f"{r['coarse_mean_mm']:.1f} / {r['coarse_max_mm']:.1f} |")
-    print(json.dumps({"study": "coarse_restrict", "run_dir": str(argv[0]), "coarse_dim": int(opts["coarse_dim"]),
+    print(json.dumps({"study": "coarse_restrict", "run_dir": str(opts["run_dir"]), "coarse_dim": opts["coarse_dim"],
                       "rows": rows}))
     return 0
 

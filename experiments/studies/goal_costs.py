@@ -1,7 +1,7 @@
 """What each task's own settled goal scores: ``python -m experiments.studies.goal_costs``.
 
-    python -m experiments.studies.goal_costs [--tasks cloth_diagonal_fold,...] [--preset sweep]
-        [--out docs/reference/goal_costs.json]
+    python -m experiments.studies.goal_costs [tasks=cloth_diagonal_fold,...] [preset=sweep]
+        [out=docs/reference/goal_costs.json]
 
 A fold goal is an index copy of the rest lattice, stacked at the contact distance and
 settled (:func:`kp_warp.tasks.tasks.settle`). Its layers then lie about a contact distance
@@ -20,14 +20,13 @@ cached).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from experiments.common import CONF, REPO, TASKS, names
+from experiments.common import CONF, REPO, TASKS, names, parse_options
 
 CLOTH_TASKS = [t for t in TASKS if t.startswith("cloth_")]
 
@@ -48,13 +47,10 @@ def goal_cost(task) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--tasks", default=",".join(CLOTH_TASKS))
-    ap.add_argument("--preset", default="sweep")
-    ap.add_argument("--out", default=str(REPO / "docs" / "reference" / "goal_costs.json"))
-    a = ap.parse_args(argv)
+    a = parse_options(argv, {"tasks": ",".join(CLOTH_TASKS), "preset": "sweep",
+                             "out": str(REPO / "docs" / "reference" / "goal_costs.json")}, __doc__)
     try:
-        tasks = names(a.tasks, TASKS, "tasks")
+        tasks = names(a["tasks"], TASKS, "tasks")
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -66,13 +62,13 @@ def main(argv=None) -> int:
     out: dict = {}
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
         for name in tasks:
-            cfg = compose(config_name="config", overrides=[f"preset={a.preset}", f"task={name}"])
-            out[name] = {"task": name, "preset": a.preset, **goal_cost(R.build_task(cfg, "cpu"))}
+            cfg = compose(config_name="config", overrides=[f"preset={a['preset']}", f"task={name}"])
+            out[name] = {"task": name, "preset": a["preset"], **goal_cost(R.build_task(cfg, "cpu"))}
             r = out[name]
             order = "–" if r["layer_order"] is None else f"{r['layer_order']:.2f}"
             print(f"{name}: its settled goal scores {r['cost_m']:.4f} m ({100 * r['fraction_of_size']:.1f}% of the "
                   f"object), layer order {order}", flush=True)
-    path = Path(a.out)
+    path = Path(a["out"])
     old = json.loads(path.read_text()) if path.exists() else {}
     atomic_write_json(path, {**old, **out})
     print(f"wrote {path}")

@@ -1,8 +1,9 @@
 """Hand-made plans for the side fold, then CEM from the best: is 5% of the side reachable
 in T actions with one picker? ``python -m experiments.studies.hand_plans``.
 
-    python -m experiments.studies.hand_plans [--horizon 15] [--preset sweep] [--orders MAB,AB,...]
-        [--refine-iterations 5] [--out docs/reference] [--report docs/results/hand_plans.json]
+    python -m experiments.studies.hand_plans [horizon=15] [preset=sweep] [orders=MAB,AB,...]
+        [refine_iterations=5] [candidates=roles|key] [workers=null] [out=docs/reference]
+        [report=docs/results/hand_plans.json]
 
 A family of plans, all evaluated as one batch: the picker takes the moved edge's particles
 in turn (``A`` and ``B`` its two corners, ``M`` its middle), each for a share of the
@@ -10,11 +11,12 @@ actions, and carries it along an arc (``lift`` metres up at mid-way) to its goal
 ``overshoot`` metres beyond it in the direction of travel. Each carry starts from where the
 particle is when it is picked (the batch is stepped one action at a time, with the
 velocities carried over), so a corner that the first carry dragged along needs less.
-The grid: :data:`SEQUENCES` (or the ``--orders`` given) x their action splits x
+The grid: :data:`SEQUENCES` (or the ``orders`` given) x their action splits x
 first-carry lifts x later lifts x overshoots; the report gives the best plan of each order.
 
 The best plan of the grid is then the first mean (and first elite) of a CEM run over the
-same three particles (iCEM's sampler, a narrow first spread); with ``--candidates key``
+same three particles (iCEM's sampler, a narrow first spread; ``refine_iterations``
+iterations, 0 for none); with ``candidates=key``
 both pick among the subgoal's key particles instead, as CEM(Simple) does, with the pick
 orders that need only those. The better of the two is
 replayed whole, as one open-loop rollout, and its cost checked against the stepped one;
@@ -24,12 +26,12 @@ if it beats the task's plan in ``OUT/reference_plans.json`` it replaces it
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -131,6 +133,15 @@ def run_grid(sim, task, plans: list[dict], horizon: int, step: float, cand: np.n
     return actions, finite_costs(metric(q), finite)
 
 
+OPTIONS = {"task": "cloth_side_fold", "horizon": 15, "preset": "sweep", "refine_iterations": 5, "orders": str,
+           "candidates": "roles", "workers": int, "out": Path("docs/reference"),
+           "report": Path("docs/results/hand_plans.json")}
+"""The command's keys (the module docstring). ``orders``: a comma list of pick orders to try
+(default every one of :data:`SEQUENCES`); ``candidates``: what the plans and CEM pick among,
+the three roles or the key particles (CEM(Simple)'s; then every pick order must use key
+particles only)."""
+
+
 def main(argv: list[str] | None = None) -> int:
     from experiments.run import build_task
     from experiments.studies.cells import compose
@@ -140,34 +151,22 @@ def main(argv: list[str] | None = None) -> int:
     from kp_warp.sim.actions import decode_actions, over_all_particles
     from kp_warp.tasks.metrics import final_layer_order
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--task", default="cloth_side_fold")
-    ap.add_argument("--horizon", type=int, default=15)
-    ap.add_argument("--preset", default="sweep")
-    ap.add_argument("--refine-iterations", type=int, default=5, help="CEM iterations from the best hand plan (0: none)")
-    ap.add_argument("--orders", default=None,
-                    help="comma list of pick orders to try (default all: " + ",".join(
-                        "".join(r) for seqs in SEQUENCES.values() for r in seqs) + ")")
-    ap.add_argument("--candidates", choices=("roles", "key"), default="roles",
-                    help="what the plans and CEM pick among: the three roles, or the key particles (CEM(Simple)'s; "
-                         "then every pick order must use key particles only)")
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--out", type=Path, default=Path("docs/reference"))
-    ap.add_argument("--report", type=Path, default=Path("docs/results/hand_plans.json"))
-    args = ap.parse_args(argv)
+    from experiments.common import parse_options
+
+    args = SimpleNamespace(**parse_options(argv, OPTIONS, __doc__, choices={"candidates": ("roles", "key")}))
     if args.task != "cloth_side_fold":
-        print(f"error: --task {args.task!r}: the hand-plan family carries the left edge over, which is the "
+        print(f"error: task={args.task!r}: the hand-plan family carries the left edge over, which is the "
               "side fold (cloth_side_fold) only", file=sys.stderr)
         return 2
     known = ["".join(r) for seqs in SEQUENCES.values() for r in seqs]
     orders = None if args.orders is None else [o.strip() for o in args.orders.split(",") if o.strip()]
     bad = [o for o in orders or [] if o not in known]
     if bad or orders == []:
-        print(f"error: --orders {args.orders!r}: unknown pick order {', '.join(bad) or '(none given)'}; "
+        print(f"error: orders={args.orders!r}: unknown pick order {', '.join(bad) or '(none given)'}; "
               f"known: {', '.join(known)}", file=sys.stderr)
         return 2
     if args.horizon < 4:
-        print(f"error: --horizon {args.horizon}: needs at least 4 actions", file=sys.stderr)
+        print(f"error: horizon={args.horizon}: needs at least 4 actions", file=sys.stderr)
         return 2
     import warp as wp
 
@@ -185,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     roles = task_roles(task)
     usable = [o for o in (orders or known) if all(roles[r] in cand for r in o)]
     if not usable:
-        print(f"error: --candidates {args.candidates}: none of the pick orders {', '.join(orders or known)} uses only "
+        print(f"error: candidates={args.candidates}: none of the pick orders {', '.join(orders or known)} uses only "
               f"the candidates {cand.tolist()} (roles: {roles})", file=sys.stderr)
         return 2
     orders = usable
@@ -248,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
                            "population": 100, "iterations": args.refine_iterations,
                            "rollouts": len(plans) + 100 * args.refine_iterations, "actions": acts,
                            "preset": args.preset, "seed": 0},
-               "source": f"python -m experiments.studies.hand_plans --task {args.task}"}
+               "source": f"python -m experiments.studies.hand_plans task={args.task}"}
         rep = {"task": task, "states": states, "actions": acts, "picks": picks,
                "cost": cost, "layer_order": layer}
         index[args.task] = write_reference(args.task, rec, rep, args.out)

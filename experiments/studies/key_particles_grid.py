@@ -1,5 +1,5 @@
-"""Key particles of the settled cloth goals across grids (issue 17):
-``python -m experiments.studies.key_particles_grid [--dims 40,60,paper] [--seeds 0,1,2] [--out JSON]``.
+"""Key particles of the settled cloth goals across grids:
+``python -m experiments.studies.key_particles_grid [dims=40,60,paper] [seeds=0,1,2|3] [options={}] [out=JSON]``.
 
 For every subgoal of the four cloth tasks (diagonal; side, reflective and underneath, the
 last task's three subgoals), on each grid of the paper's cloth size (``make_task(name,
@@ -11,13 +11,13 @@ error and layer-error curves (mm per N_S scanned). Settled goals are cached by `
 100 x 100 underneath chain on one core). The last lines are a table of counts per goal,
 grid and seed, and the largest spread of each goal's counts over grids and seeds.
 
-Extra keyword arguments of ``reduce_action_space`` go in ``--options`` as JSON, e.g.
-``--options '{"threshold": 0.03}'``.
+``dims``: a comma list of cloth sides, ``paper`` for the task's own; ``seeds``: a count or a
+comma list. Extra keyword arguments of ``reduce_action_space`` go in ``options`` as JSON,
+e.g. ``'options={"threshold": 0.03}'``; ``out`` also writes the rows as JSON.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
@@ -85,19 +85,27 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+OPTIONS = {"dims": ["40", "60", "paper"], "seeds": "0,1,2", "options": "{}", "out": str}
+"""The command's keys (the module docstring)."""
+
+
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--dims", default="40,60,paper", help="comma list of cloth sides, 'paper' for the task's own")
-    ap.add_argument("--seeds", default="0,1,2")
-    ap.add_argument("--options", default="{}", help="JSON keyword arguments of reduce_action_space")
-    ap.add_argument("--out", default=None, help="also write the rows as JSON here")
-    a = ap.parse_args(argv)
-    rows = measure(a.dims.split(","), [int(s) for s in a.seeds.split(",")], json.loads(a.options))
+    import sys
+
+    from experiments.common import parse_options, seed_list
+
+    a = parse_options(argv, OPTIONS, __doc__)
+    try:
+        seeds, options = seed_list(a["seeds"]), json.loads(a["options"])
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    rows = measure(a["dims"], seeds, options)
     print(table(rows))
-    if a.out:
+    if a["out"]:
         from kp_warp.io import atomic_write_json
 
-        print(f"wrote {atomic_write_json(a.out, {'rows': rows})}")
+        print(f"wrote {atomic_write_json(a['out'], {'rows': rows})}")
 
 
 if __name__ == "__main__":

@@ -45,14 +45,14 @@ from pathlib import Path
 
 
 from experiments.common import TASKS as ALL_TASKS
-from experiments.common import names, parse_bool, seed_list
+from experiments.common import names, seed_list
 from experiments.studies.cells import Cell, compose, finish, flag, study_main, stats, write_csv
 from experiments.studies.mpc import ARM_LABELS, ARMS, mpc_overrides
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mismatch", "seeds": "3", "tasks": "cloth_diagonal_fold,cloth_side_fold",
     "planner": "cem_simple", "replan_every": "5", "stiffness": "0.5,2", "friction": "0.3,1.0", "mass": "0.7,1.5",
-    "nominal": "true", "arms": "open,mpc", "plot": "true", "report_only": "false",
+    "nominal": True, "arms": "open,mpc", "plot": True, "report_only": False,
 }
 """The study's own keys and their defaults."""
 FACTORS = ("stiffness", "friction", "mass")
@@ -115,7 +115,7 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
         raise ValueError(f"replan_every must be >= 1, got {k}")
     run_arms = names(opts["arms"], list(ARMS), "arms")
     executions: list[tuple[str | None, float | None, list[str]]] = []
-    if parse_bool(opts["nominal"]):
+    if opts["nominal"]:
         executions.append((None, None, []))
     for factor in FACTORS:
         for v in _values(opts, factor):
@@ -250,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     opts, out_dir, cells, records, failed = done
     rows = [row(r) for r in records]
     write_csv(out_dir / "mismatch.csv", rows, COLUMNS)
-    if rows and parse_bool(opts["plot"]):
+    if rows and opts["plot"]:
         plot(rows, out_dir / "figures" / "mismatch.png")
     print(markdown_table(rows))
     return finish(records, cells, failed, out_dir)

@@ -56,17 +56,18 @@ from pathlib import Path
 import numpy as np
 
 from experiments.common import TASKS as ALL_TASKS
-from experiments.common import int_list, names, parse_bool, seed_list, split_options
+from experiments.common import int_list, names, parse_options_and_overrides, seed_list
 from experiments.studies.cells import Cell, compose, compose_and_run, finish, fmt, stats, write_csv
 
 TASKS = ["rope_fold", "cloth_diagonal_fold", "cloth_side_fold"]
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mpc", "seeds": "5", "tasks": ",".join(TASKS), "planner": "cem_simple",
     "replan_every": "5", "stretch": "0.7", "bend": "0.7", "mass": "1.3", "friction": "0.5",
-    "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": "true",
-    "coarse_fine_iterations": "0", "arms": "open,mpc", "executions": "nominal,mismatched", "mpc": "true", "plot": "true",
+    "coarse_task": "cloth_side_fold", "coarse_dims": "15,25,40", "coarse_fine_dim": None, "coarse": True,
+    "coarse_fine_iterations": "0", "arms": "open,mpc", "executions": "nominal,mismatched", "mpc": True, "plot": True,
 }
-"""The study's own keys and their defaults."""
+"""The study's own keys and their defaults; the values that go into the runs' overrides
+stay strings, as typed (:func:`experiments.common.parse_options`)."""
 EXECUTIONS = ("nominal", "mismatched")
 ARMS = ("open", "mpc", "mpc_reextract")
 """Every arm the study can run (``arms``; the default runs the first two)."""
@@ -126,7 +127,7 @@ def mpc_overrides(cfg, replan_every: int) -> list[str]:
 def parse_args(argv: list[str]) -> tuple[dict, list[str]]:
     """The study's options (``key=value`` for a key of :data:`DEFAULTS`) and the Hydra
     overrides passed to every run (everything else)."""
-    return split_options(argv, DEFAULTS, __doc__)
+    return parse_options_and_overrides(argv, DEFAULTS, __doc__)
 
 
 def _positive(opts: dict, key: str) -> float:
@@ -155,14 +156,14 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
     run_arms = names(opts["arms"], list(ARMS), "arms")
     executions = names(opts["executions"], list(EXECUTIONS), "executions")
     arms: list[tuple] = []
-    for task in tasks if parse_bool(opts["mpc"]) else []:
+    for task in tasks if opts["mpc"] else []:
         mpc = mpc_overrides(compose([*base, f"task={task}"]), k)
         for execution in executions:
             for arm in run_arms:
                 extra = ((mismatch if execution == "mismatched" else []) + (mpc if arm != "open" else [])
                          + (["planner.reextract=true"] if arm == "mpc_reextract" else []))
                 arms.append(("mpc", task, execution, arm, None, [*base, f"task={task}", *extra]))
-    if parse_bool(opts["coarse"]):
+    if opts["coarse"]:
         task = opts["coarse_task"]
         names(task, TASKS, "coarse_task", ALL_TASKS)
         if not task.startswith("cloth_"):
@@ -280,7 +281,7 @@ def plot_coarse(rows: list[dict], path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    opts, passthrough = parse_args(sys.argv[1:] if argv is None else argv)
+    opts, passthrough = parse_args(argv)
     out_dir = Path(opts["dir"]).resolve()
     done = compose_and_run(make_cells, opts, passthrough, out_dir, "mpc study")
     if done is None:
@@ -290,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     coarse_rows = [_row(r, COARSE_COLUMNS) for r in records if r["study"] == "coarse"]
     write_csv(out_dir / "mpc.csv", mpc_rows, MPC_COLUMNS)
     write_csv(out_dir / "coarse.csv", coarse_rows, COARSE_COLUMNS)
-    if parse_bool(opts["plot"]):
+    if opts["plot"]:
         if mpc_rows:
             plot_mpc(mpc_rows, out_dir / "figures" / "mpc.png")
         if coarse_rows:

@@ -1,6 +1,8 @@
-"""The best plan found for each task, by any run: ``python -m experiments.studies.reference_plans DIR [DIR ...]``.
+"""The best plan found for each task, by any run: ``python -m experiments.studies.reference_plans dirs=DIR[,DIR ...]``.
 
-    python -m experiments.studies.reference_plans sweeps/sampler outputs [--out docs/reference] [--preset sweep]
+    python -m experiments.studies.reference_plans dirs=sweeps/sampler,outputs [out=docs/reference] [preset=sweep]
+
+``preset``: only runs of this preset (``any`` for all).
 
 It reads every finished run under the directories (``results.json`` of an
 ``experiments.run`` directory with its ``.hydra``/``config.yaml``, or a study cell
@@ -20,10 +22,10 @@ has been seen to reach, not what is reachable at best.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -128,11 +130,13 @@ def write_reference(name: str, rec: dict, rep: dict, out: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from kp_warp.io import atomic_write_json
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("dirs", nargs="+", type=Path)
-    ap.add_argument("--out", type=Path, default=Path("docs/reference"))
-    ap.add_argument("--preset", default="sweep", help="only runs of this preset ('any' for all)")
-    args = ap.parse_args(argv)
+    from experiments.common import parse_options
+
+    a = parse_options(argv, {"dirs": [], "out": Path("docs/reference"), "preset": "sweep"}, __doc__)
+    args = SimpleNamespace(**{**a, "dirs": [Path(d) for d in a["dirs"]]})
+    if not args.dirs:
+        print("error: dirs=DIR[,DIR ...] is needed", file=sys.stderr)
+        return 2
     missing = [d for d in args.dirs if not d.is_dir()]
     if missing:
         print(f"error: not a directory: {', '.join(map(str, missing))}", file=sys.stderr)

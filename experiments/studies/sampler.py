@@ -37,14 +37,14 @@ from pathlib import Path
 import numpy as np
 
 from experiments.aggregate import rollout_curve, rollouts_to_fold
-from experiments.common import TASKS, cpu_name, git, names, parse_bool, seed_list
+from experiments.common import TASKS, cpu_name, git, names, seed_list
 from experiments.studies.cells import Cell, compose, finish, fmt, study_main, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/sampler", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
     "planners": "cem_simple,cem_original", "samplers": "paper,icem", "population": "100", "elites": "10",
-    "iterations": "10", "plot": "true", "report_only": "false",
+    "iterations": "10", "plot": True, "report_only": False,
 }
 """The study's own keys and their defaults."""
 COLUMNS = ["task", "planner", "sampler", "seed", "final_cost", "final_fraction", "layer_order", "folded",
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     opts, out_dir, cells, records, failed = done
     rows = [row(r) for r in records]
     write_csv(out_dir / "sampler.csv", rows, COLUMNS)
-    if rows and parse_bool(opts["plot"]):
+    if rows and opts["plot"]:
         plot_sampler(rows, out_dir / "figures" / "sampler.png")
     if rows:
         print(markdown_table(rows))

@@ -1,4 +1,4 @@
-"""Simplification alone at a given scale: ``python -m experiments.studies.simplify_paper OUT_CSV [--dim paper|N] [--seeds 3]``.
+"""Simplification alone at a given scale: ``python -m experiments.studies.simplify_paper out=CSV [dim=paper|N] [seeds=3|0,2] [tasks=a,b]``.
 
 Simplification needs no planning, so it can run at the paper's scale (90 x 90 and
 100 x 100 cloths) even where planning at that scale cannot: for each task and each of its
@@ -12,7 +12,6 @@ puts these next to the paper's counts and its 0.125 s / 0.730 s when
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import time
@@ -25,7 +24,7 @@ COLUMNS = ["task", "subgoal", "particles", "seed", "n_elements", "n_key_particle
            "simplify_seconds", "error_history", "element_counts"]
 
 
-def simplify_rows(tasks=TASKS, dim: int | None = None, seeds: int = 3) -> list[dict]:
+def simplify_rows(tasks=TASKS, dim: int | None = None, seeds=(0, 1, 2)) -> list[dict]:
     import warp as wp
 
     from kp_warp.simplify import reduce_action_space
@@ -36,7 +35,7 @@ def simplify_rows(tasks=TASKS, dim: int | None = None, seeds: int = 3) -> list[d
     for name in tasks:
         task = make_task(name, dim=None if name.startswith("rope") else dim, device="cpu")
         for sg in task.subgoals:
-            for seed in range(seeds):
+            for seed in seeds:
                 t0 = time.perf_counter()
                 red = reduce_action_space(task.rest_q, sg.goal_q, task.faces, seed=seed)
                 seconds = time.perf_counter() - t0
@@ -61,15 +60,24 @@ def write_csv(rows: list[dict], out) -> Path:
     return atomic_write_bytes(Path(out), buf.getvalue().encode())
 
 
+OPTIONS = {"out": str, "dim": "paper", "seeds": "3", "tasks": "all"}
+"""The command's keys: the CSV to write; the cloth side, ``paper`` (90 / 100 as each task
+file says) or N; the seeds (a count or a comma list); the tasks (``all`` or a comma list)."""
+
+
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("out_csv")
-    ap.add_argument("--dim", default="paper", help="cloth side: 'paper' (90 / 100 as each task file says) or N")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--tasks", default=",".join(TASKS))
-    a = ap.parse_args(argv)
-    dim = None if a.dim == "paper" else int(a.dim)
-    out = write_csv(simplify_rows(a.tasks.split(","), dim, a.seeds), a.out_csv)
+    import sys
+
+    from experiments.common import names, parse_options, seed_list
+
+    a = parse_options(argv, OPTIONS, __doc__, required=("out",))
+    try:
+        dim = None if a["dim"] == "paper" else int(a["dim"])
+        tasks, seeds = names(a["tasks"], TASKS, "tasks"), seed_list(a["seeds"])
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+    out = write_csv(simplify_rows(tasks, dim, seeds), a["out"])
     print(f"wrote {out}")
 
 
