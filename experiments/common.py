@@ -87,8 +87,8 @@ def parse_options(argv: list[str] | None, defaults: dict, doc: str, choices: dic
     ``choices`` maps a key to the values it may take; ``required`` names the keys that must
     be given.
 
-    An unknown key, an argument without ``=``, a bad value or a missing required key prints an error naming the
-    key and the known ones, and exits with status 2 (:class:`UsageError`).
+    An unknown key, an argument without ``=``, a bad value or a missing required key prints
+    an error naming the key and the known ones, and exits with status 2 (:class:`UsageError`).
     """
     opts, _ = _parse(argv, defaults, doc, choices, required, overrides=False)
     return opts
@@ -167,8 +167,7 @@ def _convert(value: str, default):
     if isinstance(default, type) or default is None:
         if value.lower() in ("null", "none"):
             return None
-        kind = str if default is None else default
-        return _convert(value, kind("0") if kind in (int, float) else kind(""))
+        return _convert(value, "" if default is None else default())   # int() is 0, Path() is ".", ...
     if isinstance(default, bool):
         return parse_bool(value)
     if isinstance(default, (list, tuple)):

@@ -894,13 +894,17 @@ def main(argv=None) -> None:
         if a["dir"] is not None:
             fail("studies_only=true takes no dir")
         try:
-            print(f"wrote {update_study_sections(a['out'] or REPO / 'RESULTS.md', a['mpc'], a['coarse'], a['mismatch'], a['docs'])}")
+            page = update_study_sections(a["out"] or REPO / "RESULTS.md", a["mpc"], a["coarse"], a["mismatch"], a["docs"])
         except (FileNotFoundError, ValueError) as e:
             fail(str(e))
+        print(f"wrote {page}")
         return
     if a["dir"] is None:
         fail("a sweep directory is needed: dir=SWEEP_DIR (or studies_only=true)")
-    print(f"wrote {make_results(a['dir'], a['out'], a['csv'], a['docs'], note=a['note'], mpc_dir=a['mpc'], coarse_dir=a['coarse'], mismatch_dir=a['mismatch'])}")
+    page = make_results(a["dir"], a["out"], a["csv"], a["docs"], note=a["note"], mpc_dir=a["mpc"],
+                        coarse_dir=a["coarse"], mismatch_dir=a["mismatch"])
+    print(f"wrote {page}")
+
 
 if __name__ == "__main__":
     main()
