@@ -1,5 +1,9 @@
 """One tidy CSV from a sweep directory: ``python -m experiments.aggregate dir=SWEEP_DIR [out=CSV] [keep=CSV]``.
 
+``out``: the CSV (default SWEEP_DIR/results.csv); ``keep``: an earlier sweep table (e.g.
+docs/results/sweep.csv) whose finished runs are carried over where SWEEP_DIR has no run of
+the same task, planner and seed.
+
 One row per run directory found under ``SWEEP_DIR`` (a directory holding ``results.json``,
 or a Hydra job directory ``.hydra/`` whose run has not finished). List-valued fields are
 serialised as ``;``-joined numbers, and per-subgoal lists as ``|``-joined groups, so the
@@ -301,9 +305,7 @@ def welch_ci(a, b, level: float = 0.95):
 
 
 OPTIONS = {"dir": str, "out": str, "keep": str}
-"""The command's keys: the sweep directory; the CSV path (default DIR/results.csv); an
-earlier sweep table (e.g. docs/results/sweep.csv) whose finished runs are carried over where
-DIR has no run of the same task, planner and seed."""
+"""The command's keys (the module docstring)."""
 
 
 def main(argv=None) -> None:

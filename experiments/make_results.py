@@ -866,7 +866,7 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
 
 OPTIONS = {"dir": str, "studies_only": False, "csv": str, "out": str, "docs": str, "note": str, "mpc": str,
            "coarse": str, "mismatch": str}
-"""The command's keys: ``dir`` the sweep's directory (not with ``studies_only=true``);
+OPTIONS_HELP = """Keys: ``dir`` the sweep's directory (not with ``studies_only=true``);
 ``studies_only=true`` rewrites only the MPC / coarse and mismatch sections of the existing
 page (``out``, default RESULTS.md) from ``mpc`` / ``coarse`` / ``mismatch``, keeping every
 other line (for a fresh clone, which has no sweep run directories); ``csv`` the sweep CSV
@@ -884,7 +884,7 @@ def main(argv=None) -> None:
 
     from experiments.common import parse_options
 
-    a = parse_options(argv, OPTIONS, __doc__)
+    a = parse_options(argv, OPTIONS, __doc__ + "\n" + OPTIONS_HELP)
 
     def fail(message: str):
         print(f"error: {message}", file=sys.stderr)

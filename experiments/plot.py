@@ -1,6 +1,7 @@
 """The sweep's figures: ``python -m experiments.plot dir=SWEEP_DIR [csv=PATH] [out=DIR]``.
 
-Written atomically into ``SWEEP_DIR/figures`` (PNG):
+``csv``: the sweep CSV (default SWEEP_DIR/results.csv, aggregated if missing); ``out``: the
+figure directory (default SWEEP_DIR/figures). Written atomically (PNG):
 
 - ``fig7_cost_per_iteration.png`` (paper Fig. 7): per task, the best cost after each CEM
   iteration for each CEM planner, the mean over seeds with a 95% Student-t confidence band
@@ -371,8 +372,7 @@ def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
 
 
 OPTIONS = {"dir": str, "csv": str, "out": str}
-"""The command's keys: the sweep directory; the sweep CSV (default DIR/results.csv,
-aggregated if missing); the figure directory (default DIR/figures)."""
+"""The command's keys (the module docstring)."""
 
 
 def main(argv=None) -> None:

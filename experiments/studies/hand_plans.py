@@ -11,14 +11,14 @@ actions, and carries it along an arc (``lift`` metres up at mid-way) to its goal
 ``overshoot`` metres beyond it in the direction of travel. Each carry starts from where the
 particle is when it is picked (the batch is stepped one action at a time, with the
 velocities carried over), so a corner that the first carry dragged along needs less.
-The grid: :data:`SEQUENCES` (or the ``orders`` given) x their action splits x
+The grid: :data:`SEQUENCES` (or the comma list of pick ``orders`` given) x their action splits x
 first-carry lifts x later lifts x overshoots; the report gives the best plan of each order.
 
 The best plan of the grid is then the first mean (and first elite) of a CEM run over the
 same three particles (iCEM's sampler, a narrow first spread; ``refine_iterations``
 iterations, 0 for none); with ``candidates=key``
 both pick among the subgoal's key particles instead, as CEM(Simple) does, with the pick
-orders that need only those. The better of the two is
+orders that need only those (every order given must then use key particles only). The better of the two is
 replayed whole, as one open-loop rollout, and its cost checked against the stepped one;
 if it beats the task's plan in ``OUT/reference_plans.json`` it replaces it
 (:func:`experiments.studies.reference_plans.write_reference`).
@@ -136,10 +136,7 @@ def run_grid(sim, task, plans: list[dict], horizon: int, step: float, cand: np.n
 OPTIONS = {"task": "cloth_side_fold", "horizon": 15, "preset": "sweep", "refine_iterations": 5, "orders": str,
            "candidates": "roles", "workers": int, "out": Path("docs/reference"),
            "report": Path("docs/results/hand_plans.json")}
-"""The command's keys (the module docstring). ``orders``: a comma list of pick orders to try
-(default every one of :data:`SEQUENCES`); ``candidates``: what the plans and CEM pick among,
-the three roles or the key particles (CEM(Simple)'s; then every pick order must use key
-particles only)."""
+"""The command's keys (the module docstring)."""
 
 
 def main(argv: list[str] | None = None) -> int:
