@@ -35,7 +35,7 @@ Launchers (Hydra plugins, no job system of our own):
   ``hydra.launcher.partition=cpu hydra.launcher.timeout_min=120``.
 
 Any argument that is not one of the driver's own keys is passed to every run as a Hydra
-override, e.g. ``planner.cem.iterations=5`` or ``device=cuda``.
+override, e.g. ``++planner.budget.cloth.iterations=5`` or ``device=cuda``.
 """
 
 from __future__ import annotations

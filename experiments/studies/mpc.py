@@ -43,7 +43,7 @@ the mean executed cost, +- one standard deviation over seeds), ``DIR/figures/coa
 and a markdown table on stdout.
 
 Any argument that is not one of the keys above is a Hydra override for every run, e.g.
-``planner.cem.iterations=10`` or ``workers=1``.
+``++planner.budget.cloth.iterations=10`` or ``workers=1``.
 """
 
 from __future__ import annotations
