@@ -17,7 +17,7 @@ A directory without figures (a clone holds no run directories, so it cannot redr
 figures read from ``plan.npz``) keeps the copies already in ``docs/figures/`` and the page
 shows those. On such a clone the page is regenerated from the tables in docs/results alone::
 
-    python -m experiments.make_results docs/results --mpc docs/results --mismatch docs/results
+    python -m experiments.make_results dir=docs/results mpc=docs/results mismatch=docs/results
 """
 
 from __future__ import annotations
@@ -882,8 +882,8 @@ def provenance_section(command: str, csv_copy: Path, rel, all_rows, rows, carrie
         out.append("- Every task:")
         out += [f"  - {x}" for x in by_task["all"]]
     out += ["", "To make a sweep and its page: `python -m experiments.sweep sweep=NAME` (resumable), "
-            "`python -m experiments.studies.simplify_paper sweeps/NAME/simplify_paper.csv`, "
-            "`python -m experiments.make_results sweeps/NAME`; docs/sweep.md.", ""]
+            "`python -m experiments.studies.simplify_paper out=sweeps/NAME/simplify_paper.csv`, "
+            "`python -m experiments.make_results dir=sweeps/NAME`; docs/sweep.md.", ""]
     return out
 
 
@@ -905,11 +905,11 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     from kp_warp.io import atomic_write_bytes
 
     sweep_dir = Path(sweep_dir)
-    command = " ".join(["python -m experiments.make_results", _arg(sweep_dir)]
-                       + [f"--{k} {_arg(v)}" for k, v in (("csv", csv_path), ("out", out), ("docs", docs),
-                                                          ("mpc", mpc_dir), ("coarse", coarse_dir),
-                                                          ("mismatch", mismatch_dir)) if v]
-                       + (["--note ..."] if note else []))
+    command = " ".join(["python -m experiments.make_results", f"dir={_arg(sweep_dir)}"]
+                       + [f"{k}={_arg(v)}" for k, v in (("csv", csv_path), ("out", out), ("docs", docs),
+                                                        ("mpc", mpc_dir), ("coarse", coarse_dir),
+                                                        ("mismatch", mismatch_dir)) if v]
+                       + (["note=..."] if note else []))
     if csv_path is None and not (sweep_dir / "results.csv").exists() and (sweep_dir / "sweep.csv").exists():
         csv_path = sweep_dir / "sweep.csv"   # docs/results on a clone: the sweep's table copy
     csv_path = Path(csv_path) if csv_path else sweep_dir / "results.csv"
@@ -928,7 +928,7 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     if paper_rows and not _is_docs(sweep_dir, docs):
         atomic_write_bytes(docs / "results" / "simplify_paper.csv", simp_path.read_bytes())
     rel = lambda p: os.path.relpath(p, out.parent)  # noqa: E731
-    # rows of an earlier table (experiments.aggregate --keep): no run directory here
+    # rows of an earlier table (experiments.aggregate keep=...): no run directory here
     is_here = [(sweep_dir / r["run_dir"]).is_dir() for r in rows]
     carried = [r for r, h in zip(rows, is_here) if not h]
     here = [r for r, h in zip(rows, is_here) if h]
@@ -1022,10 +1022,10 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
     if not page.is_file():
         raise FileNotFoundError(f"{page}: no page to update (run make_results on the sweep first)")
     if mpc_dir is None and coarse_dir is None and mismatch_dir is None:
-        raise ValueError("give at least one of --mpc, --coarse, --mismatch")
+        raise ValueError("give at least one of mpc=, coarse=, mismatch=")
     if coarse_dir is not None and mpc_dir is None:
         # the section holds both tables: rewriting it from the coarse curve alone would drop the MPC one
-        raise ValueError("--coarse rewrites the section that also holds the MPC table: give --mpc DIR too (on a fresh "
+        raise ValueError("coarse= rewrites the section that also holds the MPC table: give mpc=DIR too (on a fresh "
                          "clone, a folder holding copies of docs/results/mpc.csv and docs/figures/mpc.png under figures/)")
     docs = Path(docs) if docs else REPO / "docs"
     new = {}
@@ -1037,7 +1037,7 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
     new = {h: ls for h, ls in new.items() if ls}
     if not new:
         raise ValueError(f"nothing to write: no study table with rows under {mpc_dir or coarse_dir or mismatch_dir}")
-    stamp = f"_This section: regenerated at `{git('rev-parse', '--short', 'HEAD')}` by `make_results --studies-only`._"
+    stamp = f"_This section: regenerated at `{git('rev-parse', '--short', 'HEAD')}` by `make_results studies_only=true`._"
     for h, ls in new.items():
         assert ls[0] == h, (ls[0], h)
         new[h] = [ls[0], "", stamp] + ls[1:]

@@ -170,7 +170,7 @@ def test_a_clone_without_run_directories_shows_the_figures_and_notes_docs_hold(t
     assert "| rope_fold | CEM(Simple) |" in text and "| the crossed triangle on the goal |" in text
     assert "- A finding about the rope." in text.split("### rope_fold")[1].split("### ")[0]
     prov = text.split("## Provenance")[1]
-    assert f"`python -m experiments.make_results {tables_dir} --out {tmp_path / 'RESULTS.md'} --docs {docs}`" in prov
+    assert f"`python -m experiments.make_results dir={tables_dir} out={tmp_path / 'RESULTS.md'} docs={docs}`" in prov
     assert "- Machine: Old CPU, 2 cores." in prov and "read from the table alone: run directories are not in git" in prov
     assert "  - `python -m experiments.sweep tasks=rope_fold`, 7 min" in prov
     assert long_paragraphs(text) == [] and duplicate_columns(text) == []
@@ -198,5 +198,5 @@ def test_the_checked_in_page_is_what_the_tables_in_docs_regenerate():
         made = out.read_text()
     finally:
         out.unlink(missing_ok=True)
-    strip = lambda t: re.sub(r"` at `[0-9a-f]+(\+dirty)?`", "", t.replace(f" --out {out.name}", ""))  # noqa: E731
+    strip = lambda t: re.sub(r"` at `[0-9a-f]+(\+dirty)?`", "", t.replace(f" out={out.name}", ""))  # noqa: E731
     assert strip(made) == strip((REPO / "RESULTS.md").read_text())

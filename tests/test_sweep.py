@@ -278,7 +278,7 @@ def test_make_results_states_scale_verdicts_and_disagreements(tmp_path):
     assert "rope_fold: the paper says" not in dis
     assert "Winner: **CEM(Simple)**" in text and "Winner: **CEM(Original)**" in text
     assert "failed RuntimeError: went non-finite" in text
-    assert "written by hand" not in text   # no notes file under this docs folder, no --note
+    assert "written by hand" not in text   # no notes file under this docs folder, no note=
     # a note, when given, is shown under the header and marked as hand-written
     noted = make_results.make_results(sd, out=tmp_path / "NOTED.md", docs=tmp_path / "docs",
                                       note="these runs predate the fidelity fix").read_text()
@@ -556,7 +556,7 @@ def test_the_material_key_keeps_run_hashes():
 
 
 def test_studies_only_rewrites_the_study_sections_and_keeps_every_other_line(tmp_path):
-    """``make_results --studies-only`` (for a fresh clone, which has no run directories):
+    """``make_results studies_only=true`` (for a fresh clone, which has no run directories):
     the MPC / coarse section is replaced by the one the directories give, the mismatch
     section is added before ``## GPU``, every other line stays, and bad input is refused by
     name."""
@@ -571,7 +571,7 @@ def test_studies_only_rewrites_the_study_sections_and_keeps_every_other_line(tmp
               make_results.STUDY_HEADINGS[0], "", "the old MPC table", "", "## GPU", "", "gpu line", "",
               "## Figures", "", "![x](x.png)"]
     page.write_text("\n".join(before))
-    with pytest.raises(ValueError, match="give --mpc"):
+    with pytest.raises(ValueError, match="give mpc="):
         make_results.update_study_sections(page, coarse_dir=d, docs=tmp_path / "docs")
     with pytest.raises(FileNotFoundError, match="no page"):
         make_results.update_study_sections(tmp_path / "none.md", mpc_dir=d, docs=tmp_path / "docs")

@@ -29,7 +29,7 @@ rows:
     - "seeds 4-9: `python -m experiments.sweep sweep=s17 tasks=cloth_underneath_fold seeds=4,5,6,7,8,9` on a fresh clone, 121.2 min for those 24 runs, 12-20 min a CEM run"
     - "45ea49d reproduces a 0540b5d run exactly (scripted seeds 0 and 3: same config hash and final cost)"
   all:
-    - "the carried rows come from the previous docs/results/sweep.csv (`python -m experiments.aggregate sweeps/s17 --keep docs/results/sweep.csv`); a row keeps the commit that made it"
+    - "the carried rows come from the previous docs/results/sweep.csv (`python -m experiments.aggregate dir=sweeps/s17 keep=docs/results/sweep.csv`); a row keeps the commit that made it"
     - "the median runs of the carried rows were re-run into sweeps/s17 at 45ea49d for the snapshot figure (all but the reflective fold's CEM(Random), a 25-minute run): each gave the same config hash and the same final cost to the 8 digits the table keeps, across the five code versions that made them"
 
 # The two figures drawn from each run's plan.npz, which a clone without the run directories
