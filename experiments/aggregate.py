@@ -309,7 +309,7 @@ OPTIONS = {"dir": str, "out": str, "keep": str}
 
 
 def main(argv=None) -> None:
-    from experiments.common import parse_options
+    from .common import parse_options
 
     a = parse_options(argv, OPTIONS, __doc__, required=("dir",))
     out = aggregate(a["dir"], a["out"], keep=a["keep"])

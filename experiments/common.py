@@ -16,7 +16,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 """The checkout the code runs from."""
 CONF = REPO / "conf"
-"""Hydra's config directory."""
+"""Hydra's config directory (``kp_warp/conf`` in an installed package, the same relative place)."""
+PACKAGE = __package__
+"""The entry points' package: ``experiments`` from a clone, ``kp_warp.experiments`` installed;
+what a subprocess runs with ``python -m``."""
 TASKS = ["rope_straighten", "rope_fold", "cloth_diagonal_fold", "cloth_side_fold", "cloth_reflective_fold",
          "cloth_underneath_fold"]
 """The paper's six tasks, in its order."""

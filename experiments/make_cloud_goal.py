@@ -33,7 +33,7 @@ OPTIONS = {"task": "side", "dim": 40, "points": 2000, "noise": 0.002, "seed": 0,
 
 
 def main(argv=None) -> None:
-    from experiments.common import parse_options
+    from .common import parse_options
     from kp_warp.io import atomic_save_npz
 
     a = parse_options(argv, OPTIONS, __doc__, choices={"task": ("side", "diagonal")})

@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
-from experiments.common import REPO, cpu_name, git
-from experiments.plot import planner_label, planners_of, tasks_of
+from .aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
+from .common import REPO, cpu_name, git
+from .plot import planner_label, planners_of, tasks_of
 
 NOTES = Path("results") / "sweep_notes.yaml"
 """The hand-written notes of the sweep, relative to the docs folder (keys: ``machine``, ``rows``,
@@ -633,7 +633,7 @@ def mismatch_words(rows: list[dict]) -> str:
 
 def _folded(rows: list[dict], **where) -> tuple[int, int]:
     """(runs that folded, runs) among the MPC study's CSV rows matching ``where``."""
-    from experiments.studies.cells import flag
+    from .studies.cells import flag
 
     sel = [r for r in rows if all(r[k] == v for k, v in where.items())]
     return sum(flag(r["success"]) for r in sel), len(sel)
@@ -719,8 +719,8 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
                   "| planning cloth | particles | executed cost (m) | planning s | speed-up | cost vs full | seeds |"
                   + (" folded |" if folds else ""),
                   "|---|---|---|---|---|---|---|" + ("---|" if folds else "")]
-        from experiments.studies.cells import flag
-        from experiments.studies.mpc import fine_iterations_of, fine_suffix
+        from .studies.cells import flag
+        from .studies.mpc import fine_iterations_of, fine_suffix
 
         rate = lambda rs: sum(flag(r["success"]) for r in rs) / len(rs)  # noqa: E731
         hits = []
@@ -777,7 +777,7 @@ def mismatch_section(mismatch_dir: Path, docs: Path, out_parent: Path) -> list[s
     in ``mismatch_dir``: per task and execution model, open loop against MPC, and where closed
     loop pays (:func:`experiments.studies.mismatch.compare`'s bar). A directory without
     ``figures/`` shows the figure already in ``docs/figures``."""
-    from experiments.studies import mismatch as M
+    from .studies import mismatch as M
     from kp_warp.io import atomic_write_bytes
 
     path = mismatch_dir / "mismatch.csv"
@@ -818,7 +818,7 @@ def snapshot_section(rows, figure: list[str], notes: dict) -> list[str]:
     """The plan-snapshot figure and, per task and planner, the run each panel shows (the
     median-cost seed, :func:`experiments.plot.snapshot_runs`'s pick over every row) with its
     cost from the table and what the panel shows (the notes' ``snapshots``, hand-written)."""
-    from experiments.plot import _median_run
+    from .plot import _median_run
 
     if not figure:
         return []
@@ -1085,7 +1085,7 @@ replaces the MPC study's coarse curve; ``mismatch`` the mismatch study's directo
 def main(argv=None) -> None:
     import sys
 
-    from experiments.common import parse_options
+    from .common import parse_options
 
     a = parse_options(argv, OPTIONS, __doc__ + "\n" + OPTIONS_HELP)
 

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.aggregate import floats, ints, mean_ci, ok_rows, read_csv
+from .aggregate import floats, ints, mean_ci, ok_rows, read_csv
 
 PLANNER_STYLE = {
     "cem_simple": ("CEM(Simple)", "tab:blue"),
@@ -346,7 +346,7 @@ def plot_sweep(sweep_dir, csv_path=None, out_dir=None) -> list[Path]:
     sweep_dir = Path(sweep_dir)
     csv_path = Path(csv_path) if csv_path else sweep_dir / "results.csv"
     if not csv_path.exists():
-        from experiments.aggregate import aggregate
+        from .aggregate import aggregate
 
         csv_path = aggregate(sweep_dir)
     rows = ok_rows(read_csv(csv_path))
@@ -376,7 +376,7 @@ OPTIONS = {"dir": str, "csv": str, "out": str}
 
 
 def main(argv=None) -> None:
-    from experiments.common import parse_options
+    from .common import parse_options
 
     a = parse_options(argv, OPTIONS, __doc__, required=("dir",))
     for p in plot_sweep(a["dir"], a["csv"], a["out"]):

@@ -27,7 +27,7 @@ log = logging.getLogger("kp_warp.run")
 def instantiate(config, *args, **kwargs):
     """``hydra.utils.instantiate``, re-raising the library's own ``ValueError`` (e.g.
     ``PlannerSpec``'s "mode must be ...") instead of Hydra's wrapper around it, whose
-    generic "Error in call to target" would otherwise be all that ``_entry`` prints."""
+    generic "Error in call to target" would otherwise be all that ``cli`` prints."""
     try:
         return hydra_instantiate(config, *args, **kwargs)
     except InstantiationException as e:
@@ -227,7 +227,7 @@ def _code_version() -> str:
     """The commit of the code this process imported: read once, at its first plan
     (:func:`plan_run`), so that a long study records the code it ran, not the HEAD that
     the checkout had moved to by the time a run ended."""
-    from experiments.common import code_version
+    from .common import code_version
 
     return code_version()
 
@@ -468,14 +468,14 @@ def main(cfg: DictConfig) -> dict:
                             None if fit is None else {"cloud_fit": fit.to_json()})
     log.info("final cost %.4f m; wrote %s", run.result.final_cost, out)
     if cfg.robot.get("enabled", False):
-        from experiments.panda import run_panda
+        from .panda import run_panda
 
         run_panda(out, cfg.robot)
     return results
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
-def _entry(cfg: DictConfig) -> float:
+def cli(cfg: DictConfig) -> float:
     try:
         return main(cfg)["final_cost"]
     except ValueError as e:
@@ -484,4 +484,4 @@ def _entry(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
-    _entry()
+    cli()

@@ -48,13 +48,13 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.common import (PLANNER_CONFIGS, PLANNERS, REPO, TASKS, code_version, cpu_name, names,
-                                parse_options_and_overrides, seed_list)
+from .common import (PACKAGE, PLANNER_CONFIGS, PLANNERS, REPO, TASKS, code_version, cpu_name, names,
+                     parse_options_and_overrides, seed_list)
 
 DEFAULTS = {
     "sweep": "default", "tasks": "all", "planners": "all", "seeds": "10", "preset": "sweep", "n_jobs": 2,
     "launcher": "joblib", "dir": str, "cpus": 4, "gif": "false", "plot": True, "dry_run": False,
-    "entry": "experiments.sweep_job",
+    "entry": f"{PACKAGE}.sweep_job",
 }
 """The driver's own keys (:func:`experiments.common.parse_options`); ``cpus`` is the cores
 per Slurm job, ``entry`` the Hydra app, ``gif`` is passed to every run as it is typed."""
@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                                 "launcher": opts["launcher"], "cpu_count": os.cpu_count(),
                                 "cpu_name": cpu_name(),
                                 "code": code, "code_dir": str(REPO)})
-    from experiments.aggregate import aggregate, ok_rows, read_csv
+    from .aggregate import aggregate, ok_rows, read_csv
 
     csv_path = aggregate(sweep_dir)
     rows = read_csv(csv_path)
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         if r["status"] != "ok":
             print(f"  {r['status']}: {r['run_dir']} {r['error']}", flush=True)
     if opts["plot"] and n_ok:
-        from experiments.plot import plot_sweep
+        from .plot import plot_sweep
 
         for p in plot_sweep(sweep_dir, csv_path):
             print(f"  figure {p}", flush=True)

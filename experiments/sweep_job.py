@@ -25,7 +25,7 @@ log = logging.getLogger("kp_warp.sweep")
 
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 def job(cfg: DictConfig) -> float:
-    from experiments.run import main
+    from .run import main
     from kp_warp.io import atomic_write_json
 
     out = Path(HydraConfig.get().runtime.output_dir)

@@ -22,7 +22,7 @@ import math
 
 import warp as wp
 
-from kernels.picking import effective_inv_mass
+from .picking import effective_inv_mass
 
 # self-collision is never on the tape (kp_warp.sim.grad): no adjoints, a faster cold compile
 wp.set_module_options({"enable_backward": False})

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from kernels.picking import held_position
+from .picking import held_position
 
 
 @wp.func

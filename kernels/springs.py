@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import warp as wp
 
-from kernels.picking import effective_inv_mass
+from .picking import effective_inv_mass
 
 
 @wp.func

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from kernels.picking import effective_inv_mass
+from .picking import effective_inv_mass
 
 # (flat offset as a multiple of (cols, 1), spring family 0 stretch / 1 shear / 2 bend), in
 # grid_springs_update's order, which fixes the order of the float sums; bit k of the mask

@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import warp as wp
 
-from kernels.contact import all_pairs_position
-from kernels.integration import ground_contact, predict_position
-from kernels.picking import effective_inv_mass
-from kernels.springs import grid_springs_update, tether_position
+from .contact import all_pairs_position
+from .integration import ground_contact, predict_position
+from .picking import effective_inv_mass
+from .springs import grid_springs_update, tether_position
 
 wp.set_module_options({"enable_backward": False})
 

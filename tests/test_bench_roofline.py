@@ -15,7 +15,7 @@ def test_roofline_counts_the_launches_the_solver_makes(monkeypatch, soa):
     import warp as wp
 
     from experiments.bench.roofline import step_counts
-    from kernels import contact, integration, springs, springs_soa
+    from kp_warp.kernels import contact, integration, springs, springs_soa
     from kp_warp.sim.model import build_cloth
     from kp_warp.sim.solver import Solver, cloth_solver_config
     from kp_warp.sim.state import Control, State

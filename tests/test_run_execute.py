@@ -58,9 +58,9 @@ def test_bad_execute_and_coarse_settings_fail_before_work(tmp_path, args, messag
     (["execute.stretch_scale=0"], "mismatch_spec", "stretch_scale"),
 ])
 def test_the_library_message_is_raised_not_hydras_wrapper(args, build, message):
-    """What ``_entry`` prints is the ValueError's own message: Hydra wraps an error raised
+    """What ``cli`` prints is the ValueError's own message: Hydra wraps an error raised
     inside ``instantiate`` in an InstantiationException ("Error in call to target ..."),
-    which is no ValueError and which ``_entry`` would not catch."""
+    which is no ValueError and which ``cli`` would not catch."""
     import experiments.run as R
 
     cfg = _compose(["task=rope_fold", "preset=tiny", *args])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels import contact
+from kp_warp.kernels import contact
 from kp_warp.sim.model import build_cloth
 from kp_warp.sim.solver import Solver, cloth_solver_config
 from kp_warp.sim.state import Control

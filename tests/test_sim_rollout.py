@@ -173,7 +173,7 @@ def test_only_cloth_grids_take_the_vectorised_springs(monkeypatch):
     """The flat-array springs run for a cloth grid on the CPU; a rope (1 x n grid) and an
     explicit ``soa_springs=False`` keep the fused kernel, and a rope does not load the
     vectorised module at all (its cold start would pay that compile)."""
-    from kernels import springs_soa
+    from kp_warp.kernels import springs_soa
     from kp_warp.sim import rollout as rollout_mod
     from kp_warp.sim.solver import uses_soa_springs
 
@@ -181,7 +181,7 @@ def test_only_cloth_grids_take_the_vectorised_springs(monkeypatch):
     assert not uses_soa_springs(rope, rope_solver_config())
     assert uses_soa_springs(cloth, cloth_solver_config())
     assert not uses_soa_springs(cloth, cloth_solver_config(soa_springs=False))
-    from kernels import step_fused
+    from kp_warp.kernels import step_fused
 
     loaded = []
     monkeypatch.setattr(rollout_mod.wp, "load_module", lambda module, device: loaded.append(module))
@@ -228,7 +228,7 @@ def test_fused_step_is_bit_identical_to_the_solver_launches(make):
 def test_only_small_grid_objects_take_the_fused_step():
     """The one-launch step is for grid objects within the all-pairs contact size on the
     CPU; a larger cloth and an explicit ``fused_step=False`` keep the solver's launches."""
-    from kernels.contact import ALL_PAIRS_MAX
+    from kp_warp.kernels.contact import ALL_PAIRS_MAX
     from kp_warp.sim.solver import uses_fused_step
 
     assert uses_fused_step(build_rope(), rope_solver_config())

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import warp as wp
 
-from kernels import springs, springs_soa
+from kp_warp.kernels import springs, springs_soa
 from kp_warp.sim.model import build_cloth, build_rope
 from kp_warp.sim.solver import Solver, SolverConfig
 from kp_warp.sim.state import Control, State

@@ -4,8 +4,12 @@ The graph is read from the source (``ast``), every ``import`` counted, those ins
 functions too, so a lazy import cannot hide a circle. The stages of ``kp_warp`` import
 only from the ones before them (kp_warp/__init__.py):
 
-    kernels, kp_warp.geometry, kp_warp.io, kp_warp.viz  <  kp_warp.sim  <  kp_warp.simplify
-    <  kp_warp.tasks  <  kp_warp.planners  <  kp_warp.pipeline  <  kp_warp.robot  <  experiments
+    kp_warp.kernels, kp_warp.geometry, kp_warp.io, kp_warp.viz  <  kp_warp.sim  <  kp_warp.simplify
+    <  kp_warp.tasks  <  kp_warp.planners  <  kp_warp.pipeline  <  kp_warp.robot  <  kp_warp.experiments
+
+The repository keeps ``kernels/`` and ``experiments/`` at its root; they install as
+``kp_warp.kernels`` and ``kp_warp.experiments`` (pyproject.toml), the names used here. An
+import of the bare ``kernels`` or ``experiments`` from the package would fail in a wheel.
 """
 
 from __future__ import annotations
@@ -16,16 +20,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("kernels", "kp_warp", "experiments")
+PACKAGES = {"kernels": "kp_warp.kernels", "kp_warp": "kp_warp", "experiments": "kp_warp.experiments"}
+"""Folder in the repository -> the package it installs as."""
 LAYERS = [
-    ("kernels", "kp_warp.geometry", "kp_warp.io", "kp_warp.viz"),
+    ("kp_warp.kernels", "kp_warp.geometry", "kp_warp.io", "kp_warp.viz"),
     ("kp_warp.sim",),
     ("kp_warp.simplify",),
     ("kp_warp.tasks",),
     ("kp_warp.planners",),
     ("kp_warp.pipeline",),
     ("kp_warp.robot",),
-    ("experiments",),
+    ("kp_warp.experiments",),
 ]
 """Lowest first. ``kp_warp`` itself (its ``__init__``) imports nothing."""
 
@@ -33,9 +38,9 @@ LAYERS = [
 def modules(root: Path, packages=PACKAGES) -> dict[str, Path]:
     """Dotted module name -> file, for every .py under the packages."""
     out = {}
-    for pkg in packages:
-        for p in sorted((root / pkg).rglob("*.py")):
-            parts = list(p.relative_to(root).with_suffix("").parts)
+    for folder, pkg in packages.items():
+        for p in sorted((root / folder).rglob("*.py")):
+            parts = [pkg] + list(p.relative_to(root / folder).with_suffix("").parts)
             if parts[-1] == "__init__":
                 parts = parts[:-1]
             out[".".join(parts)] = p
@@ -137,6 +142,25 @@ def test_no_import_from_a_lower_layer_to_a_higher_one():
     assert upward_imports(import_graph(ROOT)) == []
 
 
+def bare_imports(root: Path, packages=PACKAGES) -> list[str]:
+    """``file:line`` of every absolute import of a repository folder by its folder name
+    (``kernels``, ``experiments``) from inside the package, where only its installed name
+    or a relative import works."""
+    bare = {f for f, pkg in packages.items() if f != pkg}
+    found = []
+    for m, path in modules(root, packages).items():
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level else []
+            if any(n.split(".")[0] in bare for n in names):
+                found.append(f"{path.relative_to(root)}:{node.lineno}")
+    return found
+
+
+def test_no_module_imports_a_folder_by_its_repository_name():
+    assert bare_imports(ROOT) == []
+
+
 def test_the_package_root_imports_nothing():
     assert import_graph(ROOT)["kp_warp"] == set()
 
@@ -152,13 +176,16 @@ def toy(tmp_path):
         (tmp_path / d / "__init__.py").write_text("")
     (tmp_path / "kp_warp/sim/fidelity.py").write_text("def f():\n    from kp_warp.tasks.goals import g\n")
     (tmp_path / "kp_warp/tasks/goals.py").write_text("g = 1\n")
-    (tmp_path / "experiments/a.py").write_text("from experiments import b\n")
-    (tmp_path / "experiments/b.py").write_text("def f():\n    from experiments.a import x\n")
+    (tmp_path / "experiments/a.py").write_text("from . import b\n")
+    (tmp_path / "experiments/b.py").write_text("def f():\n    from .a import x\n")
+    (tmp_path / "kp_warp/sim/solver.py").write_text("from kernels import springs\nfrom kp_warp.kernels import contact\n")
     return tmp_path
 
 
-def test_the_checks_find_a_lazy_circle_and_an_upward_import(toy):
+def test_the_checks_find_a_lazy_circle_an_upward_import_and_a_bare_one(toy):
     graph = import_graph(toy)
-    assert graph["experiments.a"] == {"experiments.b"} and graph["experiments.b"] == {"experiments.a"}
-    assert circles(graph) == [["experiments.a", "experiments.b"]]
+    a, b = "kp_warp.experiments.a", "kp_warp.experiments.b"
+    assert graph[a] == {b} and graph[b] == {a}
+    assert circles(graph) == [[a, b]]
     assert upward_imports(graph) == [("kp_warp.sim.fidelity", "kp_warp.tasks.goals")]
+    assert bare_imports(toy) == ["kp_warp/sim/solver.py:1"]

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from experiments.bench.timing import emit
+from .timing import emit
 
 
 def cloud_report(dim: int, seeds: list[int], points: list[int], noise: float) -> list[dict]:
@@ -56,7 +56,7 @@ def cloud_report(dim: int, seeds: list[int], points: list[int], noise: float) ->
 
 
 def main(argv=None) -> None:
-    from experiments.common import parse_options, seed_list
+    from ..common import parse_options, seed_list
 
     opts = parse_options(argv, {"dim": 40, "seeds": "3", "points": [1000, 2000, 3000], "noise": 0.002}, __doc__)
     try:

@@ -43,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.bench.timing import emit
-from experiments.common import REPO, names, parse_options_and_overrides, seed_list
+from .timing import emit
+from ..common import PACKAGE, REPO, names, parse_options_and_overrides, seed_list
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
@@ -88,7 +88,7 @@ def run_one(setting: str, task: str, seed: int, planner: str, out: Path, passthr
         if old is not None and old.get("overrides", []) == list(passthrough):
             return old
     stop = SUCCESS_COST_FRACTION * SIDES_M[task]
-    cmd = [sys.executable, "-m", "experiments.run", f"task={task}", f"planner={planner}", "preset=sweep",
+    cmd = [sys.executable, "-m", f"{PACKAGE}.run", f"task={task}", f"planner={planner}", "preset=sweep",
            f"seed={seed}", "gif=false", "progress=false", "resume=false", f"planner.cem.stop_cost={stop:.6f}",
            *setting_overrides(setting, task), *passthrough, f"hydra.run.dir={out}"]
     t0 = time.perf_counter()

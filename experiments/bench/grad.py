@@ -86,7 +86,7 @@ OPTIONS = {"seeds": "3", "tasks": "rope_fold,cloth_side_fold", "dim": 40, "cloth
 
 
 def main(argv=None) -> dict:
-    from experiments.common import TASKS, names, parse_options, seed_list
+    from ..common import TASKS, names, parse_options, seed_list
 
     args = SimpleNamespace(**parse_options(argv, OPTIONS, __doc__))
     try:

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from experiments.bench.timing import emit, timed
+from .timing import emit, timed
 
 
 def _waypoints(fold: str, step_m: float):
@@ -34,7 +34,7 @@ def _waypoints(fold: str, step_m: float):
 
 
 def main(argv=None) -> None:
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     args = SimpleNamespace(**parse_options(argv, {"repeats": 3, "device": "cpu", "chunks": [32, 128, 512],
                                                   "threads": [1, 2], "step_m": 0.005}, __doc__))

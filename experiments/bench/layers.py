@@ -66,7 +66,7 @@ def parse_args(argv: list[str] | None) -> dict:
     type (every SolverConfig field with a default is a key)."""
     import dataclasses
 
-    from experiments.common import parse_options
+    from ..common import parse_options
     from kp_warp.sim.solver import SolverConfig
 
     fields = {f"solver.{f.name}": getattr(SolverConfig(), f.name) for f in dataclasses.fields(SolverConfig)}

@@ -98,7 +98,7 @@ def population_seconds(dim: int, material: str, batch: int, seed: int = 0) -> fl
 
 
 def main(argv=None):
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     opts = parse_options(argv, DEFAULTS, __doc__)
     import warp as wp

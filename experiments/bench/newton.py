@@ -359,7 +359,7 @@ def row(name, r):
 
 def parse_args(argv):
     """(quick, sweep) from ``key=value`` arguments (:func:`experiments.common.parse_options`)."""
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     opts = parse_options(argv, {"quick": False, "sweep": False}, __doc__)
     return opts["quick"], opts["sweep"]

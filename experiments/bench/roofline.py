@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.bench.timing import emit, machine, print_table, timed
-from experiments.common import parse_options
+from .timing import emit, machine, print_table, timed
+from ..common import parse_options
 
 DEFAULTS = {"dim": 100, "batches": [1, 64], "quick": False, "instructions": False, "variants": False}
 
@@ -119,7 +119,7 @@ def contact_counts(model, config) -> dict:
     each), so this is the least a pass costs. Bytes: shift 24, query 48 (q, the last
     pass's q, the particle's grid point, the result); the grid build's sort is integer work
     and is not counted; candidates' reads are cache hits ("touched", 12 B each)."""
-    from kernels.contact import CELL_FACTOR
+    from kp_warp.kernels.contact import CELL_FACTOR
 
     spacing = float(model.grid_springs.rest_length[0])
     radius = config.collision_distance * (1.0 + config.collision_margin)
@@ -287,7 +287,7 @@ def kernel_times(model, config, q, qd, batch: int, trials: int, budget_s: float)
     launches (``fused_springs=False, soa_springs=False``)."""
     import warp as wp
 
-    from kernels import contact, integration, springs, springs_soa
+    from kp_warp.kernels import contact, integration, springs, springs_soa
     from kp_warp.sim.solver import Solver
     from kp_warp.sim.state import Control, State
 
@@ -446,7 +446,7 @@ def compare_variants(model, config, q, rounds: int, count_instructions: bool) ->
     variants), and instructions per particle-iteration when asked."""
     import warp as wp
 
-    from kernels import springs
+    from kp_warp.kernels import springs
 
     g = model.grid_springs
     h = 0.01 / config.substeps
@@ -582,7 +582,7 @@ def main(argv=None):
     count_instructions = opts["instructions"]
     ipi = None
     if count_instructions:
-        from kernels import springs
+        from kp_warp.kernels import springs
 
         ipi = instructions_per_particle_iteration(springs.solve_grid_springs_fused, model, config)
         print_table("Fused spring kernel, callgrind", [("instructions per particle-iteration",

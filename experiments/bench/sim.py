@@ -44,12 +44,12 @@ import time
 
 import numpy as np
 
-from experiments.bench.timing import emit, print_table, timed
+from .timing import emit, print_table, timed
 
 
 def parse_args(argv):
     """(device, quick, full) from ``key=value`` arguments (:func:`experiments.common.parse_options`)."""
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     opts = parse_options(argv, {"device": "cpu", "quick": False, "full": False}, __doc__)
     return opts["device"], opts["quick"], opts["full"]

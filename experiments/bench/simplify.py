@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from experiments.bench.timing import emit
+from .timing import emit
 
 PAPER_N_S = {"diagonal": 4, "side": 6, "reflective": 12, "underneath": 16}
 
@@ -56,8 +56,8 @@ def settled_report(repeats: int) -> dict:
 
 
 def main(argv=None) -> None:
-    from experiments.common import parse_options
-    from experiments.simplify import TASK_GOALS, task_goal
+    from ..common import parse_options
+    from ..simplify import TASK_GOALS, task_goal
     from kp_warp.simplify import reduce_action_space
 
     opts = parse_options(argv, {"repeats": 3, "settled": False}, __doc__)

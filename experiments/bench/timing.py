@@ -10,7 +10,7 @@ from typing import Callable
 
 import numpy as np
 
-from experiments.common import cpu_name
+from ..common import cpu_name
 
 
 def timed(fn: Callable[[], object], repeats: int = 1, sync: Callable[[], object] | None = None,

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import CONF
+from ..common import CONF
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ def run_cell(cell: Cell, out_dir: Path) -> tuple[dict, bool]:
     Returns:
         (the cell's record, whether it ran now).
     """
-    from experiments import run as R
+    from .. import run as R
     from kp_warp.io import atomic_write_json
 
     cfg = compose(list(cell.overrides))
@@ -159,7 +159,7 @@ def study_main(argv, defaults: dict, doc: str, make_cells, desc: str, study: str
     Returns:
         (opts, out_dir, cells, records, failed), or None after printing the error.
     """
-    from experiments.common import parse_options_and_overrides
+    from ..common import parse_options_and_overrides
 
     opts, passthrough = parse_options_and_overrides(argv, defaults, doc)
     out_dir = Path(opts["dir"]).resolve()

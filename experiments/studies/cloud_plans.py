@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import TASKS, cpu_name, git, names, seed_list
-from experiments.studies.cells import Cell, finish, fmt, study_main, write_csv
+from ..common import TASKS, cpu_name, git, names, seed_list
+from .cells import Cell, finish, fmt, study_main, write_csv
 from kp_warp.tasks.metrics import fold_success
 
 DEFAULTS = {
@@ -174,8 +174,8 @@ def plot_runs(records: list[dict], path: Path, seed: int) -> Path | None:
     :func:`experiments.studies.reference_plans.replay`, which checks the recorded cost to
     2 mm: results.json keeps the actions in float32, and the replay of a crumpled side fold
     from them has differed from the executed one by 0.3 mm, the diagonal's by 7 um)."""
-    from experiments.plot import _plt, _save
-    from experiments.studies.reference_plans import replay
+    from ..plot import _plt, _save
+    from .reference_plans import replay
     from kp_warp import viz
 
     sel = [r for r in records if r["seed"] == seed]

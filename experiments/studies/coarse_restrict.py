@@ -26,7 +26,7 @@ def idle_motion(run_dir: Path, coarse_dim: int, states: list[int]) -> list[dict]
     "coarse_max_mm"}, the displacement over one idle action from rest."""
     from omegaconf import OmegaConf
 
-    from experiments.run import build_task
+    from ..run import build_task
     from kp_warp.pipeline import make_coarse_task
     from kp_warp.planners.coarse import CoarseMap
     from kp_warp.sim.actions import encode_pick
@@ -59,7 +59,7 @@ def idle_motion(run_dir: Path, coarse_dim: int, states: list[int]) -> list[dict]
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     opts = parse_options(argv, {"run_dir": Path, "coarse_dim": 15, "states": [0, 5, 10, 15]}, __doc__,
                          required=("run_dir",))

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import CONF, REPO, TASKS, names, parse_options
+from ..common import CONF, REPO, TASKS, names, parse_options
 
 CLOTH_TASKS = [t for t in TASKS if t.startswith("cloth_")]
 
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
         return 2
     from hydra import compose, initialize_config_dir
 
-    from experiments import run as R
+    from .. import run as R
     from kp_warp.io import atomic_write_json
 
     out: dict = {}

@@ -140,15 +140,15 @@ OPTIONS = {"task": "cloth_side_fold", "horizon": 15, "preset": "sweep", "refine_
 
 
 def main(argv: list[str] | None = None) -> int:
-    from experiments.run import build_task
-    from experiments.studies.cells import compose
-    from experiments.studies.reference_plans import write_reference
+    from ..run import build_task
+    from .cells import compose
+    from .reference_plans import write_reference
     from kp_warp.io import atomic_write_json
     from kp_warp.planners import CEMConfig, cem_plan
     from kp_warp.sim.actions import decode_actions, over_all_particles
     from kp_warp.tasks.metrics import final_layer_order
 
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     args = SimpleNamespace(**parse_options(argv, OPTIONS, __doc__, choices={"candidates": ("roles", "key")}))
     if args.task != "cloth_side_fold":
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     wp.config.quiet = True
     from hydra import initialize_config_dir
 
-    from experiments.common import CONF
+    from ..common import CONF
 
     with initialize_config_dir(config_dir=str(CONF), version_base=None):
         cfg = compose([f"task={args.task}", "planner=cem_simple", f"preset={args.preset}",

@@ -92,7 +92,7 @@ OPTIONS = {"dims": ["40", "60", "paper"], "seeds": "0,1,2", "options": "{}", "ou
 def main(argv=None) -> None:
     import sys
 
-    from experiments.common import parse_options, seed_list
+    from ..common import parse_options, seed_list
 
     a = parse_options(argv, OPTIONS, __doc__)
     try:

@@ -44,10 +44,10 @@ import sys
 from pathlib import Path
 
 
-from experiments.common import TASKS as ALL_TASKS
-from experiments.common import names, seed_list
-from experiments.studies.cells import Cell, compose, finish, flag, study_main, stats, write_csv
-from experiments.studies.mpc import ARM_LABELS, ARMS, mpc_overrides
+from ..common import TASKS as ALL_TASKS
+from ..common import names, seed_list
+from .cells import Cell, compose, finish, flag, study_main, stats, write_csv
+from .mpc import ARM_LABELS, ARMS, mpc_overrides
 
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/mismatch", "seeds": "3", "tasks": "cloth_diagonal_fold,cloth_side_fold",
@@ -161,7 +161,7 @@ def compare(rows: list[dict], task: str, execution: str) -> dict | None:
     loop's, Welch's p of the costs, and whether closed loop pays (the module docstring's
     bar; a zero or undefined open-loop mean gives a NaN change, which never pays). None when
     either arm has no finished cell."""
-    from experiments.aggregate import welch_ci
+    from ..aggregate import welch_ci
 
     sel = {a: [r for r in rows if (r["task"], r["execution"], r["arm"]) == (task, execution, a)] for a in ("open", "mpc")}
     if not sel["open"] or not sel["mpc"]:
@@ -204,7 +204,7 @@ def markdown_table(rows: list[dict]) -> str:
 def plot(rows: list[dict], path: Path) -> Path:
     """Executed cost against each factor's value (one panel per task x factor), one line
     per arm with +- one standard deviation over seeds; the nominal execution's mean dashed."""
-    from experiments.plot import _plt, _save
+    from ..plot import _plt, _save
 
     plt = _plt()
     tasks = list(dict.fromkeys(r["task"] for r in rows))

@@ -55,9 +55,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.common import TASKS as ALL_TASKS
-from experiments.common import int_list, names, parse_options_and_overrides, seed_list
-from experiments.studies.cells import Cell, compose, compose_and_run, finish, fmt, stats, write_csv
+from ..common import TASKS as ALL_TASKS
+from ..common import int_list, names, parse_options_and_overrides, seed_list
+from .cells import Cell, compose, compose_and_run, finish, fmt, stats, write_csv
 
 TASKS = ["rope_fold", "cloth_diagonal_fold", "cloth_side_fold"]
 DEFAULTS = {
@@ -229,7 +229,7 @@ def markdown_tables(mpc_rows: list[dict], coarse_rows: list[dict]) -> str:
 def plot_mpc(rows: list[dict], path: Path) -> Path:
     """Grouped bars: per task, {nominal, mismatched} x {open loop, MPC}, mean executed cost
     +- one standard deviation over seeds."""
-    from experiments.plot import _plt, _save
+    from ..plot import _plt, _save
 
     plt = _plt()
     tasks = list(dict.fromkeys(r["task"] for r in rows))
@@ -256,7 +256,7 @@ def plot_mpc(rows: list[dict], path: Path) -> Path:
 def plot_coarse(rows: list[dict], path: Path) -> Path:
     """Executed cost and planning seconds against the planning cloth's side M (the full
     cloth at its own side), mean +- one standard deviation over seeds."""
-    from experiments.plot import _plt, _save
+    from ..plot import _plt, _save
 
     plt = _plt()
     groups = sorted({(int(r["coarse_dim"]), r["model"]) for r in rows})

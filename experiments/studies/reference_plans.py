@@ -53,8 +53,8 @@ def find_records(dirs: list[Path]) -> list[dict]:
 def _config(record: dict):
     from omegaconf import OmegaConf
 
-    from experiments.common import CONF
-    from experiments.studies.cells import compose
+    from ..common import CONF
+    from .cells import compose
 
     if "config_path" in record:
         return OmegaConf.load(record["config_path"])
@@ -72,7 +72,7 @@ def replay(record: dict, tol: float = 1e-6) -> dict:
         ValueError: the replayed cost differs from the recorded one by more than ``tol``
             metres.
     """
-    from experiments.run import build_task, read_custom_goal
+    from ..run import build_task, read_custom_goal
     from kp_warp.sim.actions import over_all_particles
     from kp_warp.tasks.metrics import final_layer_order
 
@@ -130,7 +130,7 @@ def write_reference(name: str, rec: dict, rep: dict, out: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from kp_warp.io import atomic_write_json
 
-    from experiments.common import parse_options
+    from ..common import parse_options
 
     a = parse_options(argv, {"dirs": [], "out": Path("docs/reference"), "preset": "sweep"}, __doc__)
     args = SimpleNamespace(**{**a, "dirs": [Path(d) for d in a["dirs"]]})

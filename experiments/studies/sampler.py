@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.aggregate import rollout_curve, rollouts_to_fold
-from experiments.common import TASKS, cpu_name, git, names, seed_list
-from experiments.studies.cells import Cell, compose, finish, fmt, study_main, write_csv
+from ..aggregate import rollout_curve, rollouts_to_fold
+from ..common import TASKS, cpu_name, git, names, seed_list
+from .cells import Cell, compose, finish, fmt, study_main, write_csv
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
 DEFAULTS = {
@@ -133,8 +133,8 @@ def plot_sampler(rows: list[dict], path: Path, logx: bool = False) -> Path:
     """Best plan cost against rollouts, one panel per task and planner, both samplers on
     the same axes (each seed a line), with the fold threshold; ``logx`` for budgets that
     differ by orders of magnitude (rows read back from several studies' CSVs)."""
-    from experiments.aggregate import floats
-    from experiments.plot import _plt, _save
+    from ..aggregate import floats
+    from ..plot import _plt, _save
 
     plt = _plt()
     panels = list(dict.fromkeys((r["task"], r["planner"]) for r in rows))

@@ -17,8 +17,8 @@ import io
 import time
 from pathlib import Path
 
-from experiments.aggregate import _ints, _join
-from experiments.common import TASKS
+from ..aggregate import _ints, _join
+from ..common import TASKS
 
 COLUMNS = ["task", "subgoal", "particles", "seed", "n_elements", "n_key_particles", "key_particles",
            "simplify_seconds", "error_history", "element_counts"]
@@ -68,7 +68,7 @@ file says) or N; the seeds (a count or a comma list); the tasks (``all`` or a co
 def main(argv=None) -> None:
     import sys
 
-    from experiments.common import names, parse_options, seed_list
+    from ..common import names, parse_options, seed_list
 
     a = parse_options(argv, OPTIONS, __doc__, required=("out",))
     try:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import costs, picking
+from kp_warp.kernels import costs, picking
 from kp_warp.sim.model import Model
 from kp_warp.sim.rollout import DT
 from kp_warp.sim.solver import Solver, SolverConfig

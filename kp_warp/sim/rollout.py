@@ -55,7 +55,7 @@ def load_kernels(device: str, model=None, config=None) -> None:
     to: all of them, or with ``model`` and its solver ``config`` those its steps launch (a
     rope's one-launch step needs only :mod:`kernels.step_fused`, a cloth skips it, so a
     cold start compiles what it runs)."""
-    from kernels import contact, integration, picking, springs, springs_soa, step_fused
+    from kp_warp.kernels import contact, integration, picking, springs, springs_soa, step_fused
     from kp_warp.sim.solver import uses_fused_step, uses_soa_springs
 
     if model is not None and uses_fused_step(model, config):

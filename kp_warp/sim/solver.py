@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from kernels import contact, integration, springs, springs_soa, step_fused
+from kp_warp.kernels import contact, integration, springs, springs_soa, step_fused
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.sim.model import XPBD_CLOTH_COMPLIANCE, Model, cloth_material_parameters, cloth_resolution_parameters
 from kp_warp.sim.state import Control, State

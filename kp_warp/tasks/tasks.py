@@ -179,7 +179,7 @@ def model_digest(model: Model) -> str:
 def code_files() -> list[Path]:
     """The source that turns a model and a start into a settled goal: every ``.py`` file of
     the imported ``kernels`` package, and the solver and rollout modules that launch them."""
-    import kernels
+    from kp_warp import kernels
     from kp_warp.sim import rollout, solver
 
     root = Path(kernels.__file__).parent
