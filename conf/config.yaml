@@ -15,7 +15,7 @@ gif: true            # write plan.gif
 progress: true       # tqdm bar per CEM iteration
 resume: true         # skip if the run dir already holds results.json of this same config
 
-# Plan toward a depth camera's top view of the goal (issue 21) instead of the indexed goal.
+# Plan toward a depth camera's top view of the goal instead of the indexed goal.
 # cost: null plans to the indexed goal (the paper). fitted | chamfer: each subgoal's goal is
 # rendered as a top-view cloud (points, Gaussian noise in metres, seed), the cloth's mesh is
 # fitted to it, and Alg. 1 runs on the fit; `fitted` plans by the mean distance to the fitted

@@ -1,4 +1,4 @@
-"""experiments.bench.fold (issue 19's time to fold) at a tiny size: each run stops at the
+"""experiments.bench.fold (time to fold) at a tiny size: each run stops at the
 first CEM iteration that reaches the stop cost, its folds are judged on the executed
 cloth, and a rerun reuses the measured runs."""
 

@@ -1,4 +1,4 @@
-"""The CEM samplers (issue 17): the paper's sampler unchanged bit for bit, the coloured
+"""The CEM samplers: the paper's sampler unchanged bit for bit, the coloured
 noise's spectrum and variance, the elite memory, population decay, and the settings'
 checks."""
 

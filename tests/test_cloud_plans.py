@@ -1,4 +1,4 @@
-"""Planning toward a camera's cloud of the goal (issue 21, item 3): the visible-surface
+"""Planning toward a camera's cloud of the goal: the visible-surface
 Chamfer cost against a brute-force NumPy reference, the cloud task's planner and scoring
 metrics, the run's ``cloud`` options and their refusals, and a short plan through the
 study runner, scored on the indexed goal.
@@ -199,7 +199,7 @@ def test_study_scores_every_arm_on_the_indexed_metric(tmp_path):
 def test_scripted_plan_toward_the_cloud_folds_like_the_indexed_one(tmp_path):
     """The diagonal fold at the sweep preset (40 x 40, the paper's cloth), scripted: the
     plan made from a 2000-point top-view cloud's fit folds where the indexed goal's plan
-    does, within 1.2x of its cost on the indexed metric (issue 21's target; measured 0.0150
+    does, within 1.2x of its cost on the indexed metric (the target; measured 0.0150
     against 0.0209 m, key particles at most 2 spacings apart)."""
     from experiments.studies import cloud_plans as S
 

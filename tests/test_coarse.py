@@ -1,4 +1,4 @@
-"""Planning on a coarse cloth (issue 12, part 3): the particle maps against a brute-force
+"""Planning on a coarse cloth: the particle maps against a brute-force
 nearest search, the settings' checks, and the pipeline end to end on tiny cloths."""
 
 import numpy as np
@@ -82,7 +82,7 @@ def _edge_strain(q, dim):
 
 @pytest.mark.parametrize("coarse", [25, 15, 10])
 def test_the_flat_fine_cloth_restricts_to_the_coarse_cloth_at_rest(coarse):
-    """Issue 19: nearest-particle snapping strained the coarse start (-38% to +23% at 40 to
+    """Nearest-particle snapping strained the coarse start (-38% to +23% at 40 to
     25); the interpolated restriction of the flat 40 x 40 cloth is the coarse rest shape."""
     qf, qc = _rest(40), _rest(coarse)
     m = CoarseMap.between(qf, qc, build_cloth(40, 40, spacing=SIDE / 39).faces())
@@ -210,7 +210,7 @@ def test_a_coarse_task_that_is_not_the_task_is_refused(side_fold, same_size_coar
 
 
 def test_the_coarse_task_keeps_the_tasks_overrides():
-    """Issue 19: make_coarse_task dropped the task's solver overrides and settle steps (a
+    """make_coarse_task once dropped the task's solver overrides and settle steps (a
     fine task with friction 0.3 and damping 1.0 planned on a coarse one with 0.75 and 4.0)."""
     from kp_warp.pipeline import make_coarse_task
     from kp_warp.tasks import make_task

@@ -1,4 +1,4 @@
-"""Index-copy goals of the six tasks (REFERENCE.md)."""
+"""Index-copy goals of the six tasks (docs/paper.md, "The six tasks")."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Execution on a mismatched model (issue 12, part 2): the scaled Model against the builders
+"""Execution on a mismatched model: the scaled Model against the builders
 given the scaled parameters, its views against each other, physics that the scales should
 change, and the pipeline: bit for bit without a mismatch, executed on the other model with
 one, MPC replanning from the state reached there."""

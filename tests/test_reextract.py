@@ -1,4 +1,4 @@
-"""Key particles re-extracted from the reached state at each MPC replan (issue 19, item 4):
+"""Key particles re-extracted from the reached state at each MPC replan:
 the candidate set grows, the carried mean keeps its picks, and the executed actions replay."""
 
 import numpy as np

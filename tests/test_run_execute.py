@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from test_run_smoke import run
 
@@ -71,7 +70,7 @@ def test_the_library_message_is_raised_not_hydras_wrapper(args, build, message):
 
 def test_every_cem_planner_config_has_the_planning_model_keys():
     for name in ("cem_simple", "cem_original", "cem_random", "cem_grad"):
-        planner = OmegaConf.load(Path(CONF, "planner", f"{name}.yaml"))
+        planner = _compose([f"planner={name}"]).planner   # with its base (conf/planner/base/cem.yaml)
         assert planner.model == "full" and planner.coarse_dim is None, name
 
 

@@ -2,7 +2,7 @@
 (``kp_warp.sim.fidelity``): a picked cloth follows the picker, stretches a few per cent,
 and stays where it is put down; ground friction obeys Coulomb's law.
 
-The bounds are the fidelity issue's: mean edge strain <= 2% and 99th percentile <= 25% at
+The bounds are the fidelity targets: mean edge strain <= 2% and 99th percentile <= 25% at
 every action boundary of a corner carried at full picker speed; the released corner moves
 <= 1 cm in the next action; the same motion, the one-pick diagonal fold, ends at a fold
 cost <= 0.025 m with the fixed half in place.

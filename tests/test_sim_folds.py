@@ -180,7 +180,7 @@ def test_layers_bench_cell_distance_is_the_rule_at_its_clearance():
 
 
 def test_custom_cloth_takes_the_material_of_its_spacing():
-    """Issue 19: a task=custom cloth's material comes from its spacing, not from a task
+    """A task=custom cloth's material comes from its spacing, not from a task
     name. A goal file written from a named task's 40 x 40 cloth (a lattice) gets that task's
     cloth spring for spring, and its solve; a mesh of another connectivity gets the masses
     and bend compliance of its spacing (the paper grid's solve, see make_custom_task)."""

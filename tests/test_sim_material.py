@@ -1,4 +1,4 @@
-"""One cloth material at every grid (issue 19, item 1): the ``"xpbd"`` cloth
+"""One cloth material at every grid: the ``"xpbd"`` cloth
 (``kp_warp.sim.model.CLOTH_MATERIALS``) has one stretch and shear compliance at every
 spacing, and its solve is a convergence setting (``kp_warp.sim.solver.xpbd_cloth_substeps``).
 
@@ -86,7 +86,7 @@ def test_one_compliance_at_every_spacing_and_substeps_that_grow_as_one_over_spac
 
 def test_the_default_material_is_unchanged():
     """``material="jacobi"`` is the cloth of every result so far: rigid springs at the
-    REFERENCE.md strengths and the banded solve."""
+    docs/paper.md strengths and the banded solve."""
     spacing = side_of(40) / 39
     a, b = build_cloth(40, 40, spacing), build_cloth(40, 40, spacing, material="jacobi")
     assert np.array_equal(a.spring_compliance.numpy(), b.spring_compliance.numpy())

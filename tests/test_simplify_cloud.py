@@ -1,4 +1,4 @@
-"""Goals from a camera's point cloud (issue 21): fits to top-view clouds of the settled side
+"""Goals from a camera's point cloud: fits to top-view clouds of the settled side
 and diagonal folds on the paper's cloth at 40 x 40, the key particles Alg. 1 finds on them,
 the refinement's gradient, the goal-file format and its refusals.
 

@@ -1,4 +1,4 @@
-"""Key particles of the settled cloth goals agree across grids and decimation seeds (issue 17).
+"""Key particles of the settled cloth goals agree across grids and decimation seeds.
 
 The goals are the planner's: ``make_task(name, dim=M)`` at the paper's cloth size, settled
 by our simulator and cached under ``~/.cache/kp_warp/goals`` (the first run settles them:
@@ -15,7 +15,7 @@ import pytest
 
 SEEDS = (0, 1, 2)
 SPREAD = 4
-"""The issue's target: every count within +-2 of one value, over grids and seeds."""
+"""The target: every count within +-2 of one value, over grids and seeds."""
 
 
 @functools.lru_cache(maxsize=None)

@@ -1,4 +1,4 @@
-"""The executed state carries its velocities (issue 17, item 0): a rollout split into
+"""The executed state carries its velocities: a rollout split into
 chunks, each started from the last one's positions and velocities, is the same rollout
 run whole; so are MPC's chunks and a run's subgoals."""
 

@@ -1,4 +1,4 @@
-"""Issue 17's success measure: a fold counts only with its cost at most 5% of the side and
+"""The success measure: a fold counts only with its cost at most 5% of the side and
 its layers in order."""
 
 import numpy as np
@@ -47,7 +47,7 @@ def test_results_success_table_counts_layer_order():
 
 
 def test_rollouts_to_fold_table_and_column():
-    """The sweep table's rollouts_to_fold (issue 17): the first crossing of 5% of the size
+    """The sweep table's rollouts_to_fold: the first crossing of 5% of the size
     in the last subgoal's best-cost history, earlier subgoals' rollouts counted; and the
     RESULTS.md table's median over the seeds that got there."""
     from experiments.aggregate import _fold_at

@@ -539,7 +539,7 @@ def test_the_preset_warm_start_keeps_run_hashes():
 
 
 def test_the_material_key_keeps_run_hashes():
-    """``task.material`` (issue 19) at its default, jacobi, hashes as a run made before the
+    """``task.material`` at its default, jacobi, hashes as a run made before the
     key existed (the key deleted from the config); xpbd is another run."""
     from hydra import compose, initialize_config_dir
 

@@ -14,7 +14,7 @@ machine: >-
 rows:
   rope_straighten, rope_fold:
     - "`python -m experiments.sweep sweep=s17 tasks=rope_straighten,rope_fold`, 7.6 min, with the paper's rope budget and sampler"
-    - every mean equals that of [RESULTS_ad942e9.md](docs/results/archive/RESULTS_ad942e9.md) to the digit
+    - "every mean equals that of the page made at ad942e9 (`git show ad942e9:RESULTS.md`) to the digit"
   cloth_diagonal_fold:
     - "`python -m experiments.sweep sweep=diag_warm tasks=cloth_diagonal_fold planners=cem_simple,cem_original,cem_random planner.warm_start=scripted`, 86 min for the 30 CEM runs; the scripted rows were run with them"
     - "the warm start from the scripted policy over each arm's own candidates is the preset's default, so `python -m experiments.sweep sweep=s17 tasks=cloth_diagonal_fold` makes the same runs"

@@ -1,4 +1,4 @@
-"""Time to fold (issue 19): the wall time a user waits from starting ``experiments.run`` to
+"""Time to fold: the wall time a user waits from starting ``experiments.run`` to
 an executed fold, on this machine; ends with one line of JSON.
 
     python -m experiments.bench.fold [full=false] [seeds=3|0,2] [tasks=cloth_diagonal_fold]
@@ -30,7 +30,7 @@ side folds. Each run writes ``DIR/SETTING/TASK/seedS/`` (experiments.run's files
 ``bench.json`` exists, so a long benchmark resumes where it stopped.
 
 Per setting and task: the success rate over seeds, and the median wall time of the runs
-that folded (``time_to_fold_s``; the issue's target for the paper's 90 x 90 diagonal is 60 s).
+that folded (``time_to_fold_s``; the target for the paper's 90 x 90 diagonal is 60 s).
 """
 
 from __future__ import annotations

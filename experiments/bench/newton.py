@@ -3,7 +3,7 @@
 Needs NVIDIA Newton 1.8 (``pip install -e '.[bench]'``), imported only when the script runs.
 Prints a table, then one line of JSON (the last line).
 
-What is measured and why. Issue 10, item 4 asks for a peer comparison at equal fidelity: a
+What is measured and why: a peer comparison at equal fidelity, a
 Newton cloth solver set up to pass the same corner-carry test (``kp_warp.sim.fidelity``)
 on the same cloth, timed against kp-warp in the same run. The cloth is the 90 x 90 grid
 (0.00625 m spacing, 0.55625 m side), flat on the ground at y = 0.005 m, y up, gravity

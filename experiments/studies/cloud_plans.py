@@ -1,5 +1,5 @@
-"""Plans toward a camera's cloud of the goal against plans toward the indexed goal
-(issue 21, item 3): ``python -m experiments.studies.cloud_plans``.
+"""Plans toward a camera's cloud of the goal against plans toward the indexed goal:
+``python -m experiments.studies.cloud_plans``.
 
     python -m experiments.studies.cloud_plans [preset=sweep] [dir=sweeps/cloud_plans] [seeds=2|0,3]
         [tasks=cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple]

@@ -1,5 +1,5 @@
-"""Where closed loop pays: open loop against MPC over a sweep of model mismatch (issue 19,
-item 3): ``python -m experiments.studies.mismatch``.
+"""Where closed loop pays: open loop against MPC over a sweep of model mismatch:
+``python -m experiments.studies.mismatch``.
 
     python -m experiments.studies.mismatch [preset=sweep] [dir=sweeps/mismatch] [seeds=3|0,3,7]
         [tasks=cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]
@@ -31,7 +31,7 @@ when it holds this config's hash). Then ``DIR/mismatch.csv``, ``DIR/figures/mism
 (executed cost against each factor, one line per arm, the nominal execution dashed) and a
 markdown table on stdout: per task and execution model, the open-loop and MPC arms' mean
 executed cost and success count, MPC's change in success (points) and cost against open
-loop with Welch's p, and whether closed loop pays there by the issue's bar
+loop with Welch's p, and whether closed loop pays there by the bar
 (:data:`PAYS_POINTS` more successes, or a mean cost :data:`PAYS_COST` lower with Welch's
 p below :data:`PAYS_P`). With 3 seeds one more fold is 33 points, so read the verdict with
 its n. ``report_only=true`` reads the cell files back without running anything.
@@ -58,7 +58,7 @@ DEFAULTS = {
 FACTORS = ("stiffness", "friction", "mass")
 """The factors, in the table's and the figure's order."""
 PAYS_POINTS = 30.0
-"""Issue 19's bar: MPC's success rate at least this many points above open loop ..."""
+"""Where closed loop pays: MPC's success rate at least this many points above open loop ..."""
 PAYS_COST = 0.30
 """... or its mean executed cost at least this fraction lower ..."""
 PAYS_P = 0.05

@@ -1,5 +1,5 @@
 """Open loop against MPC, on the nominal and on a mismatched model, and planning on coarse
-cloths (issue 12): ``python -m experiments.studies.mpc``.
+cloths: ``python -m experiments.studies.mpc``.
 
     python -m experiments.studies.mpc [preset=sweep] [dir=sweeps/mpc] [seeds=5|0,3,7]
         [tasks=rope_fold,cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple] [replan_every=5]

@@ -1,4 +1,4 @@
-"""The paper's CEM sampler against the sample-efficient one (issue 17):
+"""The paper's CEM sampler against the sample-efficient one:
 ``python -m experiments.studies.sampler``.
 
     python -m experiments.studies.sampler [preset=sweep] [dir=sweeps/sampler] [seeds=2|0,3]
