@@ -96,6 +96,10 @@ def cloth_fidelity(device, out, rows):
     out.update({"cloth_carry_mean_strain": r["carry_mean_strain"], "cloth_carry_p99_strain": r["carry_p99_strain"],
                 "cloth_carry_snap_back_m": r["carry_snap_back_m"], "cloth_one_pick_fold_cost": r["one_pick_fold_cost"],
                 "cloth_carry_rollout_s": r["rollout_s"]})
+    # The same figures in the units the docs quote them in (percent, millimetres).
+    out.update({"cloth_carry_mean_strain_pct": 100 * r["carry_mean_strain"],
+                "cloth_carry_p99_strain_pct": 100 * r["carry_p99_strain"],
+                "cloth_carry_snap_back_mm": 1000 * r["carry_snap_back_m"]})
     rows.append(("corner carry 90 x 90: mean / p99 edge strain", f"{r['carry_mean_strain']:.2%} / "
                  f"{r['carry_p99_strain']:.1%}", "target <= 2% / <= 25%"))
     rows.append(("  released corner moves", f"{1000 * r['carry_snap_back_m']:.1f} mm", "target <= 10 mm"))
@@ -152,6 +156,7 @@ def cloth_iteration(device, rng, quick, out, rows):
     seconds = time.perf_counter() - t
     sim.close()
     out["cloth_particle_steps_per_s"] = batch * n * horizon * 8 / seconds
+    out["cloth_million_particle_steps_per_s"] = out["cloth_particle_steps_per_s"] / 1e6
     out["cloth_iteration_s"] = seconds * 15 / horizon * 333 / batch
     out["cloth_iteration_how"] = (f"measured {batch} rollouts x {horizon} actions x 8 steps from a mid-fold state "
                                   f"({seconds:.1f} s, {int(res.finite.sum())}/{batch} finite), scaled by horizon "
