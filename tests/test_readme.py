@@ -36,8 +36,12 @@ def test_the_python_example_runs_and_finds_the_rope_fold_key_particles(tmp_path)
                           timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "key particles: [0, 16, 24, 40]" in done.stdout, done.stdout   # docs/paper.md, task 2
-    cost = float(re.search(r"final cost: ([0-9.]+) m", done.stdout).group(1))
-    assert 0.0 < cost < 0.025, done.stdout    # 5% of the 0.5 m rope: the example folds it
+    cost = re.search(r"final cost: ([0-9.]+) m", done.stdout).group(1)
+    assert 0.0 < float(cost) < 0.025, done.stdout    # 5% of the 0.5 m rope: the example folds it
+    # the main job of the quick start is the same run (task, planner, budget, seed 0): what
+    # the README says it prints is what it gives
+    quoted = re.search(r"`final cost ([0-9.]+) m; wrote", README.replace("\n", " ")).group(1)
+    assert quoted == cost, (quoted, done.stdout)
 
 
 def test_the_quick_start_holds_exactly_the_two_commands_and_ci_runs_the_second():

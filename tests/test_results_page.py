@@ -10,36 +10,18 @@ import re
 import shutil
 from pathlib import Path
 
-import pytest
+from test_docs_pages import MAX_WORDS, prose_blocks
+from test_figures import check_link, figure_links
 from test_sweep import PNG, synthetic_sweep
 
 from experiments import aggregate as agg
 from experiments import make_results
 
 REPO = Path(__file__).resolve().parents[1]
-MAX_WORDS = 120
-
-
-def paragraphs(text: str) -> list[str]:
-    """The page's paragraphs: runs of non-blank lines that are not table rows, headings,
-    list items or code (inside ``` fences)."""
-    out, cur, code = [], [], False
-    for line in text.split("\n") + [""]:
-        s = line.strip()
-        if s.startswith("```"):
-            code = not code
-            s = ""
-        if code or not s or s.startswith(("|", "#", "- ", "* ")) or re.match(r"\d+\. ", s):
-            if cur:
-                out.append(" ".join(cur))
-            cur = []
-            continue
-        cur.append(s)
-    return out
 
 
 def long_paragraphs(text: str) -> list[str]:
-    return [p for p in paragraphs(text) if len(p.split()) > MAX_WORDS]
+    return [p for p in prose_blocks(text) if len(p.split()) > MAX_WORDS]
 
 
 def tables(text: str) -> list[list[list[str]]]:
@@ -70,39 +52,17 @@ def duplicate_columns(text: str, min_rows: int = 3) -> list[tuple[str, str]]:
     return dups
 
 
-def json_links(text: str) -> list[tuple[str, str, str]]:
-    """(link text, file, JSON pointer) of every markdown link into a .json file with a fragment."""
-    return re.findall(r"\[([^\]]+)\]\(([^)#\s]+\.json)#([^)]*)\)", text)
-
-
-def resolve(doc, pointer: str):
-    """RFC 6901: the value at ``pointer`` in ``doc``."""
-    for raw in pointer.split("/")[1:]:
-        key = raw.replace("~1", "/").replace("~0", "~")
-        doc = doc[int(key)] if isinstance(doc, list) else doc[key]
-    return doc
-
-
-def assert_links_hold(text: str, base: Path) -> int:
-    """Every JSON-pointer link's first number equals the JSON value at the text's precision."""
-    links = json_links(text)
-    for label, path, pointer in links:
-        value = resolve(json.loads((base / path).read_text()), pointer)
-        shown = re.search(r"-?\d+(?:\.(\d+))?(?:e([-+]?\d+))?", label)
-        assert shown, label
-        number = float(shown.group(0))
-        if shown.group(2):   # e-notation: its mantissa's digits
-            digits = len(shown.group(1) or "") - int(shown.group(2))
-        else:
-            digits = len(shown.group(1) or "")
-        assert round(float(value), digits) == pytest.approx(number, abs=10 ** -(digits + 6)), (label, path, pointer)
-    return len(links)
+def misquoted_links(page: Path, root: Path) -> tuple[int, list[str]]:
+    """How many figure links ``page`` holds, and why each misquoted one is wrong
+    (tests/test_figures.py's check)."""
+    links = figure_links(page.read_text())
+    return len(links), [e for link in links if (e := check_link(page, root, *link))]
 
 
 def test_the_checks_catch_what_they_look_for():
     long = "Word " * (MAX_WORDS + 1)
     page = f"# T\n\n{long}\n\n- {long}\n\n| a | b |\n|---|---|\n| 1 | 1 |\n| 2 | 2 |\n\n```\n{long}\n```\n"
-    assert len(long_paragraphs(page)) == 1   # the list item and the code block are not paragraphs
+    assert len(long_paragraphs(page)) == 2   # the paragraph and the list item; a code block is not prose
     assert duplicate_columns(page, min_rows=2) == [("a", "b")]
     assert duplicate_columns("| a | b |\n|---|---|\n| 1 | 1 |\n| 2 | 3 |\n", min_rows=2) == []
     assert duplicate_columns("| a | b |\n|---|---|\n| – | – |\n| – | – |\n", min_rows=2) == []
@@ -111,9 +71,6 @@ def test_the_checks_catch_what_they_look_for():
            "|---|---|---|---|---|\n| CEM(Simple) | 10 | 0.0137 | [0.0135, 0.0139] | 0.0137 |\n"
            "| CEM(Original) | 10 | 0.0290 | [0.0243, 0.0337] | 0.0290 |\n| Scripted | 10 | 0.0228 | [0.0217, 0.0239] | 0.0228 |\n")
     assert duplicate_columns(old) == [("mean final cost (m)", "mean best cost at the last CEM iteration (m)")]
-    assert json_links("[0.27](docs/r.json#/tasks/x/rows/0/cost) and [x](a.md#y)") == [
-        ("0.27", "docs/r.json", "/tasks/x/rows/0/cost")]
-    assert resolve({"a/b": [1, {"c~d": 5}]}, "/a~1b/1/c~0d") == 5
 
 
 def test_the_generated_page_has_short_paragraphs_and_no_repeated_column(tmp_path):
@@ -135,7 +92,7 @@ def test_the_generated_page_has_short_paragraphs_and_no_repeated_column(tmp_path
     assert duplicate_columns(text) == []
     assert "mean best cost at the last CEM iteration" in text   # the planning cost, said once, not a column
     assert "| planner | n | mean final cost (m)" not in text     # the summary table's means are not repeated
-    assert assert_links_hold(text, tmp_path) == 15             # every number of the benchmark row and budgets
+    assert misquoted_links(tmp_path / "RESULTS.md", tmp_path) == (15, [])   # every number of the benchmark row and budgets
     # the machine the runs ran on, from sweep.json, in the provenance bullets, which come last
     prov = text.split("## Provenance")[1]
     assert "- Machine: Test CPU, 4 cores, 2 runs in parallel (sweep.json)." in prov and "## " not in prov
@@ -185,7 +142,8 @@ def test_the_checked_in_page_has_short_paragraphs_no_repeated_column_and_linked_
     text = (REPO / "RESULTS.md").read_text()
     assert long_paragraphs(text) == []
     assert duplicate_columns(text) == []
-    assert assert_links_hold(text, REPO) > 0
+    count, wrong = misquoted_links(REPO / "RESULTS.md", REPO)
+    assert count > 0 and wrong == []
 
 
 def test_the_checked_in_page_is_what_the_tables_in_docs_regenerate():
