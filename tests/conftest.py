@@ -1,5 +1,6 @@
 """Shared fixtures."""
 
+import os
 from collections import namedtuple
 
 import pytest
@@ -7,6 +8,26 @@ import pytest
 Call = namedtuple("Call", "kind start_q steps sim")
 """One rollout seen by a :class:`RecordingSimulator`: "plan" or "exec", its (N, 3) start
 (float64 copy), its actions and the wrapper's name."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def warp_kernel_cache():
+    """Warp initialised once per test process, before any test: its kernel cache is then the
+    user's (or ``WARP_CACHE_PATH``'s), whichever test runs first and whatever it sets
+    ``XDG_CACHE_HOME`` to."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+
+
+def kernel_cache_root() -> str:
+    """The folder to pass as ``WARP_CACHE_PATH`` to a subprocess so that it shares this
+    process's compiled kernels (Warp adds its version below it)."""
+    import warp as wp
+
+    wp.init()
+    return os.path.dirname(os.path.realpath(wp.config.kernel_cache_dir))
 
 
 def coarse_task_like(task, dim: int, settle_steps: int = 5):

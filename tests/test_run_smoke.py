@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import kernel_cache_root
+
 ROOT = Path(__file__).resolve().parents[1]
 TASKS = ["rope_straighten", "rope_fold", "cloth_diagonal_fold", "cloth_side_fold",
          "cloth_reflective_fold", "cloth_underneath_fold"]
@@ -18,7 +20,10 @@ RESULT_KEYS = {"task", "planner", "seed", "device", "key_particles", "cost_histo
 
 
 def run(args, cwd, env_extra=None, check=True):
-    env = {**os.environ, "XDG_CACHE_HOME": str(cwd / "cache"), **(env_extra or {})}
+    """``experiments.run`` with its own goal cache under ``cwd``; the Warp kernel cache is
+    this process's, so the run loads the compiled kernels instead of compiling them again."""
+    env = {**os.environ, "XDG_CACHE_HOME": str(cwd / "cache"), "WARP_CACHE_PATH": kernel_cache_root(),
+           **(env_extra or {})}
     p = subprocess.run([sys.executable, "-m", "experiments.run", *args], cwd=ROOT, env=env,
                        capture_output=True, text=True, timeout=900)
     if check and p.returncode != 0:
@@ -35,6 +40,7 @@ def sweep(tmp_path_factory):
     return tmp / "multirun"
 
 
+@pytest.mark.xdist_group("smoke_sweep")  # one worker runs the module's 24-run sweep once
 @pytest.mark.parametrize("task", TASKS)
 @pytest.mark.parametrize("planner", PLANNERS)
 def test_every_pair_writes_its_results(sweep, task, planner):
