@@ -130,7 +130,8 @@ def test_waypoints_approach_grasp_follow_release():
 
 # --- trajectories on synthetic folds -----------------------------------------------------
 
-@pytest.fixture(scope="module", params=["diagonal", "side"])
+@pytest.fixture(scope="module", params=[pytest.param(fold, marks=pytest.mark.xdist_group("robot_folded"))  # planned once
+                                        for fold in ("diagonal", "side")])
 def folded(request):
     plan = synthetic_cloth_plan(request.param)
     return request.param, plan, plan_to_trajectory(plan)

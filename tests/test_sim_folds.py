@@ -19,6 +19,7 @@ from kp_warp.tasks.metrics import FoldDistance, layer_order_fraction
 from kp_warp.tasks.tasks import settle, stack_layers
 
 wp.config.quiet = True
+pytestmark = pytest.mark.xdist_group("sim_folds")  # one worker: settled_goal settles each grid once
 
 GRIDS = [(40, "spacing"), (60, "spacing"), (40, "paper"),
          pytest.param(0, "spacing", marks=pytest.mark.slow)]
