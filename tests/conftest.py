@@ -5,6 +5,12 @@ from collections import namedtuple
 
 import pytest
 
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    # one BLAS / OpenMP thread per test worker, as experiments.sweep gives each joblib job:
+    # the workers already fill the cores (set before any test module imports numpy or torch)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
 Call = namedtuple("Call", "kind start_q steps sim")
 """One rollout seen by a :class:`RecordingSimulator`: "plan" or "exec", its (N, 3) start
 (float64 copy), its actions and the wrapper's name."""
