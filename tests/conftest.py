@@ -1,12 +1,39 @@
 """Shared fixtures."""
 
+import os
 from collections import namedtuple
 
 import pytest
 
+if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
+    # one BLAS / OpenMP thread per test worker, as experiments.sweep gives each joblib job:
+    # the workers already fill the cores (set before any test module imports numpy or torch)
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
 Call = namedtuple("Call", "kind start_q steps sim")
 """One rollout seen by a :class:`RecordingSimulator`: "plan" or "exec", its (N, 3) start
 (float64 copy), its actions and the wrapper's name."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def warp_kernel_cache():
+    """Warp initialised once per test process, before any test: its kernel cache is then the
+    user's (or ``WARP_CACHE_PATH``'s), whichever test runs first and whatever it sets
+    ``XDG_CACHE_HOME`` to."""
+    import warp as wp
+
+    wp.config.quiet = True
+    wp.init()
+
+
+def kernel_cache_root() -> str:
+    """The folder to pass as ``WARP_CACHE_PATH`` to a subprocess so that it shares this
+    process's compiled kernels (Warp adds its version below it)."""
+    import warp as wp
+
+    wp.init()
+    return os.path.dirname(os.path.realpath(wp.config.kernel_cache_dir))
 
 
 def coarse_task_like(task, dim: int, settle_steps: int = 5):
