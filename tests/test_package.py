@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SKIP = {".git", ".venv", "build", "outputs", "multirun", "sweeps", "docs", ".pytest_cache", "__pycache__"}
+SKIP = {"build", "outputs", "multirun", "sweeps", "docs", "__pycache__"}
 
 
 def readme_example() -> str:
@@ -34,7 +34,9 @@ def wheel(tmp_path_factory) -> Path:
     """A wheel built from a copy of the source (so that the build leaves nothing in the clone)."""
     tmp = tmp_path_factory.mktemp("wheel")
     src = tmp / "src"
-    shutil.copytree(REPO, src, ignore=lambda d, names: [n for n in names if n in SKIP or n.endswith(".egg-info")])
+    # dot-names too: .git, .venv, and the scratch files other tests write beside the page
+    shutil.copytree(REPO, src, ignore=lambda d, names: [n for n in names if n in SKIP or n.startswith(".")
+                                                         or n.endswith(".egg-info")])
     done = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
                            "-w", str(tmp / "dist"), str(src)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
