@@ -14,7 +14,10 @@ import subprocess
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-"""The checkout the code runs from."""
+"""The checkout the code runs from (in an installed package: the ``kp_warp`` folder)."""
+WORK = REPO if (REPO / "pyproject.toml").is_file() else Path.cwd()
+"""Where the tools write by default (RESULTS.md, docs/, sweeps/): the clone's root, or, once
+installed, the directory a command runs in, never the installed package."""
 CONF = REPO / "conf"
 """Hydra's config directory (``kp_warp/conf`` in an installed package, the same relative place)."""
 PACKAGE = __package__

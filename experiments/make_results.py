@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .aggregate import floats, mean_ci, ok_rows, read_csv, welch_ci
-from .common import REPO, cpu_name, git
+from .common import REPO, WORK, cpu_name, git
 from .plot import planner_label, planners_of, tasks_of
 
 NOTES = Path("results") / "sweep_notes.yaml"
@@ -136,10 +136,6 @@ def diff_text(a: np.ndarray, b: np.ndarray) -> str:
     rel = d / mb * 100 if mb else np.nan
     return f"mean difference {_f(d)} m ({'+' if rel > 0 else ''}{_g(rel)}%), 95% CI [{_f(lo)}, {_f(hi)}] m, Welch p = {_g(p)}"
 
-
-def _mode(values):
-    c = Counter(values)
-    return c.most_common(1)[0][0] if c else None
 
 
 def _counts(values, empty: str = "n/a") -> str:
@@ -537,7 +533,7 @@ def grad_section(docs: Path, out_parent: Path | None = None) -> list[str]:
     """cem_grad against cem_simple, from ``docs/results/bench_grad_*.json`` (experiments.bench.grad);
     every number read from a JSON file is a link to it at its JSON pointer (``out_parent``: the
     page's folder, default the repository's)."""
-    out_parent = Path(out_parent) if out_parent is not None else REPO
+    out_parent = Path(out_parent) if out_parent is not None else WORK
     files = sorted((docs / "results").glob("bench_grad_*.json"))
     if not files:
         return []
@@ -706,7 +702,7 @@ def mpc_section(mpc_dir: Path | None, docs: Path, out_parent: Path, coarse_dir: 
                       "nominal and the mismatched model.", ""]
     if has(coarse_csv) and not coarse_rows:
         lines += ["The coarse curve was not part of this study (`coarse=false`); planning on a coarse cloth is timed "
-                  "by `python -m experiments.bench.fold` (README, 'Time to fold').", ""]
+                  "by `python -m experiments.bench.fold` (docs/performance.md, 'Time to fold').", ""]
     if coarse_rows:
         rows = coarse_rows
         full = [r for r in rows if r["model"] == "full"]
@@ -890,7 +886,7 @@ def provenance_section(command: str, csv_copy: Path, rel, all_rows, rows, carrie
 def _arg(path) -> str:
     """A path for the command line the page names: relative to the repository when inside it."""
     p = Path(path).resolve()
-    return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else str(path)
+    return str(p.relative_to(WORK)) if p.is_relative_to(WORK) else str(path)
 
 
 def _figure_lines(fig: Path | None, stem: str, caption: str, rel) -> list[str]:
@@ -913,8 +909,8 @@ def make_results(sweep_dir, out=None, csv_path=None, docs=None, prefix: str = "s
     if csv_path is None and not (sweep_dir / "results.csv").exists() and (sweep_dir / "sweep.csv").exists():
         csv_path = sweep_dir / "sweep.csv"   # docs/results on a clone: the sweep's table copy
     csv_path = Path(csv_path) if csv_path else sweep_dir / "results.csv"
-    out = Path(out) if out else REPO / "RESULTS.md"
-    docs = Path(docs) if docs else REPO / "docs"
+    out = Path(out) if out else WORK / "RESULTS.md"
+    docs = Path(docs) if docs else WORK / "docs"
     all_rows = read_csv(csv_path)
     rows = ok_rows(all_rows)
     if not rows:
@@ -1027,7 +1023,7 @@ def update_study_sections(page, mpc_dir=None, coarse_dir=None, mismatch_dir=None
         # the section holds both tables: rewriting it from the coarse curve alone would drop the MPC one
         raise ValueError("coarse= rewrites the section that also holds the MPC table: give mpc=DIR too (on a fresh "
                          "clone, a folder holding copies of docs/results/mpc.csv and docs/figures/mpc.png under figures/)")
-    docs = Path(docs) if docs else REPO / "docs"
+    docs = Path(docs) if docs else WORK / "docs"
     new = {}
     if mpc_dir is not None or coarse_dir is not None:
         new[STUDY_HEADINGS[0]] = mpc_section(Path(mpc_dir) if mpc_dir else None, docs, page.parent,
@@ -1097,7 +1093,7 @@ def main(argv=None) -> None:
         if a["dir"] is not None:
             fail("studies_only=true takes no dir")
         try:
-            page = update_study_sections(a["out"] or REPO / "RESULTS.md", a["mpc"], a["coarse"], a["mismatch"], a["docs"])
+            page = update_study_sections(a["out"] or WORK / "RESULTS.md", a["mpc"], a["coarse"], a["mismatch"], a["docs"])
         except (FileNotFoundError, ValueError) as e:
             fail(str(e))
         print(f"wrote {page}")

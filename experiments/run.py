@@ -436,7 +436,7 @@ def plan_run(cfg: DictConfig, custom=None, progress: bool = False) -> Run:
         if task.info.get("material", "jacobi") == "jacobi":
             log.warning("the jacobi cloth's stretch comes from its solve, so a coarse grid is another material: "
                         "15 x 15 plans folded the 40 x 40 diagonal cloth in 2 of 10 seeds, against 10 of 10 with "
-                        "task.material=xpbd (one material at every grid; README, 'Time to fold')")
+                        "task.material=xpbd (one material at every grid; docs/performance.md, 'Time to fold')")
     if mismatch.active:
         log.info("executing on a mismatched model: %s", mismatch.record())
     log_estimate(task, spec, cfg, planned_rollouts(task, spec),

@@ -20,6 +20,9 @@ from pathlib import Path
 
 import pytest
 
+# one worker builds the module's wheel and runs every test on it
+pytestmark = pytest.mark.xdist_group("wheel")
+
 REPO = Path(__file__).resolve().parents[1]
 SKIP = {"build", "outputs", "multirun", "sweeps", "docs", "__pycache__"}
 
@@ -66,10 +69,13 @@ def run_outside(cmd: list[str], cwd: Path, env: dict | None = None) -> subproces
     return done
 
 
-def check_main_job(out_root: Path) -> None:
+def check_main_job(out_root: Path, iterations: int) -> None:
+    """The run wrote its results where a user's outputs go, with the rope fold's key
+    particles (docs/paper.md, task 2) and one cost per CEM iteration."""
     (results,) = out_root.glob("outputs/rope_fold/cem_simple/*/results.json")
     record = json.loads(results.read_text())
-    assert record["task"] == "rope_fold" and record["final_cost"] >= 0.0
+    assert record["task"] == "rope_fold" and record["key_particles"] == [0, 16, 24, 40], record["key_particles"]
+    assert len(record["cost_history"]) == iterations and record["final_cost"] == pytest.approx(record["cost_history"][-1])
 
 
 def test_the_wheel_runs_from_outside_the_clone(wheel, tmp_path):
@@ -83,11 +89,11 @@ def test_the_wheel_runs_from_outside_the_clone(wheel, tmp_path):
     assert all(Path(p).is_relative_to(site) for p in where), where   # the wheel's code, not the clone's
     run_outside([sys.executable, "-m", "kp_warp.experiments.run", "task=rope_fold", "planner=cem_simple",
                  "preset=tiny", "gif=false", "progress=false"], work, env)
-    check_main_job(work)
+    check_main_job(work, iterations=2)
     shutil.rmtree(work / "outputs")
     run_outside([str(site / "bin" / "kp-warp"), "task=rope_fold", "planner=cem_simple", "preset=tiny", "gif=false"],
                 work, env)
-    check_main_job(work)
+    check_main_job(work, iterations=2)
     example = readme_example().replace("iterations=30", "iterations=2")   # the README's budget is the slow test's
     assert "iterations=2" in example
     out = run_outside([sys.executable, "-c", example], work, env).stdout
@@ -105,6 +111,6 @@ def test_a_fresh_virtual_environment_installs_the_wheel_and_runs_the_main_job_an
     work.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     run_outside([str(venv / "bin" / "kp-warp"), "task=rope_fold", "planner=cem_simple"], work, env)
-    check_main_job(work)
+    check_main_job(work, iterations=30)
     out = run_outside([str(py), "-c", readme_example()], work, env).stdout
     assert "key particles: [0, 16, 24, 40]" in out, out

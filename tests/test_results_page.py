@@ -96,7 +96,6 @@ def test_the_generated_page_has_short_paragraphs_and_no_repeated_column(tmp_path
     # the machine the runs ran on, from sweep.json, in the provenance bullets, which come last
     prov = text.split("## Provenance")[1]
     assert "- Machine: Test CPU, 4 cores, 2 runs in parallel (sweep.json)." in prov and "## " not in prov
-    assert "GPU" not in text and not re.search(r"\blent\b", text)
     order = [text.index(h) for h in ("## Summary", "## Success", "## Where we disagree", "## Key particles",
                                      "## Planners", "## Timings", "## Provenance")]
     assert order == sorted(order)

@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from .timing import emit
-from ..common import PACKAGE, REPO, names, parse_options_and_overrides, seed_list
+from ..common import PACKAGE, WORK, names, parse_options_and_overrides, seed_list
 from kp_warp.geometry import CLOTH_SPACING
 from kp_warp.tasks.metrics import SUCCESS_COST_FRACTION, fold_success
 
@@ -92,7 +92,7 @@ def run_one(setting: str, task: str, seed: int, planner: str, out: Path, passthr
            f"seed={seed}", "gif=false", "progress=false", "resume=false", f"planner.cem.stop_cost={stop:.6f}",
            *setting_overrides(setting, task), *passthrough, f"hydra.run.dir={out}"]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=WORK, capture_output=True, text=True)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]

@@ -15,8 +15,8 @@ Prints one JSON line per measurement (docs/sim.md, "One material at every grid")
   A material converges when more substeps change its strain less and less;
 - ``collision_every=K,...``: run each grid's carry once per cadence K (a contact pass every
   K-th substep) instead of each material's own (xpbd: ``xpbd_cloth_substeps``; jacobi:
-  ``cloth_solver_config``'s), to see how the figures depend on it (docs/sim.md, "The
-  contacts' cadence");
+  ``cloth_solver_config``'s), to see how the figures depend on it (docs/sim.md, "One
+  material at every grid");
 - ``population=B`` (0: skip): seconds for B rollouts of 15 random actions x 8 steps on
   ``population_dim`` (the sweep preset's 40 x 40 at the paper's size) on every core, the
   planner's cost of one CEM iteration, for each material in the same run, and the ratio to

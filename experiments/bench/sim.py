@@ -30,8 +30,7 @@ is doing: compare only ratios taken within one run. One function per figure:
   warm kernel cache, from ``import warp`` to the first finished rope rollout.
 
 ``newton_speedup`` is null here: ``python -m experiments.bench.newton`` (the ``bench``
-extra) measures it against Newton configured for the same corner carry (docs/sim.md); the
-earlier hanging-cloth proxy was dropped.
+extra) measures it against Newton configured for the same corner carry (docs/sim.md).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common import CONF, REPO, TASKS, names, parse_options
+from ..common import CONF, TASKS, WORK, names, parse_options
 
 CLOTH_TASKS = [t for t in TASKS if t.startswith("cloth_")]
 
@@ -48,7 +48,7 @@ def goal_cost(task) -> dict:
 
 def main(argv=None) -> int:
     a = parse_options(argv, {"tasks": ",".join(CLOTH_TASKS), "preset": "sweep",
-                             "out": str(REPO / "docs" / "reference" / "goal_costs.json")}, __doc__)
+                             "out": str(WORK / "docs" / "reference" / "goal_costs.json")}, __doc__)
     try:
         tasks = names(a["tasks"], TASKS, "tasks")
     except ValueError as e:

@@ -1,6 +1,6 @@
 """Position-based solver (small-step XPBD, Jacobi) for the batched rope and cloth.
 
-Why this solver (measurements in the README): FleX, which the paper used, is position
+Why this solver (measurements in docs/sim.md and docs/performance.md): FleX, which the paper used, is position
 based; a position-based step stays stable at the 0.01 s control step with a few substeps,
 where semi-implicit Euler on stiff springs needs many tiny ones. Jacobi iterations keep
 every kernel a per-particle gather: deterministic, no atomics, differentiable under
