@@ -16,8 +16,7 @@ Call = namedtuple("Call", "kind start_q steps sim")
 (float64 copy), its actions and the wrapper's name."""
 
 
-@pytest.fixture(scope="session", autouse=True)
-def warp_kernel_cache():
+def pytest_configure(config):
     """Warp initialised once per test process, before any test: its kernel cache is then the
     user's (or ``WARP_CACHE_PATH``'s), whichever test runs first and whatever it sets
     ``XDG_CACHE_HOME`` to."""
