@@ -18,7 +18,8 @@ STRICT = ["experiments.plot", "experiments.aggregate", "experiments.make_results
           "experiments.studies.goal_costs", "experiments.studies.hand_plans", "experiments.studies.reference_plans",
           "experiments.studies.coarse_restrict", "experiments.bench.simplify", "experiments.bench.cloud",
           "experiments.bench.grad", "experiments.bench.ik", "experiments.bench.layers", "experiments.bench.roofline",
-          "experiments.bench.material", "experiments.bench.sim", "experiments.bench.newton"]
+          "experiments.bench.material", "experiments.bench.sim", "experiments.bench.newton",
+          "experiments.bench.quickstart"]
 """Commands whose every argument is one of their own keys."""
 HYDRA_PASS_THROUGH = ["experiments.sweep", "experiments.studies.mpc", "experiments.studies.mismatch",
                       "experiments.studies.sampler", "experiments.studies.cloud_plans", "experiments.bench.fold"]
