@@ -15,6 +15,43 @@ CLOTH_SPACING = 0.00625
 """Rest distance between neighbouring cloth grid particles, metres."""
 CLOTH_HEIGHT = 0.005
 """Height of the flat cloth above the ground, metres."""
+PICKER_MARGIN = 0.25
+"""The picker's box reaches this fraction of the object's size beyond its rest shape in x
+and z (0.139 m for the 0.556 m cloth: x, z within +-0.42 m, about SoftGym's +-0.4 m)."""
+PICKER_HEIGHT = 0.5
+"""The picker's box reaches this fraction of the object's size above the table."""
+
+
+def picker_reach(rest_q: np.ndarray) -> tuple[float, float]:
+    """(margin, height) of the picker's box around a rest shape, metres: the box reaches
+    ``margin`` beyond the rest shape's x-z square and ``height`` above the table.
+
+    The size is the largest extent of the rest shape in x, y or z, so that an object not
+    lying flat (a standing rope: no x-z extent) still gets a box around it. The height is
+    :data:`PICKER_HEIGHT` of the size, and at least :data:`PICKER_MARGIN` of it above the
+    rest shape's top.
+
+    Args:
+        rest_q: (N, 3) rest positions, metres.
+    """
+    q = np.asarray(rest_q, dtype=np.float64)
+    size = float(np.max(q.max(0) - q.min(0)))
+    return PICKER_MARGIN * size, max(PICKER_HEIGHT * size, float(q[:, 1].max()) + PICKER_MARGIN * size)
+
+
+def picker_box(rest_q: np.ndarray, margin: float | None = None,
+               height: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The picker's workspace around a rest shape as (lower, upper) corners, (3,) metres:
+    x and z within the rest extent's centre +- (half its larger x-z side + ``margin``), y
+    from the table to ``height`` (None: those of :func:`picker_reach`).
+    ``Model.bound_picker`` keeps every held particle in this box (with the particle radius
+    as its floor)."""
+    q = np.asarray(rest_q, dtype=np.float64)
+    if margin is None or height is None:
+        margin, height = picker_reach(q)
+    centre = 0.5 * (q.min(0) + q.max(0))
+    half = 0.5 * float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0))) + margin
+    return (np.array([centre[0] - half, 0.0, centre[2] - half]), np.array([centre[0] + half, height, centre[2] + half]))
 
 
 def rope_rest_positions(n: int = 41, spacing: float = ROPE_SPACING, height: float = ROPE_SPACING) -> np.ndarray:

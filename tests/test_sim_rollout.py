@@ -152,7 +152,7 @@ def test_a_rest_shape_that_is_not_flat_gets_a_box_around_it():
     to be built from the x-z extent alone: x = z = 0 and y in [0.0125, 0], which snapped
     the held particle to the floor."""
     from kp_warp.tasks import make_custom_task
-    from kp_warp.tasks.tasks import PICKER_MARGIN
+    from kp_warp.geometry import PICKER_MARGIN
 
     n = 21
     rest = np.zeros((n, 3))

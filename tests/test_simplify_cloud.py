@@ -110,6 +110,8 @@ def _flat_cloud(n=500):
     ("shape", "shape (M, 3)"),
     ("both", "both goal_q and goal_points"),
     ("rope", "needs the cloth's faces"),
+    ("moved", "out of the picker's reach"),
+    ("half_out", "out of the picker's reach"),
 ])
 def test_bad_clouds_are_refused(tmp_path, case, message):
     cloud = _flat_cloud()
@@ -128,11 +130,37 @@ def test_bad_clouds_are_refused(tmp_path, case, message):
         p = _cloth_file(tmp_path, cloud[:, :2])
     elif case == "both":
         p = _cloth_file(tmp_path, cloud, goal_q=np.zeros((400, 3)))
+    elif case == "moved":    # 5 m along x: the cloth stays, the goal is nowhere near it
+        p = _cloth_file(tmp_path, cloud + [5.0, 0.0, 0.0])
+    elif case == "half_out":  # the 0.12 m cloth's goal moved 0.1 m: past the workspace's 0.09 m half-width
+        p = _cloth_file(tmp_path, cloud + [0.1, 0.0, 0.0])
     else:
         p = tmp_path / "rope.npz"
         np.savez(p, rest_q=np.zeros((10, 3)), goal_points=cloud)
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         load_goal_file(p)
+
+
+def test_an_unreachable_cloud_is_refused_with_where_it_lies_and_a_few_outliers_are_not():
+    from kp_warp.geometry import cloth_rest_positions, picker_box
+    from kp_warp.simplify.cloud import REACH_FRACTION, validate_cloud
+
+    rest, cloud = cloth_rest_positions(20, 20), _flat_cloud()
+    with pytest.raises(ValueError) as err:
+        validate_cloud(cloud + [5.0, 0.0, 0.0], rest)
+    message = str(err.value)
+    lo, hi = picker_box(rest)
+    assert f"x [{lo[0]:.3f}, {hi[0]:.3f}]" in message and "the cloth lies at x [-0.059, 0.059]" in message
+    assert "The cloud lies at x [4.9" in message
+    # a camera's stray points (here above the workspace's top): up to 1 - REACH_FRACTION of
+    # the cloud may lie out of reach
+    n = len(cloud)
+    stray = cloud.copy()
+    stray[: int(0.5 * (1 - REACH_FRACTION) * n), 1] += hi[1] + 0.1
+    assert validate_cloud(stray, rest).shape == cloud.shape
+    stray[: int(2 * (1 - REACH_FRACTION) * n), 1] += hi[1] + 0.1
+    with pytest.raises(ValueError, match="out of the picker's reach"):
+        validate_cloud(stray, rest)
 
 
 def test_example_cloud_through_both_commands(tmp_path, settled):

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import warp as wp
 
-from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING, cloth_rest_positions, rope_rest_positions
+from kp_warp.geometry import CLOTH_SPACING, ROPE_SPACING, cloth_rest_positions, picker_box, rope_rest_positions
 
 
 UNBOUNDED = ((-1.0e6, -1.0e6, -1.0e6), (1.0e6, 1.0e6, 1.0e6))
@@ -106,10 +106,8 @@ class Model:
         workspace): x and z within the rest extent's centre +- (half the larger x-z extent
         + ``margin``), y within [particle radius (the ground), ``height``], metres. Returns
         ``self``."""
-        q = self.rest_q_np
-        centre = 0.5 * (q.min(0) + q.max(0))
-        half = 0.5 * float(np.max(q[:, [0, 2]].max(0) - q[:, [0, 2]].min(0))) + float(margin)
-        self.picker_bounds = ((centre[0] - half, self.particle_radius, centre[2] - half), (centre[0] + half, float(height), centre[2] + half))
+        lo, hi = picker_box(self.rest_q_np, float(margin), float(height))
+        self.picker_bounds = ((float(lo[0]), self.particle_radius, float(lo[2])), tuple(float(x) for x in hi))
         return self
 
     @property

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kp_warp.geometry import picker_box
+
 MIN_CLOUD_POINTS = 100
 """Fewest cloud points a fit accepts: below this a cloud does not cover the paper's 40 x 40
 cloth at one point per 4 x 4 cells."""
@@ -30,6 +32,12 @@ cloth at one point per 4 x 4 cells."""
 MAX_EXTENT_RATIO = 1.5
 """A cloud wider (largest x-z extent) than this times the rest mesh's diagonal cannot be
 the object: a cloth without stretch spans at most its diagonal."""
+
+REACH_FRACTION = 0.9
+"""Share of a goal cloud's points that must lie inside the picker's workspace
+(:func:`kp_warp.geometry.picker_box` of the rest mesh, any height from the table up): a
+goal outside it cannot be reached by any plan, since the held particle stays in the box.
+The rest may be outliers."""
 
 MIN_EXTENT_RATIO = 0.1
 """A cloud narrower than this times the rest mesh's smallest side is refused: folded in
@@ -127,7 +135,9 @@ def top_view_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 1500, noise
 def validate_cloud(points, rest_q: np.ndarray) -> np.ndarray:
     """Check a goal cloud against the object it should show; raises ValueError naming the
     problem: not (M, 3), empty, non-numeric, NaN or inf, fewer than
-    :data:`MIN_CLOUD_POINTS` points, or far larger or smaller than the object.
+    :data:`MIN_CLOUD_POINTS` points, far larger or smaller than the object, or out of the
+    picker's reach (fewer than :data:`REACH_FRACTION` of its points in the workspace; the
+    message says where the cloud lies and where the cloth and the workspace are).
 
     Returns:
         (M, 3) float64, metres.
@@ -154,6 +164,19 @@ def validate_cloud(points, rest_q: np.ndarray) -> np.ndarray:
     if extent < MIN_EXTENT_RATIO * side:
         raise ValueError(f"goal_points spans {extent:.3g} m in x-z, far smaller than the object "
                          f"(rest side {side:.3g} m); are its units metres?")
+    lo, hi = picker_box(rest_q)
+    xz = a[:, [0, 2]]
+    inside = np.all((xz >= lo[[0, 2]]) & (xz <= hi[[0, 2]]), axis=1) & (a[:, 1] <= hi[1])
+    if inside.mean() < REACH_FRACTION:
+        def where(p):
+            lo_p, hi_p = p.min(0), p.max(0)
+            return (f"x [{lo_p[0]:.3f}, {hi_p[0]:.3f}], z [{lo_p[2]:.3f}, {hi_p[2]:.3f}] m, "
+                    f"centre ({0.5 * (lo_p[0] + hi_p[0]):.3f}, {0.5 * (lo_p[2] + hi_p[2]):.3f})")
+        raise ValueError(f"goal_points lies out of the picker's reach: {100 * (1 - inside.mean()):.0f}% of its "
+                         f"points are outside the workspace x [{lo[0]:.3f}, {hi[0]:.3f}], z [{lo[2]:.3f}, "
+                         f"{hi[2]:.3f}] m, up to y = {hi[1]:.3f} m. The cloud lies at {where(a)}; the cloth "
+                         f"lies at {where(np.asarray(rest_q, dtype=np.float64))}. Is the cloud in the table's "
+                         "frame (metres, y up, the cloth centred on the origin)?")
     return a
 
 

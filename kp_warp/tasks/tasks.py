@@ -22,7 +22,7 @@ from typing import Callable
 
 import numpy as np
 
-from kp_warp.geometry import CLOTH_HEIGHT, CLOTH_SPACING, ROPE_SPACING
+from kp_warp.geometry import CLOTH_HEIGHT, CLOTH_SPACING, ROPE_SPACING, picker_reach
 from kp_warp.io import atomic_save_npz
 from kp_warp.sim.model import (Model, build_cloth, build_model, build_rope, cloth_material_parameters,
                                cloth_resolution_parameters)
@@ -258,26 +258,13 @@ def stack_layers(goal_q: np.ndarray, layer_offset: float, collision_distance: fl
     return q
 
 
-PICKER_MARGIN = 0.25
-"""The picker's box reaches this fraction of the object's size beyond its rest shape in x
-and z (0.139 m for the 0.556 m cloth: x, z within +-0.42 m, about SoftGym's +-0.4 m)."""
-PICKER_HEIGHT = 0.5
-"""The picker's box reaches this fraction of the object's size above the table."""
-
-
 def bound_picker(model: Model) -> Model:
     """The tasks' picker workspace (``Model.bound_picker``): the rest shape's square
-    +- :data:`PICKER_MARGIN` of its size, up to :data:`PICKER_HEIGHT` of it above the table
-    and at least that margin above the rest shape's top. The size is the largest extent of
-    the rest shape in x, y or z, so that an object not lying flat (a standing rope: no x-z
-    extent) still gets a box around it rather than a point at the floor that every held
-    particle would be snapped to. For a flat object it is the x-z side, as before.
-    Plans cannot carry the picker out of it, so a robot placed to cover the box can follow
-    any plan (docs/robot.md)."""
-    q = model.rest_q_np
-    size = float(np.max(q.max(0) - q.min(0)))
-    height = max(PICKER_HEIGHT * size, float(q[:, 1].max()) + PICKER_MARGIN * size)
-    return model.bound_picker(PICKER_MARGIN * size, height)
+    +- :data:`~kp_warp.geometry.PICKER_MARGIN` of its size, up to
+    :data:`~kp_warp.geometry.PICKER_HEIGHT` of it above the table
+    (:func:`kp_warp.geometry.picker_reach`). Plans cannot carry the picker out of it, so a
+    robot placed to cover the box can follow any plan (docs/robot.md)."""
+    return model.bound_picker(*picker_reach(model.rest_q_np))
 
 
 def _solver(kind: str, overrides: dict | None, spacing: float | None = None, material: str = "jacobi") -> SolverConfig:
