@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from kp_warp.simplify import load_goal_file, reduce_action_space
-from kp_warp.simplify.cloud import (MIN_CLOUD_POINTS, RefineWeights, RoundLoss, fit_cloud, key_particle_offsets,
-                                    top_view_cloud, visible_particles)
+from kp_warp.simplify.cloud import (LEVEL_MIN_TILT_DEG, MIN_CLOUD_POINTS, RefineWeights, RoundLoss, camera_cloud,
+                                    fit_cloud, key_particle_offsets, level_cloud, top_view_cloud, visible_particles)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -53,6 +53,51 @@ def test_fit_from_top_view_cloud(settled, fold):
     keys_fit = reduce_action_space(rest, fit.goal_q, faces).key_particles
     _, rows_cols = key_particle_offsets(rest, keys_true, keys_fit)
     assert np.all(rows_cols <= 2.01 * spacing), (keys_true, keys_fit, rows_cols / spacing)
+
+
+def test_camera_cloud_keeps_the_top_surface_and_takes_its_noise_hole_outliers_and_tilt():
+    """The second cloud generator against what it promises: a flat square's cloud lies at
+    its height within the noise, a hole empties its disc, outliers are the share asked, and
+    a tilt turns the cloud's plane by that angle."""
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+
+    q, faces = cloth_rest_positions(20, 20), grid_faces(20, 20)
+    flat = camera_cloud(q, faces, 1000, noise=0.001, column=0.004, seed=1)
+    assert flat.shape == (1000, 3) and abs(flat[:, 1].mean() - q[0, 1]) < 3e-4 and flat[:, 1].std() < 1.5e-3
+    holed = camera_cloud(q, faces, 1000, noise=0.0, hole=0.03, seed=1)
+    assert 0 < 1000 - len(holed) < 1000 * 0.5      # the disc's share of the 0.12 m square, at most
+    stray = camera_cloud(q, faces, 1000, noise=0.0, outliers=0.1, seed=1)
+    assert np.sum(np.abs(stray[:, 1] - q[0, 1]) > 2e-3) == pytest.approx(100, abs=5)
+    tilted = camera_cloud(q, faces, 1000, noise=0.0, tilt_deg=4.0, seed=1)
+    normal = np.linalg.svd(tilted - tilted.mean(0))[2][-1]
+    assert np.degrees(np.arccos(abs(normal[1]))) == pytest.approx(4.0, abs=0.05)
+
+
+def test_level_cloud_finds_the_tilt_and_leaves_a_level_cloud_alone():
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+
+    q, faces = cloth_rest_positions(30, 30), grid_faces(30, 30)
+    level = camera_cloud(q, faces, 1500, noise=0.001, seed=2)
+    out, tilt = level_cloud(level)
+    assert tilt < LEVEL_MIN_TILT_DEG and out is level
+    tilted = camera_cloud(q, faces, 1500, noise=0.001, outliers=0.05, tilt_deg=3.0, seed=2)
+    out, tilt = level_cloud(tilted)
+    assert tilt == pytest.approx(3.0, abs=0.2)
+    inliers = np.abs(out[:, 1] - np.median(out[:, 1])) < 0.004
+    normal = np.linalg.svd(out[inliers] - out[inliers].mean(0))[2][-1]
+    assert np.degrees(np.arccos(abs(normal[1]))) < 0.2
+    with pytest.raises(ValueError, match="tilted"):
+        level_cloud(camera_cloud(q, faces, 1500, noise=0.001, tilt_deg=30.0, seed=2))
+
+
+@pytest.mark.parametrize("fold", ["side", "diagonal"])
+def test_a_tilted_camera_still_gives_the_fold(settled, fold):
+    """A camera 3 degrees off level: without finding the table's plane the diagonal fold was
+    fitted 0.10 m from the goal on average, with a wrong fold line; levelled, within 1 cm."""
+    rest, goal, faces = settled[fold]
+    fit = fit_cloud(rest, faces, camera_cloud(goal, faces, 2000, noise=0.002, tilt_deg=3.0, seed=0))
+    assert fit.prior["cloud_tilt_deg"] == pytest.approx(3.0, abs=0.4)
+    assert np.linalg.norm(fit.goal_q - goal, axis=1).mean() < 0.01
 
 
 def test_flat_cloud_gives_the_flat_cloth():

@@ -127,6 +127,64 @@ def top_view_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 1500, noise
     return pts + rng.normal(0.0, noise, pts.shape)
 
 
+def camera_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 2000, noise: float = 0.002,
+                 column: float = 0.004, outliers: float = 0.0, hole: float = 0.0, tilt_deg: float = 0.0,
+                 seed: int = 0) -> np.ndarray:
+    """A top-view cloud made another way than :func:`top_view_cloud`, as a depth pipeline
+    might deliver it, to test the fit on clouds it was not built with.
+
+    Dense random samples over the surface's triangles (about 20 per output point, placed by
+    area); per ``column`` x ``column`` cell of the table the top-most sample only (what a
+    camera above sees); ``n_points`` of those at random; isotropic Gaussian noise of
+    ``noise``; a disc of radius ``hole`` removed around a random surface point (a gripper in
+    view); a share ``outliers`` of the points replaced by points uniform in the cloud's box,
+    up to 0.1 m above it; and the whole cloud turned by ``tilt_deg`` about a random
+    horizontal axis through its centre (a camera not quite level).
+
+    Args:
+        q: (N, 3) the configuration, metres.
+        faces: (F, 3) int triangles.
+        n_points, noise, column, outliers, hole, tilt_deg: as above; metres and degrees.
+        seed: seed of every draw.
+
+    Returns:
+        (M, 3) float64, metres, no order; M is ``n_points`` less the hole's points.
+    """
+    rng = np.random.default_rng(seed)
+    tri = np.asarray(q, np.float64)[np.asarray(faces, np.int64)]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    dense = 20 * n_points
+    f = rng.choice(len(tri), dense, p=area / area.sum())
+    u, v = rng.random(dense), rng.random(dense)
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    pts = tri[f, 0] + u[:, None] * (tri[f, 1] - tri[f, 0]) + v[:, None] * (tri[f, 2] - tri[f, 0])
+    cell = np.floor(pts[:, [0, 2]] / column).astype(np.int64)
+    key = (cell[:, 0] - cell[:, 0].min()) * (cell[:, 1].max() - cell[:, 1].min() + 1) + cell[:, 1] - cell[:, 1].min()
+    order = np.lexsort((-pts[:, 1], key))             # per cell, the highest first
+    first = np.ones(len(order), bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    top = pts[order[first]]
+    top = top[rng.choice(len(top), n_points, replace=n_points > len(top))]
+    top = top + rng.normal(0.0, noise, top.shape)
+    if hole > 0.0:
+        centre = top[rng.integers(len(top)), [0, 2]]
+        top = top[np.linalg.norm(top[:, [0, 2]] - centre, axis=1) > hole]
+    if outliers > 0.0:
+        k = int(round(outliers * len(top)))
+        lo, hi = top.min(0), top.max(0) + np.array([0.0, 0.1, 0.0])
+        top[rng.choice(len(top), k, replace=False)] = rng.uniform(lo, hi, (k, 3))
+    if tilt_deg:
+        phi = rng.uniform(0.0, 2.0 * np.pi)
+        axis = np.array([np.cos(phi), 0.0, np.sin(phi)])
+        t = np.radians(tilt_deg)
+        kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        rot = np.eye(3) + np.sin(t) * kx + (1 - np.cos(t)) * kx @ kx   # Rodrigues
+        centre = top.mean(0)
+        top = (top - centre) @ rot.T + centre
+    return top
+
+
 # ---------------------------------------------------------------------------------------
 # Checking a cloud
 # ---------------------------------------------------------------------------------------
@@ -178,6 +236,66 @@ def validate_cloud(points, rest_q: np.ndarray) -> np.ndarray:
                          f"lies at {where(np.asarray(rest_q, dtype=np.float64))}. Is the cloud in the table's "
                          "frame (metres, y up, the cloth centred on the origin)?")
     return a
+
+
+LEVEL_TOLERANCE = 0.004
+"""Metres: a point within this of a candidate plane lies on it (twice a depth camera's
+noise of 1-2 mm; a folded cloth's bumps reach well past it)."""
+LEVEL_MIN_TILT_DEG = 1.0
+"""A dominant plane tilted less than this is taken as level and the cloud left as it is:
+the settled diagonal fold's upper layer itself slopes by 0.2-0.6 degrees in level clouds,
+and 1 degree lifts the far edge of a 0.6 m cloth by 5 mm."""
+LEVEL_MAX_TILT_DEG = 20.0
+"""A dominant plane tilted more than this is not a camera a little off level: refused."""
+
+
+def level_cloud(points: np.ndarray, tol: float = LEVEL_TOLERANCE, trials: int = 256,
+                seed: int = 0) -> tuple[np.ndarray, float]:
+    """Find the table's plane in a top-view cloud, as depth pipelines do, and turn the cloud
+    so that it is level.
+
+    A cloth lying on the table, flat or folded, shows layers parallel to it, so the
+    cloud's dominant plane has the table's tilt. RANSAC: of ``trials`` planes through three
+    random points, the one with the most points within ``tol``, refitted by least squares
+    (SVD) to those; then the rotation that takes its normal to +y about their centroid.
+
+    Args:
+        points: (M, 3) the cloud, metres.
+        tol: metres, see :data:`LEVEL_TOLERANCE`.
+        trials: planes tried.
+        seed: seed of the draws.
+
+    Returns:
+        (the levelled cloud (M, 3), the tilt found in degrees). A tilt under
+        :data:`LEVEL_MIN_TILT_DEG` returns the cloud unchanged.
+
+    Raises:
+        ValueError: a tilt over :data:`LEVEL_MAX_TILT_DEG` (is y up?).
+    """
+    rng = np.random.default_rng(seed)
+    tri = points[rng.integers(0, len(points), (trials, 3))]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-12
+    n, tri = n[ok] / norm[ok, None], tri[ok]
+    dist = np.abs((points[None, :, :] - tri[:, None, 0, :]) @ n[..., None])[..., 0]
+    best = np.argmax((dist < tol).sum(axis=1))
+    on = points[dist[best] < tol]
+    centre = on.mean(axis=0)
+    normal = np.linalg.svd(on - centre, full_matrices=False)[2][-1]
+    normal = normal if normal[1] >= 0 else -normal
+    tilt = float(np.degrees(np.arccos(np.clip(normal[1], -1.0, 1.0))))
+    if tilt > LEVEL_MAX_TILT_DEG:
+        raise ValueError(f"goal_points: the cloud's dominant plane is tilted {tilt:.1f} degrees from level (at most "
+                         f"{LEVEL_MAX_TILT_DEG:g}); is it in the table's frame, y up?")
+    if tilt < LEVEL_MIN_TILT_DEG:
+        return points, tilt
+    axis = np.cross(normal, [0.0, 1.0, 0.0])
+    axis /= np.linalg.norm(axis)
+    t = np.radians(tilt)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    rot = np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k    # Rodrigues: normal -> +y
+    return (points - centre) @ rot.T + centre, tilt
 
 
 # ---------------------------------------------------------------------------------------
@@ -585,7 +703,9 @@ def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_
     rest_q = np.asarray(rest_q, np.float64)
     faces = np.asarray(faces, np.int64)
     points = validate_cloud(points, rest_q)
+    points, tilt = level_cloud(points)
     q, prior = fold_prior(rest_q, faces, points)
+    prior["cloud_tilt_deg"] = tilt
     gap = prior["layer_gap_m"]
     res = fit_residual(q, faces, points, gap)
     prior["residual_m"] = float(res.mean())
