@@ -76,6 +76,11 @@ def read_custom_goal(cfg: DictConfig):
     if spec.cloud_fit is not None:
         log.info("fitted the goal cloud in %.2f s: residual %.2f mm (mean cloud-to-fit distance), fold prior %s",
                  spec.cloud_fit.seconds, 1e3 * spec.cloud_fit.residual, spec.cloud_fit.prior)
+        if spec.cloud_fit.prior.get("ambiguous"):
+            alt = spec.cloud_fit.prior["alternative"]
+            log.warning("the goal cloud fits two folds alike (scores within %.1f%%): the line at %.1f deg was kept, "
+                        "the one at %.1f deg explains the cloud as well; results.json records both under cloud_fit",
+                        100 * (alt["score_ratio"] - 1), spec.cloud_fit.prior["angle_deg"], alt["angle_deg"])
     start, key = None, "start_q"
     if cfg.start_file:
         if not Path(cfg.start_file).is_file():

@@ -100,6 +100,25 @@ def test_a_tilted_camera_still_gives_the_fold(settled, fold):
     assert np.linalg.norm(fit.goal_q - goal, axis=1).mean() < 0.01
 
 
+def test_a_cloud_that_fits_two_folds_alike_says_so(settled):
+    """A sparse diagonal cloud (1000 points, 3 mm columns) whose top view two fold lines
+    explain alike: the fit warns, and records both; a dense one does not."""
+    rest, goal, faces = settled["diagonal"]
+    with pytest.warns(UserWarning, match="fits two folds alike"):
+        fit = fit_cloud(rest, faces, camera_cloud(goal, faces, 1000, noise=0.001, column=0.003, seed=0),
+                        refine_rounds=0)
+    alt = fit.prior["alternative"]
+    assert fit.prior["ambiguous"] and alt["score_ratio"] < 1.05
+    assert abs(alt["angle_deg"] - fit.prior["angle_deg"]) > 10.0      # another line, not a neighbour
+    assert fit.to_json()["prior"]["alternative"] == alt              # what results.json records
+    import warnings as w
+
+    with w.catch_warnings():
+        w.simplefilter("error")
+        dense = fit_cloud(rest, faces, top_view_cloud(goal, faces, 2000, 0.002, 0), refine_rounds=0)
+    assert not dense.prior["ambiguous"] and dense.prior["alternative"]["score_ratio"] > 1.05
+
+
 def test_flat_cloud_gives_the_flat_cloth():
     from kp_warp.geometry import cloth_rest_positions, grid_faces
 

@@ -19,6 +19,7 @@ Conventions (``kp_warp.geometry``): metres, y up, the cloth flat in x-z.
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -237,6 +238,18 @@ def validate_cloud(points, rest_q: np.ndarray) -> np.ndarray:
                          "frame (metres, y up, the cloth centred on the origin)?")
     return a
 
+
+AMBIGUITY_RATIO = 1.05
+"""Two fold lines explain a cloud alike when the runner-up's top-view score is within this
+factor of the best's, on the coarse grid of :func:`fold_prior`. Measured on the settled
+40 x 40 goals: sparse diagonal clouds (1000 points in 3 mm columns) whose fit took a wrong
+line score 1.004-1.006; diagonal clouds with 5% outliers, fitted on the right line,
+1.02-1.05 (warned too); every other cloud tried, 1.065-1.71."""
+AMBIGUITY_ANGLE_DEG = 15.0
+AMBIGUITY_OFFSET = 0.1
+"""A fold line is another hypothesis, not a neighbour of the best on the grid, when it turns
+the line by at least :data:`AMBIGUITY_ANGLE_DEG` or moves it by at least this fraction of
+the cloth's side (the same line, folding the same side over)."""
 
 LEVEL_TOLERANCE = 0.004
 """Metres: a point within this of a candidate plane lies on it (twice a depth camera's
@@ -475,9 +488,16 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
     No fold is tried where the cloud's upper points lie less than :data:`MIN_LAYER_GAP`
     above the rest plane.
 
+    The best of the coarse grid is compared with the best coarse candidate that is another
+    hypothesis (:data:`AMBIGUITY_OFFSET`):
+    ``alternative`` records that line and the ratio of its score to the best's, and
+    ``ambiguous`` is true when the ratio is under :data:`AMBIGUITY_RATIO`, the cloud
+    telling the two folds apart no better than that.
+
     Returns:
         (q (N, 3), info dict: fold, angle_deg, offset_m (from the rest centre), side,
-        layer_gap_m, image_score_m, chamfer_m).
+        layer_gap_m, image_score_m, chamfer_m, ambiguous, alternative (None, or angle_deg,
+        offset_m, side, score_ratio)).
     """
     from scipy.spatial import cKDTree
 
@@ -503,18 +523,25 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
     a_step = np.deg2rad(angle_step_deg)
     if gap < MIN_LAYER_GAP:
         grid = []
+    coarse = [] if grid else None
+    alternative = {"ambiguous": False, "alternative": None}
     for _ in range(refine_rounds + 1):
         for a, d, s in grid:
             q = fold_candidate(rest, a, d, s, gap)
             if np.array_equal(q, rest):
                 continue
             c = image.score(q)
+            if coarse is not None:
+                coarse.append((c, a, d, s))
             if c < best["image_score_m"]:
                 best = {"fold": True, "angle_deg": float(np.rad2deg(a)), "offset_m": float(d), "side": int(s),
                         "layer_gap_m": gap, "image_score_m": c}
                 best_q = q
         if not best["fold"]:
             break
+        if coarse is not None:
+            alternative = _alternative(coarse, float(np.ptp(rest[:, [0, 2]], axis=0).max()))
+            coarse = None
         a_step, d_step = a_step / 3, d_step / 3
         a0, d0, s0 = np.deg2rad(best["angle_deg"]), best["offset_m"], best["side"]
         grid = [(a0 + i * a_step, d0 + j * d_step, s0) for i in range(-3, 4) for j in range(-3, 4) if i or j]
@@ -531,11 +558,34 @@ def fold_prior(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, angle_
                 if c < best["depth_score_m"]:
                     best.update(angle_deg=float(np.rad2deg(a)), offset_m=float(d), depth_score_m=c)
                     best_q = q
+    best.update(alternative)
     tol = 0.5 * max(gap, spacing * 0.3)
     best["chamfer_m"] = chamfer(surface_points(best_q, faces, visible_particles(best_q, faces, spacing, tol)), cKDTree(pts), len(pts))
     q = best_q.copy()
     q[:, [0, 2]] += centre
     return q, best
+
+
+def _alternative(coarse: list, side_length: float) -> dict:
+    """``ambiguous`` and ``alternative`` of :func:`fold_prior` from its coarse grid's
+    (score, angle, offset, side) list; ``side_length`` the cloth's side, metres. A line
+    (angle, offset, side) is the line (angle + pi, -offset, -side), so each is compared in
+    the form that folds its positive side."""
+    def canonical(a, d, s):
+        return (a, d) if s > 0 else (a + np.pi, -d)
+
+    coarse = sorted(coarse, key=lambda c: c[0])
+    c0, a0, d0, s0 = coarse[0]
+    a0, d0 = canonical(a0, d0, s0)
+    for c, a, d, s in coarse[1:]:
+        ca, cd = canonical(a, d, s)
+        turn = abs((ca - a0 + np.pi) % (2 * np.pi) - np.pi)
+        if turn >= np.deg2rad(AMBIGUITY_ANGLE_DEG) or abs(cd - d0) >= AMBIGUITY_OFFSET * side_length:
+            ratio = float(c / c0) if c0 > 0 else float("inf")
+            return {"ambiguous": ratio < AMBIGUITY_RATIO,
+                    "alternative": {"angle_deg": float(np.rad2deg(a)), "offset_m": float(d), "side": int(s),
+                                    "score_ratio": ratio}}
+    return {"ambiguous": False, "alternative": None}
 
 
 def _pair_terms(q: np.ndarray, pairs: np.ndarray, target: np.ndarray, weight: float, grad: np.ndarray,
@@ -706,6 +756,12 @@ def fit_cloud(rest_q: np.ndarray, faces: np.ndarray, points: np.ndarray, refine_
     points, tilt = level_cloud(points)
     q, prior = fold_prior(rest_q, faces, points)
     prior["cloud_tilt_deg"] = tilt
+    if prior.get("ambiguous"):
+        alt = prior["alternative"]
+        warnings.warn(f"the goal cloud fits two folds alike: the line at {prior['angle_deg']:.1f} deg, "
+                      f"{prior['offset_m']:+.3f} m from the cloth's centre (kept) and the one at {alt['angle_deg']:.1f} deg, "
+                      f"{alt['offset_m']:+.3f} m score within {100 * (alt['score_ratio'] - 1):.1f}% of each other; "
+                      "the fit may have taken the wrong one (a denser cloud tells them apart)", stacklevel=2)
     gap = prior["layer_gap_m"]
     res = fit_residual(q, faces, points, gap)
     prior["residual_m"] = float(res.mean())
