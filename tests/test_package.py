@@ -19,6 +19,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from test_readme import code_blocks
 
 # one worker builds the module's wheel and runs every test on it
 pytestmark = pytest.mark.xdist_group("wheel")
@@ -28,7 +29,7 @@ SKIP = {"build", "outputs", "multirun", "sweeps", "docs", "__pycache__"}
 
 
 def readme_example() -> str:
-    (block,) = re.findall(r"^```python\n(.*?)^```", (REPO / "README.md").read_text(), flags=re.S | re.M)
+    (block,) = code_blocks((REPO / "README.md").read_text(), "python")
     return block
 
 

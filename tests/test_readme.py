@@ -45,7 +45,9 @@ def test_the_python_example_runs_and_finds_the_rope_fold_key_particles(tmp_path)
 
 
 def test_the_quick_start_holds_exactly_the_two_commands_and_ci_runs_the_second():
-    commands = [b.strip() for b in code_blocks(README.split("## Quick start", 1)[1].split("\n## ", 1)[0], "bash")]
+    from experiments.bench.quickstart import quick_start_commands   # what the quick-start benchmark runs
+
+    commands = quick_start_commands(README)
     assert len(commands) == 2, commands
     assert commands[0].endswith("python -m experiments.run task=rope_fold planner=cem_simple")
     ci = (REPO / ".ci" / "run").read_text().replace("pip install -q ", "pip install ")   # CI installs quietly

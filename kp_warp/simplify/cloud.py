@@ -128,6 +128,12 @@ def top_view_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 1500, noise
     return pts + rng.normal(0.0, noise, pts.shape)
 
 
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """(3, 3) rotation by ``angle`` radians about the unit ``axis`` (Rodrigues)."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
 def camera_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 2000, noise: float = 0.002,
                  column: float = 0.004, outliers: float = 0.0, hole: float = 0.0, tilt_deg: float = 0.0,
                  seed: int = 0) -> np.ndarray:
@@ -177,10 +183,7 @@ def camera_cloud(q: np.ndarray, faces: np.ndarray, n_points: int = 2000, noise: 
         top[rng.choice(len(top), k, replace=False)] = rng.uniform(lo, hi, (k, 3))
     if tilt_deg:
         phi = rng.uniform(0.0, 2.0 * np.pi)
-        axis = np.array([np.cos(phi), 0.0, np.sin(phi)])
-        t = np.radians(tilt_deg)
-        kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        rot = np.eye(3) + np.sin(t) * kx + (1 - np.cos(t)) * kx @ kx   # Rodrigues
+        rot = _axis_rotation(np.array([np.cos(phi), 0.0, np.sin(phi)]), np.radians(tilt_deg))
         centre = top.mean(0)
         top = (top - centre) @ rot.T + centre
     return top
@@ -304,10 +307,7 @@ def level_cloud(points: np.ndarray, tol: float = LEVEL_TOLERANCE, trials: int = 
     if tilt < LEVEL_MIN_TILT_DEG:
         return points, tilt
     axis = np.cross(normal, [0.0, 1.0, 0.0])
-    axis /= np.linalg.norm(axis)
-    t = np.radians(tilt)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    rot = np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k    # Rodrigues: normal -> +y
+    rot = _axis_rotation(axis / np.linalg.norm(axis), np.radians(tilt))   # normal -> +y
     return (points - centre) @ rot.T + centre, tilt
 
 
