@@ -12,6 +12,7 @@ Modules:
     contact: ground plane with friction, particle self-collision over a hash grid.
     picking: the held (kinematic) particle of each instance.
     costs: differentiable per-instance reductions used by gradient planners.
+    geometry: closest points on a triangle mesh (the Hausdorff error of Alg. 1).
     step_fused: a whole sim step of a small grid object (the rope) in one dim = B launch,
         bit-identical to the solver's per-substep launches (CPU, forward only).
 """

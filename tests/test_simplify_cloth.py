@@ -56,16 +56,25 @@ def test_reflective_fold_keeps_all_crease_ends():
     assert res.n_elements <= 12
 
 
-def test_simplified_vertices_are_particles_and_mesh_is_manifold():
+@pytest.mark.parametrize("placement", ["vertex", "optimal"])
+def test_simplified_vertices_and_manifold_mesh(placement):
     n = 24
     g = cloth_diagonal_fold_goal(n)
-    dec = QuadricDecimator(g.goal_q, grid_faces(n, n), max_faces=32)
+    dec = QuadricDecimator(g.goal_q, grid_faces(n, n), max_faces=32, placement=placement)
     assert min(dec.snapshots) == 2
+    moved = 0
     for count, snap in dec.snapshots.items():
         assert snap.face_count == count
-        assert np.allclose(snap.positions(g.goal_q), g.goal_q[snap.vertex_ids])
+        q = snap.positions(g.goal_q)
+        assert len(set(snap.vertex_ids.tolist())) == len(snap.vertex_ids)
+        if placement == "vertex":
+            assert snap.q is None and np.allclose(q, g.goal_q[snap.vertex_ids])
+        else:
+            moved += snap.q is not None and not np.allclose(q, g.goal_q[snap.vertex_ids])
         _, _, edge_faces, _ = edge_table(snap.faces, len(snap.vertex_ids))
         assert edge_faces.max() <= 2
+    # The crease's two layers are 5 cm apart: the smallest models put vertices between them.
+    assert placement == "vertex" or moved > 0
     # The outline's 4 corners survive to the end (boundary-constraint planes).
     corners = {0, n - 1, n * (n - 1), n * n - 1}
     assert corners <= set(dec.at(2).vertex_ids.tolist()) | set(dec.at(4).vertex_ids.tolist())
@@ -201,10 +210,14 @@ def test_layer_gap_and_the_threshold_that_sees_it():
     k = res.element_counts.index(res.n_elements)
     assert res.stopped_by == "threshold"
     assert res.error_history[k] <= res.threshold and res.layer_error_history[k] <= res.layer_threshold
-    assert res.n_elements >= 4
+    # The model keeps both corners of the upper layer (the ones a side fold moves) and the
+    # crease's ends; it may leave out a corner of the lower layer, within the partial
+    # distance's tenth of the area (3.3 mm from 90 % of the goal with three triangles).
+    h = n // 2
+    assert _near(res.key_particles, [(0, 0), (n - 1, 0), (0, h), (n - 1, h)], n, cells=1)
+    assert len(res.key_particles) >= 5
     # One surface for both layers (the lower one, two triangles) is within 3 % of the side
     # (5.4 mm here) everywhere, but leaves the upper layer a full gap away.
-    h = 15
     corners = [h, n - 1, (n - 1) * n + h, n * n - 1]
     lower_q, lower_f = g[corners], np.array([[0, 2, 1], [1, 2, 3]])
     err = HausdorffError(g, f)
@@ -317,14 +330,23 @@ def test_partial_goal_distance_leaves_out_a_small_patch():
 
 
 def test_restarts_take_the_best_decimation_at_each_face_count():
-    """On the 20 x 20 index-copy diagonal fold the collapse order moves with the seed:
-    single decimations meet the threshold at 6, 8 and 4 triangles (seeds 0, 1, 2); three
-    restarts of seed 0 (those three seeds) meet it at 4."""
+    """Alg. 1 line 3 runs ``restarts`` plain decimations (seeds s * restarts + i) and one
+    guided by the fit; at each face count it keeps the best of their models (the larger of
+    its two distances). Three restarts of seed 0 hold seed 0's runs, so they are never worse."""
+    from kp_warp.simplify.reduce import _decimations
+
     n = 20
     rest = cloth_rest_positions(n, n)
     f = grid_faces(n, n)
-    g = cloth_diagonal_fold_goal(n).goal_q
-    single = [reduce_action_space(rest, g, f, seed=s, restarts=1).n_elements for s in range(3)]
-    both = reduce_action_space(rest, g, f, seed=0, restarts=3)
-    assert both.n_elements == min(single) and len(set(single)) > 1
-    assert reduce_action_space(rest, g, f, seed=1, restarts=1).n_elements == single[1]
+    g = cloth_reflective_fold_goal(n).goal_q
+    assert len(_decimations(g, f, 8, 0, 3, fit=lambda q, faces: 0.0)) == 4
+
+    def worst(res):  # one threshold given: both distances are read against it
+        return {c: max(e, le) for c, e, le in zip(res.element_counts, res.error_history, res.layer_error_history)}
+
+    one = worst(reduce_action_space(rest, g, f, seed=0, restarts=1, threshold=0.005, max_elements=8))
+    three = worst(reduce_action_space(rest, g, f, seed=0, restarts=3, threshold=0.005, max_elements=8))
+    shared = [c for c in three if c in one]
+    assert len(shared) >= 3
+    for c in shared:
+        assert three[c] <= one[c] + 1e-9, (c, three[c], one[c])

@@ -68,27 +68,24 @@ def _check_counts_and_landmarks(found: dict, goal: str) -> None:
 
 
 def test_diagonal_fold_key_particles_agree_at_40_and_90():
-    """Before (half the layer gap on the full distance, one decimation): 4, 4, 8 key
-    particles at 40 x 40 and 7, 4, 4 at 90 x 90; now 4, 4, 6 and 4, 4, 4."""
+    """4 key particles at 40 x 40 and at 90 x 90, every seed (the paper's 4)."""
     _check_counts_and_landmarks(_key_particles("cloth_diagonal_fold", (40, 90), ("diagonal",)), "diagonal")
 
 
 def test_side_and_reflective_key_particles_agree_at_40_and_100():
-    """Before: side 6 everywhere; reflective 9, 10, 12 at 40 x 40 and 13, 13, 8 at
-    100 x 100. Now 6 and 8 at both grids and every seed: the corners and the creases' ends."""
+    """Side 6 at both grids and every seed (the paper's 6); reflective 9, 8, 8 at 40 x 40
+    and 8 at 100 x 100: the corners and the creases' ends."""
     found = _key_particles("cloth_reflective_fold", (40, 100), ("side", "reflective"))
     _check_counts_and_landmarks(found, "side")
     _check_counts_and_landmarks(found, "reflective")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("dims", [
-    (40, 100),
-    pytest.param((40, 60, 100), marks=pytest.mark.xfail(
-        strict=True, reason="60 x 60 reads 11, 11, 14 key particles against 9, 9, 9 at 40 x 40 and 8, 11, 10 "
-                            "at 100 x 100: its decimations find no model with every layer below 9-17 triangles")),
-])
+@pytest.mark.parametrize("dims", [(40, 100), (40, 60, 100)])
 def test_underneath_fold_key_particle_counts_agree(dims):
+    """8, 7, 8 key particles at 40 x 40, 8, 8, 8 at 60 x 60 and 8, 9, 8 at 100 x 100 (seeds
+    0-2). Before the placed vertices, flips and kept corners, 60 x 60 read 11, 11, 14: its
+    decimations found no model with every layer below 9-17 triangles."""
     found = _key_particles("cloth_underneath_fold", dims, ("underneath",))
     counts = {k[1:]: len(v[0]) for k, v in found.items()}
     assert max(counts.values()) - min(counts.values()) <= SPREAD, counts

@@ -9,7 +9,7 @@ Public API::
 
 from kp_warp.simplify.extract import DEFAULT_GEODESIC_MIN_DIST, extract_key_particles
 from kp_warp.simplify.goal_file import GoalSpec, load_goal_file, validate_goal
-from kp_warp.simplify.reduce import CLOTH_THRESHOLD, ROPE_THRESHOLD, ReductionResult, reduce_action_space
+from kp_warp.simplify.reduce import CLOTH_THRESHOLD, ROPE_THRESHOLD, ReductionResult, error_curve, reduce_action_space
 
 __all__ = [
     "CLOTH_THRESHOLD",
@@ -17,6 +17,7 @@ __all__ = [
     "GoalSpec",
     "ROPE_THRESHOLD",
     "ReductionResult",
+    "error_curve",
     "extract_key_particles",
     "load_goal_file",
     "reduce_action_space",

@@ -2,15 +2,18 @@
 
 Garland-Heckbert quadrics (face planes, uniformly weighted), plus boundary-constraint planes
 (through each boundary edge, perpendicular to its face, heavily weighted) so the outline
-and its corners survive. Every collapse ``u -> v`` moves ``u`` onto the existing vertex
-``v`` (one of the edge's endpoints), so the simplified vertices are always real particles
-and the decimation runs on the goal positions with the rest-mesh connectivity.
+and its corners survive. Every collapse ``u -> v`` removes ``u`` and keeps ``v``, one of the
+edge's endpoints, so each simplified vertex stands for a real particle (``vertex_ids``, the
+action space of Alg. 1 line 7). Where the summed quadric has a well-defined minimiser near
+the edge, the kept vertex moves there (optimal placement, as the authors ran pymeshlab):
+the two-triangle model of a diagonal fold then puts its crease ends between the layers,
+4.5 % of the side from the goal instead of 8.5 % with the vertices on particles.
 
 A collapse is rejected if it would
 - pinch the surface (both endpoints on the boundary but the edge is interior),
 - break the link condition (the endpoints share other neighbours than the edge's
   opposite vertices), which keeps the mesh manifold,
-- flip or degenerate any surviving triangle around ``u``.
+- flip or degenerate any surviving triangle around ``u`` or the moved ``v``.
 
 Two stages, because a Python loop over 10^4 collapses is too slow and NumPy's per-call
 cost is too high for the last few hundred:
@@ -20,13 +23,14 @@ cost is too high for the last few hundred:
    commute and each is checked exactly as if it ran alone; the merged mesh is checked
    again. This runs until ``stage1_faces`` faces are left. On the piece-wise planar
    goals nearly all of this work has zero quadric cost.
-2. **Sequential greedy** collapses (cheapest valid edge first; plain Python on adjacency
-   sets, costs in a heap, recomputed around each collapse) from there down to 2 faces,
+2. **Sequential greedy** collapses (cheapest valid edge first, optimal placement; plain
+   Python on adjacency sets, costs in a heap, recomputed around each collapse) from there
+   down to 2 faces,
    as the authors chained pymeshlab from 200 faces down. Every mesh with at most
    ``max_faces`` faces is recorded.
 
-Quadrics are stored as their 10 upper-triangle coefficients, and each vertex's monomials
-are computed once, since vertices never move.
+Quadrics are stored as their 10 upper-triangle coefficients, with each vertex's monomials
+(recomputed when the vertex moves).
 """
 
 from __future__ import annotations
@@ -45,8 +49,10 @@ class Snapshot:
     """One decimated mesh.
 
     Attributes:
-        vertex_ids: (M,) int64 particle index of each simplified vertex.
+        vertex_ids: (M,) int64 the particle each simplified vertex stands for.
         faces: (F_s, 3) int64 indices into ``vertex_ids``.
+        q: (M, 3) float64 vertex positions, metres, where the simplifier placed them off
+            the particles; None when every vertex sits on its particle.
     """
 
     vertex_ids: np.ndarray
@@ -143,6 +149,50 @@ def initial_quadrics(q: np.ndarray, faces: np.ndarray, boundary_weight: float = 
     return np.stack([np.bincount(owner, weights=terms[:, c], minlength=n_v) for c in range(10)], axis=1)
 
 
+LOOKAHEAD = 6
+"""Cheapest valid collapses compared by the fit of the model they leave, per step of the
+small models (``QuadricDecimator``'s ``fit``)."""
+PLACEMENT_CONDITION = 1e-6
+"""A quadric's minimiser is used when 4 det / trace^3 of its 3 x 3 part, a lower bound on
+its smallest eigenvalue over its largest, is above this: the planes it sums meet at a point
+(a corner, a crease against a layer), not along a line or a plane, where the endpoints do
+as well."""
+
+
+CORNER_TURN_DEG = 45.0
+"""An outline corner turns the rest boundary by more than this."""
+
+
+def outline_corners(rest_q: np.ndarray, faces: np.ndarray, turn_deg: float = CORNER_TURN_DEG) -> np.ndarray:
+    """The corners of a cloth's outline: boundary vertices where the rest boundary turns
+    by more than ``turn_deg`` (a rectangle's four; none on a disc). The decimation keeps
+    them, the particles a fold is grasped by: with the boundary planes alone, a model could
+    spend the partial distance's tenth of the area (``reduce.LAYER_AREA_FRACTION``) on
+    leaving out the lower layer's corner of a side fold.
+
+    Args:
+        rest_q: (N, 3) rest positions, metres.
+        faces: (F, 3) int.
+
+    Returns:
+        (K,) int64 particle indices.
+    """
+    edges, _, counts, _ = edge_table(faces, len(rest_q))
+    b = edges[counts == 1]
+    if not len(b):
+        return np.zeros(0, np.int64)
+    ends = np.concatenate([b, b[:, ::-1]])
+    order = np.argsort(ends[:, 0], kind="stable")
+    ends = ends[order]
+    verts, start, n = np.unique(ends[:, 0], return_index=True, return_counts=True)
+    ok = n == 2                                 # a manifold boundary: two boundary edges each
+    v, a, c = verts[ok], ends[start[ok], 1], ends[start[ok] + 1, 1]
+    d1, d2 = rest_q[a] - rest_q[v], rest_q[c] - rest_q[v]
+    cos = np.einsum("ij,ij->i", d1, d2) / np.maximum(np.linalg.norm(d1, axis=1) * np.linalg.norm(d2, axis=1), 1e-300)
+    # straight on: the two edges point apart (cos -1); a turn of t degrees: cos = -cos(t)
+    return np.sort(v[cos > -np.cos(np.radians(turn_deg))]).astype(np.int64)
+
+
 LAYER_NEIGHBOURS = 32
 """Nearest goal particles searched for one on another layer (``layer_gap``): enough to reach
 past a particle's own layer out to about 3 grid cells."""
@@ -231,6 +281,27 @@ def _normal(a, b, c) -> tuple[tuple, float]:
     return (tuple(x / norm for x in n) if norm > 0 else (0.0, 0.0, 0.0)), 0.5 * norm
 
 
+def _optimal_point(qs: np.ndarray, a, b):
+    """The minimiser of the quadric ``qs`` (10,) and its error, where it is well defined
+    and near the edge a-b (within the edge's length of its midpoint), else None (Garland and
+    Heckbert's optimal placement). Plain Python on one 3 x 3 system: it runs once per edge
+    the sequential stage costs."""
+    a00, a01, a02, b0, a11, a12, b1, a22, b2, c = qs.tolist()
+    c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
+    c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    tr = a00 + a11 + a22
+    if tr <= 0 or 4.0 * det <= PLACEMENT_CONDITION * tr ** 3:
+        return None
+    p = (-(c00 * b0 + c01 * b1 + c02 * b2) / det, -(c01 * b0 + c11 * b1 + c12 * b2) / det,
+         -(c02 * b0 + c12 * b1 + c22 * b2) / det)
+    mid = [0.5 * (x + y) for x, y in zip(a, b)]
+    if sum((x - m) ** 2 for x, m in zip(p, mid)) > sum((x - y) ** 2 for x, y in zip(a, b)):
+        return None
+    # x^T Q x at the minimiser: c + b . p
+    return p, c + b0 * p[0] + b1 * p[1] + b2 * p[2]
+
+
 def _remap(faces: np.ndarray, u: np.ndarray, v: np.ndarray, n_v: int) -> np.ndarray:
     """Faces after the collapses u -> v, without the ones that degenerate."""
     remap = np.arange(n_v)
@@ -249,11 +320,28 @@ class QuadricDecimator:
         stage1_faces: where the batched stage hands over to the sequential one.
         boundary_weight: weight of the boundary-constraint planes.
         seed: seed of the random tie-break between equal-cost collapses in stage 1.
+        placement: 'optimal' (the quadric's minimiser where it is well defined, stage 2) or
+            'vertex' (every vertex stays on its particle).
+        fit: optional ``fit(q (M, 3), faces (F, 3)) -> comparable``, lower is better
+            (``kp_warp.simplify.refine.ModelFit``): from ``max_faces`` + 2 faces down, each
+            collapse is the best-fitting of the ``lookahead`` cheapest valid ones.
+        lookahead: collapses compared per step with ``fit``.
+        keep: particles never removed nor moved (:func:`outline_corners`).
     """
 
     def __init__(self, goal_q: np.ndarray, faces: np.ndarray, max_faces: int = 32,
-                 stage1_faces: int = 200, boundary_weight: float = BOUNDARY_WEIGHT, seed: int = 0):
+                 stage1_faces: int = 200, boundary_weight: float = BOUNDARY_WEIGHT, seed: int = 0,
+                 placement: str = "optimal", fit=None, lookahead: int = LOOKAHEAD, keep=None):
         self.q = np.asarray(goal_q, dtype=np.float64)
+        self.goal_q = self.q
+        if placement not in ("optimal", "vertex"):
+            raise ValueError(f"placement must be 'optimal' or 'vertex', got {placement!r}")
+        self.placement = placement
+        self.fit, self.lookahead = fit, int(lookahead)
+        self.keep = np.zeros(len(self.q), dtype=bool)
+        if keep is not None:
+            self.keep[np.asarray(keep, dtype=np.int64)] = True
+        self._moved = self._positions = None
         self.faces0 = np.asarray(faces, dtype=np.int64)
         self.max_faces = int(max_faces)
         self.stage1_faces = int(max(stage1_faces, 4 * max_faces))
@@ -290,7 +378,10 @@ class QuadricDecimator:
         f = len(faces)
         if f <= self.max_faces and f not in self.snapshots:
             used, inv = np.unique(faces, return_inverse=True)
-            self.snapshots[f] = Snapshot(self.ids[used], inv.reshape(-1, 3).astype(np.int64))
+            q = None
+            if self._moved is not None and any(self._moved[i] for i in used):
+                q = np.asarray([self._positions[i] for i in used], dtype=np.float64)
+            self.snapshots[f] = Snapshot(self.ids[used], inv.reshape(-1, 3).astype(np.int64), q=q)
 
     def _costs(self, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Quadric error of collapsing each edge onto its first / second endpoint."""
@@ -321,6 +412,7 @@ class QuadricDecimator:
             dc = np.maximum(np.concatenate([ca, cb]), 0.0)
             dbe = np.concatenate([is_b, is_b])
             dc[bvert[du] & bvert[dv] & ~dbe] = np.inf            # would pinch the boundary
+            dc[self.keep[self.ids[du]]] = np.inf                 # an outline corner stays
             # Each vertex's cheapest outgoing collapse (the first such edge on ties).
             cost_u = np.full(n_v, np.inf)
             np.minimum.at(cost_u, du, dc)
@@ -404,8 +496,11 @@ class QuadricDecimator:
         (about ``stage1_faces``), where NumPy's per-call cost dominates, so this is plain
         Python on adjacency sets, with the costs kept in a heap and recomputed only around
         the vertex that each collapse changes."""
-        q, mono = self.q.tolist(), self.mono
+        q, mono = [tuple(x) for x in self.q.tolist()], self.mono.copy()
         quad = self.quad.copy()
+        moved = [False] * len(q)
+        self._positions, self._moved = q, moved
+        keep = self.keep[self.ids].tolist()
         faces = [list(f) for f in faces.tolist()]
         alive = [True] * len(faces)
         vf = [set() for _ in q]              # vertex -> ids of its live faces
@@ -429,25 +524,34 @@ class QuadricDecimator:
 
         def push(x, y):
             x, y = min(x, y), max(x, y)
+            kx, ky = keep[x], keep[y]
+            if kx and ky:
+                return
             qs = quad[x] + quad[y]
             ca, cb = float(mono[x] @ qs), float(mono[y] @ qs)
+            if kx or ky:     # an outline corner stays, where it is
+                ca, cb = (ca, np.inf) if kx else (np.inf, cb)
             u, v, c = (y, x, ca) if ca <= cb else (x, y, cb)
+            pos = q[v]
+            if self.placement == "optimal" and not keep[v]:
+                opt = _optimal_point(qs, q[x], q[y])
+                if opt is not None and opt[1] < c:
+                    pos, c = opt
             stamp[x, y] = stamp.get((x, y), 0) + 1
-            heapq.heappush(heap, (max(c, 0.0), x, y, stamp[x, y], u, v))
+            heapq.heappush(heap, (max(c, 0.0), x, y, stamp[x, y], u, v, pos))
 
-        def valid(u, v):
+        def valid(u, v, pos):
             be = len(edge_faces(u, v)) == 1
             if bvert[u] and bvert[v] and not be:
                 return False
             if len(nbr[u] & nbr[v]) != (1 if be else 2):
                 return False
-            for fid in vf[u]:
+            # Every surviving face around u or v, with both at ``pos``, keeps its side.
+            for fid in vf[u] ^ vf[v]:
                 f = faces[fid]
-                if v in f:
-                    continue
-                g = [v if x == u else x for x in f]
+                g = [pos if x in (u, v) else q[x] for x in f]
                 n_old, a_old = _normal(q[f[0]], q[f[1]], q[f[2]])
-                n_new, a_new = _normal(q[g[0]], q[g[1]], q[g[2]])
+                n_new, a_new = _normal(*g)
                 if not (sum(i * j for i, j in zip(n_old, n_new)) > 0.0 and a_new > 1e-12 * max(a_old, 1e-30)):
                     return False
             return True
@@ -459,23 +563,40 @@ class QuadricDecimator:
         count = len(faces)
         self._record_faces(faces, alive)
         while count > 2:
-            skipped, done = [], False
-            while heap:
+            # The cheapest valid collapse; once the mesh is small enough to be recorded and a
+            # ``fit`` is given, the best-fitting of the ``lookahead`` cheapest valid ones.
+            want = self.lookahead if (self.fit is not None and count <= self.max_faces + 2) else 1
+            skipped, found = [], []
+            while heap and len(found) < want:
                 entry = heapq.heappop(heap)
-                c, x, y, st, u, v = entry
+                c, x, y, st, u, v, pos = entry
                 if stamp.get((x, y)) != st:
                     continue
-                if valid(u, v):
-                    done = True
-                    break
-                skipped.append(entry)
-            for entry in skipped:
-                heapq.heappush(heap, entry)
-            if not done:
+                (found if valid(u, v, pos) else skipped).append(entry)
+            if not found:
                 break
+            pick = found[0]
+            if len(found) > 1:
+                live = [f for f, a in zip(faces, alive) if a]
+                scores = []
+                for entry in found:
+                    u, v, pos = entry[4], entry[5], entry[6]
+                    g = [[v if w == u else w for w in f] for f in live]
+                    g = np.array([f for f in g if len(set(f)) == 3], dtype=np.int64)
+                    used, inv = np.unique(g, return_inverse=True)
+                    pts = np.array([pos if w == v else q[w] for w in used.tolist()], dtype=np.float64)
+                    scores.append(self.fit(pts, inv.reshape(-1, 3)))
+                pick = found[min(range(len(found)), key=lambda i: scores[i])]
+            for entry in skipped + [e for e in found if e is not pick]:
+                heapq.heappush(heap, entry)
+            c, x, y, st, u, v, pos = pick
             # Collapse u -> v.
             del stamp[x, y]
             quad[v] = quad[v] + quad[u]
+            if pos != q[v]:
+                q[v] = pos
+                mono[v] = _monomials(np.asarray([pos]))[0]
+                moved[v] = True
             for fid in list(vf[u]):
                 f = faces[fid]
                 if v in f:

@@ -10,10 +10,9 @@ layers a few millimetres apart are resolved:
   is cut into four, and again, only where a bound on a piece could still exceed the best
   exact distance found. The result is a distance at a real point of the model, so never
   above the supremum, and at most :data:`TOLERANCE` goal edges below it (0.31 mm on the
-  paper's 6.25 mm grid). A KD-tree over the goal particles finds, for each point, its
-  nearest particle, whose triangles give a distance that is an upper bound (and usually
-  the answer); exact distances are taken against every goal triangle that can hold the
-  nearest goal point.
+  paper's 6.25 mm grid). Each piece vertex's distance to the goal mesh comes from Warp's
+  BVH (``wp.Mesh``, :meth:`HausdorffError.nearest_face`): the query finds the nearest
+  goal triangle, and the distance to it is taken in float64.
 
 Alg. 1 needs the error only well enough to compare it with its threshold, so it passes
 the threshold as ``resolve``: below it the supremum is only shown to be within
@@ -181,8 +180,6 @@ class HausdorffError:
     """
 
     def __init__(self, goal_q: np.ndarray, faces: np.ndarray, tolerance: float = TOLERANCE):
-        from scipy.spatial import cKDTree
-
         self.goal_q = np.asarray(goal_q, dtype=np.float64)
         self.faces = np.asarray(faces, dtype=np.int64)
         self.goal_tris = Triangles(*(self.goal_q[self.faces[:, k]] for k in range(3)))
@@ -190,76 +187,48 @@ class HausdorffError:
         edge = float(np.median(sides))
         self.tolerance = tolerance * edge
         """Metres: the simplified-to-goal distance reads within this below the supremum."""
-        # An index of points on the goal mesh, each listing triangles it lies on, such that
-        # every goal point lies within rho of an index point that lists its triangle. Every
-        # point of a triangle lies within its "reach" (circumradius, or longest side) of a
-        # vertex, so the particles, listing the triangles around them, cover the triangles
-        # of reach <= rho; the few larger ones (an index-copy goal's crease walls) add
-        # lattices of their own, rho * sqrt(2) apart.
         area2 = np.linalg.norm(np.cross(self.goal_tris.side[:, 0], -self.goal_tris.side[:, 2]), axis=1)
-        reach = np.minimum(np.prod(sides, axis=1) / np.maximum(2.0 * area2, 1e-300), sides.max(axis=1))
-        self.rho = 1.5 * float(np.median(reach))
         flat = self.faces.ravel()
-        order = np.argsort(flat, kind="stable")
-        counts = np.bincount(flat, minlength=len(self.goal_q))
-        slot = np.arange(len(flat)) - np.repeat(np.cumsum(counts) - counts, counts)
-        fan = np.full((len(self.goal_q), max(1, counts.max())), -1, np.int64)
-        fan[flat[order], slot] = order // 3
-        large = np.flatnonzero(reach > self.rho)
-        extra, owner = triangle_lattice(*(self.goal_q[self.faces[large, k]] for k in range(3)), self.rho * np.sqrt(2.0))
-        own = np.full((len(extra), fan.shape[1]), -1, np.int64)
-        own[:, 0] = large[owner]
-        self._index_tris = np.concatenate([fan, own])                 # (index points, D)
-        self.tree = cKDTree(np.concatenate([self.goal_q, extra]))
         self._tol = 1e-9 * float(np.max(np.ptp(self.goal_q, axis=0)))
         self.particle_area = np.bincount(flat, weights=np.repeat(area2 / 6.0, 3), minlength=len(self.goal_q))
         """(N,) m^2: a third of the goal area of each particle's triangles (they sum to the
         goal mesh's area), the weights of the partial :meth:`goal_to_simplified`."""
         self._to_tri: dict[bytes, np.ndarray] = {}
         self._from_tri: dict[bytes, tuple[float, float]] = {}
+        self._mesh = None
+
+    def nearest_face(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Exact distance from each point to the goal mesh, metres, and the goal triangle
+        that gives it: Warp's BVH query (``kp_warp.kernels.geometry.closest_face``, float32)
+        finds the triangle, and the distance to it is taken in float64, so it is the
+        distance to a real point of the goal, within float32 rounding (about 1e-8 m) of the
+        least.
+
+        Args:
+            points: (P, 3) metres.
+
+        Returns:
+            ((P,) float64 metres, (P,) int64 goal triangles).
+        """
+        import warp as wp
+
+        from kp_warp.kernels.geometry import closest_face
+
+        points = np.asarray(points, np.float64)
+        if self._mesh is None:
+            wp.init()
+            self._mesh = wp.Mesh(points=wp.array(self.goal_q.astype(np.float32), dtype=wp.vec3, device="cpu"),
+                                 indices=wp.array(self.faces.astype(np.int32).ravel(), dtype=wp.int32, device="cpu"))
+        face = wp.empty(len(points), dtype=int, device="cpu")
+        wp.launch(closest_face, dim=len(points), device="cpu",
+                  inputs=[self._mesh.id, wp.array(points.astype(np.float32), dtype=wp.vec3, device="cpu"), 1.0e6],
+                  outputs=[face])
+        g = face.numpy().astype(np.int64)
+        return self.goal_tris.distance(points, g), g
 
     @staticmethod
     def _key(tri: np.ndarray) -> bytes:
         return tri[np.lexsort(tri.T[::-1])].tobytes()
-
-    @staticmethod
-    def _least(n: int, owner: np.ndarray, tri: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per point 0..n-1, the least of its (owner, tri, dist) pairs: (distance, triangle),
-        inf and -1 for a point without pairs."""
-        out, which = np.full(n, np.inf), np.full(n, -1, np.int64)
-        order = np.lexsort((dist, owner))
-        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
-        out[owner[first]], which[owner[first]] = dist[first], tri[first]
-        return out, which
-
-    def _to_listed(self, points: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(P,) least distance from each point to the goal triangles listed by its index
-        points ``index[p]`` (an upper bound on its distance to the goal mesh), and (P,) the
-        triangle that gives it."""
-        tris = self._index_tris[index].reshape(len(points), -1)
-        owner, slot = np.nonzero(tris >= 0)
-        t = tris[owner, slot]
-        return self._least(len(points), owner, t, self.goal_tris.distance(points[owner], t))
-
-    def distance_to_goal(self, points: np.ndarray, bound: np.ndarray | None = None,
-                         nearest: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-        """Exact distance from each point to the goal mesh, metres.
-
-        Args:
-            points: (P, 3) metres.
-            bound: (P,) an upper bound on each distance, metres.
-            nearest: also return (P,) the goal triangle nearest each point.
-        """
-        if bound is None:
-            bound = self._to_listed(points, self.tree.query(points)[1])[0]
-        balls = self.tree.query_ball_point(points, bound + self.rho + self._tol)
-        owner = np.repeat(np.arange(len(points)), [len(b) for b in balls])
-        tris = self._index_tris[np.concatenate([np.asarray(b, np.int64) for b in balls])]
-        keep = tris >= 0
-        nf = len(self.faces)
-        pair = np.unique(np.repeat(owner, tris.shape[1])[keep.ravel()] * nf + tris[keep])
-        d, tri = self._least(len(points), pair // nf, pair % nf, self.goal_tris.distance(points[pair // nf], pair % nf))
-        return (d, tri) if nearest else d
 
     def _triangle_to_goal(self, tri: np.ndarray, floor: float, resolve: float = 0.0) -> float:
         """max(floor, the supremum over one simplified triangle of the distance to the goal
@@ -272,8 +241,8 @@ class HausdorffError:
         sup_T d <= min(max_i d(v_i) + r(T), min_i (d(v_i) + max_j |v_j - v_i|),
         min_i max_j dist(v_j, g_i)), with r(T) the farthest any point of T lies from its
         nearest vertex (the circumradius, or half the longest side for a right or obtuse
-        T) and g_i a goal triangle at distance d(v_i) from v_i. Upper bounds on d(v_i) from
-        the nearest index points' triangles do in place of d(v_i). A piece whose bound is
+        T) and g_i the goal triangle at distance d(v_i) from v_i (:meth:`nearest_face`).
+        A piece whose bound is
         within ``tolerance`` of the best exact distance found (or of the floor, or of
         ``resolve``) is done;
         the others get exact distances at their vertices and are cut. Each piece is half
@@ -292,19 +261,10 @@ class HausdorffError:
         found, bound_done = lower, -np.inf
         while len(pieces):
             verts, inverse = np.unique(pieces.reshape(-1, 3), axis=0, return_inverse=True)
-            ub, g = self._to_listed(verts, self.tree.query(verts)[1])
-            bound = self._piece_bound(pieces, ub[inverse.reshape(-1, 3)], g[inverse.reshape(-1, 3)])
-            done = bound <= max(best, resolve) + tol
-            bound_done = max(bound_done, float(bound[done].max(initial=-np.inf)))
-            pieces, inverse = pieces[~done], inverse.reshape(-1, 3)[~done]
-            if not len(pieces):
-                break
-            used = np.unique(inverse)
-            exact, g_exact = self.distance_to_goal(verts[used], ub[used], nearest=True)
-            d, g = ub.copy(), g.copy()
-            d[used], g[used] = exact, g_exact
-            found = max(found, float(exact.max()))
+            d, g = self.nearest_face(verts)
+            found = max(found, float(d.max()))
             best = max(best, found)
+            inverse = inverse.reshape(-1, 3)
             bound = self._piece_bound(pieces, d[inverse], g[inverse])
             done = bound <= max(best, resolve) + tol
             bound_done = max(bound_done, float(bound[done].max(initial=-np.inf)))

@@ -39,12 +39,13 @@ out the creases' bulges and their bowing in the cloth's plane (about 1 cm) and t
 ends of the diagonal crease (up to 29 mm above the ground on the 40 x 40 goal, whose upper
 layer lies about 17 mm up), thin strips; a layer left out is a quarter of the goal or
 more. A flap under a tenth of the cloth's area can go unmodelled."""
-CLOTH_RESTARTS = 3
+CLOTH_RESTARTS = 1
 """Decimations per cloth goal, each with its own tie-break seed; Alg. 1's Simplify (line 3)
-returns the best of their models with N_S faces. The greedy collapse order, and so the
-model at a given N_S, moves with the seed (the settled 40 x 40 diagonal fold's two-face
-model is 27 mm from the goal with one seed and 273 mm with another, on the full symmetric
-Hausdorff distance)."""
+returns the best of their models with N_S faces. One is enough since the decimation places
+its vertices and flips its models' edges (``kp_warp.simplify.refine``): on the 12 goals of
+``bench.simplify`` (index-copy and settled at the paper's grids, settled at 40 x 40) seeds
+0-2 give the same N_S on 11, and 12 or 13 triangles on the settled underneath fold, where
+three restarts gave 7, 10 and 12 at twice the time (docs/simplify.md)."""
 ROPE_FLAT_TOL = 2e-4
 """A rope error step smaller than this (metres) counts as flat."""
 FLAT_PATIENCE = 3
@@ -80,10 +81,11 @@ class ReductionResult:
         error_history: the error at each of ``element_counts``, metres (Eq. 3 for a rope;
             for a cloth the Hausdorff distance of :func:`reduce_action_space`, whose
             goal-to-model side is the partial one).
-        simplified_q: (M, 3) float64 simplified vertices at the goal, metres.
+        simplified_q: (M, 3) float64 simplified vertices at the goal, metres (a cloth's
+            may lie off the particles: optimal placement, ``cloth.QuadricDecimator``).
         simplified_faces: (F_s, 3) int64 into ``simplified_q``, or None for a rope.
         simplified_ids: (M,) int64 particle behind each simplified vertex (rope: the corner
-            particles; cloth: the particle the vertex sits on).
+            particles; cloth: the particle the vertex stands for, the one line 7 reads).
         threshold: the threshold on ``error_history``, metres.
         seconds: wall time of the whole call, seconds.
         size: length scale of the object (rope length, sqrt of the cloth rest area), metres.
@@ -196,7 +198,8 @@ def reduce_action_space(
     for a rope with ``stop_on_flat``, the error curve has flattened; the key particles are
     then extracted (line 7). A scan that never meets its threshold takes :func:`knee`.
 
-    For a cloth, line 3 returns the best of ``restarts`` decimations' models with N_S faces,
+    For a cloth, line 3 returns the best of the decimations' models with N_S faces (``restarts``
+    plain ones and one guided by the fit, :func:`_decimations`), each refined by flips,
     and line 4 measures two distances (``hausdorff.HausdorffError``):
     - the error: the symmetric Hausdorff distance, its goal-to-model side read as the
       partial distance that leaves out ``LAYER_AREA_FRACTION`` of the goal's area;
@@ -285,9 +288,149 @@ def _reduce_rope(rest_q, goal_q, threshold, max_elements, stop_on_flat, min_dist
                            thr, 0.0, fit.corner_idx, length, stopped_by=stop or "knee")
 
 
+def _layer_error(err_fn, snap, goal_q) -> float:
+    """The layer error of one model: its partial goal-to-model distance, metres, with its
+    vertices on the particles they stand for. Line 7 reads those particles, and the layer
+    rule asks that every layer have its own: a placed model may draw two layers 4 mm apart
+    with one surface between them, 2 mm from each, while its particles leave the upper
+    layer's corners out."""
+    return err_fn.goal_to_simplified(goal_q[snap.vertex_ids], snap.faces, LAYER_AREA_FRACTION)
+
+
+def _model_error(err_fn, snap, goal_q, layer: float | None, resolve: float) -> float:
+    """The error of one model (Alg. 1 line 4): the model-to-goal side, measured where it
+    exceeds the layer error ``layer`` (None: one-sided) and resolved above ``resolve``, metres."""
+    return err_fn.simplified_to_goal(snap.positions(goal_q), snap.faces, floor=layer or 0.0, resolve=resolve)
+
+
+def _decimations(goal_q, faces, max_faces: int, seed: int, restarts: int, fit, keep=None) -> list[dict]:
+    """Alg. 1 line 3's decimations of one cloth goal, their models by face count:
+    ``restarts`` plain ones (restart i of seed s with seed s * restarts + i, so two seeds
+    share none), then one whose last steps ``fit`` guides (``QuadricDecimator``'s
+    ``lookahead``). Neither kind is better everywhere: on the 100 x 100 index-copy side fold
+    the guided one's four-triangle model is 4.7 % of the side from the goal and the plain
+    one's 27 %, on the settled 40 x 40 diagonal fold the plain one's 6-8-triangle models
+    1.3 % and the guided one's 2.1 % (docs/simplify.md). ``keep``: the outline's corners
+    (``cloth.outline_corners``), never removed."""
+    from kp_warp.simplify.cloth import QuadricDecimator
+
+    runs = [QuadricDecimator(goal_q, faces, max_faces=max_faces, seed=seed * restarts + i, keep=keep).snapshots
+            for i in range(restarts)]
+    return runs + [QuadricDecimator(goal_q, faces, max_faces=max_faces, seed=seed * restarts, fit=fit,
+                                    keep=keep).snapshots]
+
+
+def _fit(err_fn):
+    """The guide of the decimation's last steps and of the flips (kp_warp.simplify.refine),
+    one per goal (its caches are shared)."""
+    from kp_warp.simplify.refine import ModelFit
+
+    fit = err_fn.__dict__.get("_model_fit")
+    if fit is None:
+        fit = err_fn._model_fit = ModelFit(err_fn, GUIDE_AREA_FRACTION)
+    return fit
+
+
+def _refined(runs: list[dict], goal_q, err_fn) -> list[dict]:
+    """Each decimation's models, refined by flips when first read (kp_warp.simplify.refine)."""
+    fit = _fit(err_fn)
+    return [_Refined(run, goal_q, fit) for run in runs]
+
+
+GUIDE_AREA_FRACTION = 0.0
+"""The share of the goal's area the guide of the decimation and of the flips leaves out
+(``refine.ModelFit``): none, the whole goal-to-model distance. Alg. 1's own test leaves out
+``LAYER_AREA_FRACTION``, and a guide that did as well steers towards models that spend that
+slack on a layer's corner: on a side fold with layers 4 mm apart it found a three-triangle
+model 3.3 mm from 90 % of the goal whose particles leave out a corner of the upper layer."""
+CURVE_RESOLVE = 1e-3
+""":func:`error_curve` resolves each error to this fraction of the cloth's size (and
+:data:`~kp_warp.simplify.hausdorff.TOLERANCE`): 0.6 mm on the paper's cloths."""
+
+
+def error_curve(rest_q: np.ndarray, goal_q: np.ndarray, faces: np.ndarray, counts=range(2, 17), *,
+                simplifier: str = "qem", seed: int = 0, resolve: float = CURVE_RESOLVE) -> dict:
+    """Alg. 1's cloth error at every N_S of ``counts``, without its stopping rule: the error
+    curves of docs/simplify.md and ``bench.simplify``.
+
+    The model at N_S is, of each decimation, the one with the most faces at most N_S
+    (pymeshlab, asked for N_S faces, may return fewer); for ``simplifier='qem'`` the best of
+    Alg. 1's decimations, refined by flips, as :func:`reduce_action_space` measures them
+    (the larger of the error and the layer error lowest).
+
+    Args:
+        rest_q: (N, 3) rest positions, metres.
+        goal_q: (N, 3) goal positions, metres.
+        faces: (F, 3) int rest-mesh triangles.
+        counts: the N_S to measure.
+        simplifier: 'qem' or 'pymeshlab'.
+        seed: the decimation's tie-break seed.
+        resolve: errors are resolved above this fraction of the cloth's size.
+
+    Returns:
+        {"size": metres, "seconds": the decimation's wall time (flips included), "error":
+        {N_S: metres}, "layer_error": {N_S: metres}, "faces": {N_S: the model's face count}}.
+    """
+    from kp_warp.simplify.cloth import face_normals, outline_corners
+    from kp_warp.simplify.goal_file import validate_goal
+    from kp_warp.simplify.hausdorff import HausdorffError
+
+    spec = validate_goal(rest_q, goal_q, faces)
+    if spec.faces is None:
+        raise ValueError("error_curve takes a cloth goal (faces); a rope's curve is reduce_action_space's")
+    goal_q, counts = spec.goal_q, sorted(int(c) for c in counts)
+    size = float(np.sqrt(np.sum(face_normals(spec.rest_q, spec.faces)[1])))
+    err_fn = HausdorffError(goal_q, spec.faces)
+    t0 = time.perf_counter()
+    if simplifier == "qem":
+        runs = _refined(_decimations(goal_q, spec.faces, max(counts), seed, CLOTH_RESTARTS, _fit(err_fn),
+                                     outline_corners(spec.rest_q, spec.faces)), goal_q, err_fn)
+        for run in runs:      # the flips, timed with the decimations
+            for c in list(run):
+                run[c]
+    elif simplifier == "pymeshlab":
+        from kp_warp.simplify.meshlab import pymeshlab_snapshots
+
+        runs = [{s.face_count: s for s in pymeshlab_snapshots(goal_q, spec.faces, counts)}]
+    else:
+        raise ValueError(f"unknown simplifier {simplifier!r}; expected 'qem' or 'pymeshlab'")
+    seconds = time.perf_counter() - t0
+    out = {"size": size, "seconds": seconds, "error": {}, "layer_error": {}, "faces": {}}
+    for c in counts:
+        best = None
+        for run in runs:
+            below = [k for k in run if k <= c]
+            if not below:
+                continue
+            snap = run[max(below)]
+            layer = _layer_error(err_fn, snap, goal_q)
+            e = _model_error(err_fn, snap, goal_q, layer, resolve * size)
+            if best is None or max(e, layer) < max(best[0], best[1]):
+                best = (e, layer, snap.face_count)
+        if best is not None:
+            out["error"][c], out["layer_error"][c], out["faces"][c] = best
+    return out
+
+
+class _Refined(dict):
+    """A decimation's models by face count, each refined by flips when first read."""
+
+    def __init__(self, run: dict, goal_q: np.ndarray, fit):
+        super().__init__(run)
+        self._goal_q, self._fit, self._done = goal_q, fit, set()
+
+    def __getitem__(self, n_s):
+        if n_s not in self._done:
+            from kp_warp.simplify.refine import refine_model
+
+            super().__setitem__(n_s, refine_model(super().__getitem__(n_s), self._goal_q, self._fit))
+            self._done.add(n_s)
+        return super().__getitem__(n_s)
+
+
 def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed, one_sided, simplifier,
                   restarts) -> ReductionResult:
-    from kp_warp.simplify.cloth import QuadricDecimator, face_normals, layer_gap
+    from kp_warp.simplify.cloth import face_normals, layer_gap, outline_corners
     from kp_warp.simplify.hausdorff import HausdorffError
 
     size = float(np.sqrt(np.sum(face_normals(rest_q, faces)[1])))
@@ -297,10 +440,11 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed
         layer_thr = min(thr, LAYER_GAP_FRACTION * gap)
     else:
         thr = layer_thr = float(threshold) * size
+    err_fn = HausdorffError(goal_q, faces)
     if simplifier == "qem":
         # Restart i of seed s decimates with seed s * restarts + i: two seeds share no restart.
-        runs = [QuadricDecimator(goal_q, faces, max_faces=max_elements, seed=seed * restarts + i).snapshots
-                for i in range(restarts)]
+        fit = _fit(err_fn)
+        runs = _decimations(goal_q, faces, max_elements, seed, restarts, fit, outline_corners(rest_q, faces))
     elif simplifier == "pymeshlab":
         from kp_warp.simplify.meshlab import pymeshlab_snapshots
 
@@ -310,20 +454,20 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed
     face_counts = sorted({c for run in runs for c in run if 2 <= c <= max_elements})
     if not face_counts:
         raise ValueError("the decimation produced no mesh with 2..max_elements faces")
-    err_fn = HausdorffError(goal_q, faces)
 
     def layer_error(snap):
         """The layer error of one model (None with ``one_sided``), and it scaled to the
         error's threshold (a lower bound on the larger of the two), metres."""
         if one_sided:
             return None, 0.0
-        layer = err_fn.goal_to_simplified(snap.positions(goal_q), snap.faces, LAYER_AREA_FRACTION)
+        layer = _layer_error(err_fn, snap, goal_q)
         return layer, _scaled(layer, layer_thr, thr)
 
     def error(snap, layer):
-        """The error of one model (the model-to-goal side measured where it exceeds the
-        layer error), metres."""
-        return err_fn.simplified_to_goal(snap.positions(goal_q), snap.faces, floor=layer or 0.0, resolve=thr)
+        return _model_error(err_fn, snap, goal_q, layer, thr)
+
+    if simplifier == "qem":
+        runs = _refined(runs, goal_q, err_fn)
 
     counts, snaps, errors, layer_errors, worst = [], [], [], [], []
     chosen, stop = 0, None
@@ -353,7 +497,9 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed
             break
     snap = snaps[chosen]
     verts = snap.positions(goal_q)
-    keys = extract_key_particles(verts, goal_q, rest_q, _cloth_edges(faces), min_dist)
+    # Line 7: each vertex's particle (the one it stands for; a placed vertex may lie between
+    # two layers, where "nearest" could pick either), then the geodesic filter.
+    keys = extract_key_particles(goal_q[snap.vertex_ids], goal_q, rest_q, _cloth_edges(faces), min_dist)
     return ReductionResult("cloth", keys, int(counts[chosen]), counts, errors, verts, snap.faces,
                            thr, 0.0, snap.vertex_ids, size, gap, stop or "knee",
                            None if one_sided else layer_thr, [] if one_sided else layer_errors)
