@@ -350,3 +350,71 @@ def test_restarts_take_the_best_decimation_at_each_face_count():
     assert len(shared) >= 3
     for c in shared:
         assert three[c] <= one[c] + 1e-9, (c, three[c], one[c])
+
+
+# Where our curve exceeds 1.25x pymeshlab's at 40 x 40 (measured: side 2 triangles 1.45x,
+# reflective 2 and 9 triangles 1.27x and 1.45x); everywhere else it is within 1.25x.
+KNOWN_MISSES = {("side", 2), ("reflective", 2), ("reflective", 9)}
+
+
+@pytest.mark.parametrize("goal", ["diagonal", "side", "reflective"])
+def test_error_curve_against_pymeshlab(goal):
+    """Alg. 1's error at N_S = 2..16 on the index-copy goals at 40 x 40, against pymeshlab's
+    (the authors' tool) measured by the same error and stored in tests/data
+    (``python -m experiments.bench.simplify reference=tests/data/pymeshlab_curves_40.json``):
+    at most 1.25x theirs at every N_S but the known misses, and at most 1.5x there; both
+    read at least the curve's resolution (0.1 % of the side)."""
+    import json
+    from pathlib import Path
+
+    from experiments.bench.simplify import CURVE_COUNTS, reference_goals
+    from kp_warp.simplify import error_curve
+
+    ref = json.loads((Path(__file__).parent / "data" / "pymeshlab_curves_40.json").read_text())
+    theirs = {int(c): v for c, v in ref["curves"][goal].items()}
+    curve = error_curve(*reference_goals()[goal], CURVE_COUNTS)
+    floor = ref["resolve_pct"]
+    ratios = {}
+    for c, e in curve["error"].items():
+        ratios[c] = max(100 * e / curve["size"], floor) / max(theirs[c], floor)
+        assert ratios[c] <= (1.5 if (goal, c) in KNOWN_MISSES else 1.25), (goal, c, ratios[c])
+    assert sorted(ratios) == list(CURVE_COUNTS)
+
+
+def test_optimal_point_against_numpy():
+    """The quadric's minimiser (Garland and Heckbert's placement) against numpy's solve of
+    the same 3 x 3 system, and None where the planes meet along a line."""
+    from kp_warp.simplify.cloth import _monomials, _optimal_point, _plane_quadrics
+
+    rng = np.random.default_rng(3)
+    n = rng.normal(size=(6, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    qs = _plane_quadrics(n, rng.normal(size=6) * 0.1, np.ones(6)).sum(axis=0)
+    a = np.array([[qs[0], qs[1], qs[2]], [qs[1], qs[4], qs[5]], [qs[2], qs[5], qs[7]]])
+    p = np.linalg.solve(a, -qs[[3, 6, 8]])
+    found, err = _optimal_point(qs, p - 0.05, p + 0.05)
+    assert np.allclose(found, p, atol=1e-12)
+    assert err == pytest.approx(_monomials(p[None])[0] @ qs, rel=1e-9)
+    assert _optimal_point(qs, p + 1.0, p + 1.1) is None                   # too far from the edge
+    two = _plane_quadrics(np.eye(3)[:2], np.zeros(2), np.ones(2)).sum(axis=0)   # x = 0 and y = 0: a line
+    assert _optimal_point(two, np.zeros(3), np.ones(3)) is None
+
+
+def test_flips_give_the_diagonal_fold_its_crease_diagonal():
+    """The four corners of the index-copy diagonal fold (corner 0 over corner n^2 - 1) joined
+    along the rest mesh's diagonal stand the model on its edge; the flip to the crease's
+    diagonal, from (0, n-1) to (n-1, 0), is the only one and lowers the error."""
+    from kp_warp.simplify.cloth import Snapshot
+    from kp_warp.simplify.refine import ModelFit, refine_model
+
+    n = 20
+    g = cloth_diagonal_fold_goal(n).goal_q
+    f = grid_faces(n, n)
+    corners = np.array([0, n - 1, n * (n - 1), n * n - 1])
+    wrong = Snapshot(corners, np.array([[0, 2, 3], [0, 3, 1]]))       # the diagonal 0 - (n^2 - 1)
+    err = HausdorffError(g, f)
+    fixed = refine_model(wrong, g, ModelFit(err, 0.1))
+    edges = {tuple(sorted(corners[[a, b]])) for t in fixed.faces for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+    assert (n - 1, n * (n - 1)) in edges and (0, n * n - 1) not in edges
+    before, after = (err(s.positions(g), s.faces) for s in (wrong, fixed))
+    assert after < 0.8 * before                 # measured 0.044 against 0.060 m

@@ -1,6 +1,6 @@
 """Alg. 1 on the task goals, ours against the authors' tool; ends with one line of JSON.
 
-    python -m experiments.bench.simplify [repeats=3] [curves=true] [settled=false]
+    python -m experiments.bench.simplify [repeats=3] [curves=true] [settled=false] [reference=PATH]
 
 Timings: ``rope_s`` / ``cloth_s`` are the mean over the rope / cloth tasks of one full
 Alg. 1 run on the index-copy goals (best of ``repeats``), ``rope_fold_per_call_s`` the mean
@@ -19,6 +19,10 @@ flips), ``pymeshlab_speedup`` their ratio summed over the goals.
 build) at 40 x 40 and at the paper's grids: the diagonal and side folds and the underneath
 fold's two subgoals, with Alg. 1's choice on each (``settled``) and, with ``curves=true``,
 their curves.
+
+``reference=PATH`` (pymeshlab needed) only writes pymeshlab's curves on the index-copy goals
+at 40 x 40 to PATH, the reference ``tests/test_simplify_cloth.py`` holds our curves to
+(``tests/data/pymeshlab_curves_40.json``).
 """
 
 from __future__ import annotations
@@ -80,12 +84,47 @@ def compare_curves(name: str, rest_q, goal_q, faces, have_meshlab: bool) -> dict
     return row
 
 
+REFERENCE_DIM = 40
+
+
+def reference_goals() -> dict:
+    """{name: (rest_q, goal_q, faces)} of the four index-copy cloth goals at 40 x 40."""
+    from kp_warp.geometry import cloth_rest_positions, grid_faces
+    from kp_warp.tasks import goals
+
+    n = REFERENCE_DIM
+    return {name: (cloth_rest_positions(n, n), fn(n).goal_q, grid_faces(n, n)) for name, fn in goals.CLOTH_GOALS.items()}
+
+
+def write_reference(path: str) -> None:
+    """pymeshlab's error curves on :func:`reference_goals`, as JSON at ``path`` (atomic)."""
+    import json
+
+    import pymeshlab
+
+    from kp_warp.io import atomic_write_json
+    from kp_warp.simplify import error_curve
+    from kp_warp.simplify.reduce import CURVE_RESOLVE
+
+    curves = {name: _pct(error_curve(*goal, CURVE_COUNTS, simplifier="pymeshlab"))
+              for name, goal in reference_goals().items()}
+    doc = {"what": "pymeshlab's Alg. 1 error, % of the side, index-copy goals at 40 x 40 "
+                   "(python -m experiments.bench.simplify reference=PATH)",
+           "pymeshlab": getattr(pymeshlab, "__version__", "2025.7"), "dim": REFERENCE_DIM,
+           "resolve_pct": 100 * CURVE_RESOLVE, "curves": curves}
+    atomic_write_json(path, doc)
+    print(json.dumps(curves))
+
+
 def main(argv=None) -> None:
     from ..common import parse_options
     from ..simplify import TASK_GOALS, task_goal
     from kp_warp.simplify import reduce_action_space
 
-    opts = parse_options(argv, {"repeats": 3, "curves": True, "settled": False}, __doc__)
+    opts = parse_options(argv, {"repeats": 3, "curves": True, "settled": False, "reference": ""}, __doc__)
+    if opts["reference"]:
+        write_reference(opts["reference"])
+        return
     try:
         import pymeshlab  # noqa: F401
 

@@ -367,7 +367,20 @@ class QuadricDecimator:
         self._record(faces)
         faces = self._batched(faces)
         faces = self._compact(faces)
+        self._stage1, self._pre = faces.copy(), dict(self.snapshots)
         self._sequential(faces)
+
+    def guided(self, fit, lookahead: int = LOOKAHEAD) -> dict:
+        """The models of a second stage 2, run from this decimation's stage-1 mesh with its
+        last steps guided by ``fit`` (see ``fit`` above): {face count: Snapshot}. The two
+        share the batched stage, most of the time."""
+        plain, own = self.snapshots, (self.fit, self.lookahead)
+        self.snapshots, self.fit, self.lookahead = dict(self._pre), fit, int(lookahead)
+        try:
+            self._sequential(self._stage1.copy())
+            return self.snapshots
+        finally:
+            self.snapshots, (self.fit, self.lookahead) = plain, own
 
     def _compact(self, faces: np.ndarray) -> np.ndarray:
         used, inv = np.unique(faces, return_inverse=True)

@@ -306,18 +306,17 @@ def _model_error(err_fn, snap, goal_q, layer: float | None, resolve: float) -> f
 def _decimations(goal_q, faces, max_faces: int, seed: int, restarts: int, fit, keep=None) -> list[dict]:
     """Alg. 1 line 3's decimations of one cloth goal, their models by face count:
     ``restarts`` plain ones (restart i of seed s with seed s * restarts + i, so two seeds
-    share none), then one whose last steps ``fit`` guides (``QuadricDecimator``'s
-    ``lookahead``). Neither kind is better everywhere: on the 100 x 100 index-copy side fold
+    share none), then one whose last steps ``fit`` guides (``QuadricDecimator.guided``, from
+    the first one's batched stage). Neither kind is better everywhere: on the 100 x 100 index-copy side fold
     the guided one's four-triangle model is 4.7 % of the side from the goal and the plain
     one's 27 %, on the settled 40 x 40 diagonal fold the plain one's 6-8-triangle models
     1.3 % and the guided one's 2.1 % (docs/simplify.md). ``keep``: the outline's corners
     (``cloth.outline_corners``), never removed."""
     from kp_warp.simplify.cloth import QuadricDecimator
 
-    runs = [QuadricDecimator(goal_q, faces, max_faces=max_faces, seed=seed * restarts + i, keep=keep).snapshots
+    decs = [QuadricDecimator(goal_q, faces, max_faces=max_faces, seed=seed * restarts + i, keep=keep)
             for i in range(restarts)]
-    return runs + [QuadricDecimator(goal_q, faces, max_faces=max_faces, seed=seed * restarts, fit=fit,
-                                    keep=keep).snapshots]
+    return [d.snapshots for d in decs] + [decs[0].guided(fit)]
 
 
 def _fit(err_fn):
