@@ -27,6 +27,7 @@ cloud:
   points: 2000
   noise: 0.002
   seed: 0
+  generator: top
 
 # The model plans are executed (and scored) on; planning always uses the task's. The defaults
 # are no mismatch. A stiffness scale s divides a compliant spring family's compliance by s and

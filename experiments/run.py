@@ -118,16 +118,19 @@ def check_cloud(cfg: DictConfig, spec) -> str | None:
     """``cfg.cloud.cost`` checked before anything is built: None, "fitted" or "chamfer".
 
     Raises:
-        ValueError: another cost, a rope, a coarse planning model, points < 1 or noise < 0.
+        ValueError: another cost or generator, a rope, a coarse planning model, points < 1 or
+            noise < 0.
     """
     c = cfg.get("cloud") or {}
     cost = c.get("cost")
     if cost is None:
         return None
-    from kp_warp.tasks.cloud_goals import CLOUD_COSTS
+    from kp_warp.tasks.cloud_goals import CLOUD_COSTS, CLOUD_GENERATORS
 
     if cost not in CLOUD_COSTS:
         raise ValueError(f"cloud.cost must be null or one of {list(CLOUD_COSTS)}, got {cost!r}")
+    if c.get("generator", "top") not in CLOUD_GENERATORS:
+        raise ValueError(f"cloud.generator must be one of {list(CLOUD_GENERATORS)}, got {c.get('generator')!r}")
     if cfg.task.kind != "cloth":
         raise ValueError(f"cloud.cost={cost} plans toward a cloth's point cloud; task {cfg.task.name!r} is a rope")
     if spec.model == "coarse":
@@ -153,7 +156,7 @@ def cloud_goals(cfg: DictConfig, task, custom=None):
     if custom is not None and custom[0].goal_points is not None:
         return chamfer_toward(task, custom[0].goal_points) if cost == "chamfer" else task
     task, records = toward_clouds(task, cost, int(c.get("points", 2000)), float(c.get("noise", 0.002)),
-                                  int(c.get("seed", 0)))
+                                  int(c.get("seed", 0)), str(c.get("generator", "top")))
     for r in records:
         log.info("[%s] goal cloud of %d points fitted in %.2f s: residual %.2f mm, error against the true "
                  "goal %.2f mm mean, %.1f mm max", r["name"], r["points"], r["fit"]["seconds"],

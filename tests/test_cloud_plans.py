@@ -212,3 +212,29 @@ def test_scripted_plan_toward_the_cloud_folds_like_the_indexed_one(tmp_path):
     assert float(rows["fitted"]["ratio_to_indexed"]) <= 1.2
     assert float(rows["fitted"]["fit_error_mean_m"]) < 0.005
     assert float(rows["fitted"]["key_offset_max_spacings"]) <= 2.01
+
+
+@pytest.mark.parametrize("task", [
+    "cloth_side_fold",
+    pytest.param("cloth_diagonal_fold", marks=pytest.mark.xfail(
+        strict=True, reason="camera clouds of the diagonal fold are fitted 10.6 mm from the true goal on "
+                            "average (seed 0), with a fifth key particle; the scripted plan ends at 2.0x the "
+                            "indexed plan's cost, unfolded")),
+])
+def test_scripted_plan_toward_a_camera_cloud_ends_like_the_indexed_one(tmp_path, task):
+    """The whole pipeline from a cloud made another way than the fit's renderer
+    (``generator=camera``: per-column top-most surface samples, 2000 points, 2 mm noise):
+    the fit within 1 cm of the true goal on average, the same number of key particles, and
+    the scripted plan within 1.2x of the indexed plan's cost, folded where it folds. The side
+    fold at the sweep preset folds on neither arm (0.137 m on both)."""
+    from experiments.studies import cloud_plans as S
+
+    out = tmp_path / "study"
+    assert S.main(["planner=scripted", f"dir={out}", "seeds=1", f"tasks={task}", "arms=indexed,fitted",
+                   "generator=camera", "plot=false"]) == 0
+    with open(out / "cloud_plans.csv") as f:
+        rows = {r["arm"]: r for r in csv.DictReader(f)}
+    assert float(rows["fitted"]["fit_error_mean_m"]) < 0.01
+    assert rows["fitted"]["n_key_particles"] == rows["indexed"]["n_key_particles"]
+    assert float(rows["fitted"]["ratio_to_indexed"]) <= 1.2
+    assert rows["fitted"]["folded"] == rows["indexed"]["folded"]

@@ -3,8 +3,8 @@
 
     python -m experiments.studies.cloud_plans [preset=sweep] [dir=sweeps/cloud_plans] [seeds=2|0,3]
         [tasks=cloth_diagonal_fold,cloth_side_fold] [planner=cem_simple]
-        [arms=indexed,fitted,chamfer] [points=2000] [noise=0.002] [plot=true] [report_only=false]
-        [HYDRA_OVERRIDE ...]
+        [arms=indexed,fitted,chamfer] [points=2000] [noise=0.002] [generator=top|camera] [plot=true]
+        [report_only=false] [HYDRA_OVERRIDE ...]
 
 Every task x arm x seed runs ``experiments.run`` in-process with the same planner and
 budget (the preset's):
@@ -14,6 +14,9 @@ budget (the preset's):
   top-view cloud of ``points`` points with ``noise`` metres of noise;
 - ``chamfer``: ``cloud.cost=chamfer``, planned by the visible-surface Chamfer distance to
   that cloud.
+
+``generator=camera`` makes the clouds by ``kp_warp.simplify.cloud.camera_cloud`` (per-column
+top-most surface samples) instead of the fit's own renderer.
 
 In the two cloud arms the key particles come from the fitted goal. Every arm's executed
 state is scored on the task's own indexed metric, so ``final_cost`` compares like with
@@ -45,7 +48,7 @@ from kp_warp.tasks.metrics import fold_success
 DEFAULTS = {
     "preset": "sweep", "dir": "sweeps/cloud_plans", "seeds": "2", "tasks": "cloth_diagonal_fold,cloth_side_fold",
     "planner": "cem_simple", "arms": "indexed,fitted,chamfer", "points": "2000", "noise": "0.002",
-    "plot": True, "report_only": False,
+    "generator": "top", "plot": True, "report_only": False,
 }
 """The study's own keys and their defaults."""
 ARMS = ("indexed", "fitted", "chamfer")
@@ -63,6 +66,10 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
         raise ValueError(f"planner takes one planner, got {planner}")
     arms = names(opts["arms"], list(ARMS), "arms")
     points, noise = int(opts["points"]), float(opts["noise"])
+    from kp_warp.tasks.cloud_goals import CLOUD_GENERATORS
+
+    if opts["generator"] not in CLOUD_GENERATORS:
+        raise ValueError(f"generator must be one of {list(CLOUD_GENERATORS)}, got {opts['generator']!r}")
     if points < 1 or noise < 0:
         raise ValueError(f"need points >= 1 and noise >= 0 metres, got {points} and {noise}")
     cells = []
@@ -73,6 +80,8 @@ def make_cells(opts: dict, passthrough: list[str]) -> list[Cell]:
                       "progress=false", *passthrough, f"seed={seed}"]
                 if arm != "indexed":
                     ov += [f"cloud.cost={arm}", f"cloud.points={points}", f"cloud.noise={noise}"]
+                    if opts["generator"] != "top":
+                        ov.append(f"cloud.generator={opts['generator']}")
                 cells.append(Cell("cloud", task, "nominal", arm, seed, None, tuple(ov)))
     return cells
 

@@ -40,7 +40,14 @@ def cloud_metric(cost: str, points: np.ndarray, fitted_q: np.ndarray, faces: np.
     raise ValueError(f"cloud cost must be one of {list(CLOUD_COSTS)}, got {cost!r}")
 
 
-def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.002, seed: int = 0):
+CLOUD_GENERATORS = ("top", "camera")
+"""How a goal's cloud is made: ``top`` (``cloud.top_view_cloud``, the fit's own renderer) or
+``camera`` (``cloud.camera_cloud``: per-column top-most samples of the surface, as a depth
+pipeline delivers them)."""
+
+
+def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.002, seed: int = 0,
+                  generator: str = "top"):
     """The task with every subgoal planned toward a top-view cloud of its settled goal.
 
     Args:
@@ -49,6 +56,7 @@ def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.00
         points: cloud points per subgoal, M.
         noise: the cloud's Gaussian noise, metres.
         seed: the cloud's seed (subgoal k uses ``seed + k``).
+        generator: :data:`CLOUD_GENERATORS`.
 
     Returns:
         (task, records): the new task, whose subgoals carry the fitted goal as ``goal_q``
@@ -58,18 +66,21 @@ def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.00
         distance, metres) and the cloud's size.
 
     Raises:
-        ValueError: a rope task, or an unknown cost.
+        ValueError: a rope task, an unknown cost or generator.
     """
-    from kp_warp.simplify.cloud import fit_cloud, top_view_cloud
+    from kp_warp.simplify.cloud import camera_cloud, fit_cloud, top_view_cloud
 
     if task.kind != "cloth" or task.faces is None:
         raise ValueError(f"planning toward a point cloud needs a cloth task; {task.name!r} is a {task.kind}")
     if cost not in CLOUD_COSTS:
         raise ValueError(f"cloud cost must be one of {list(CLOUD_COSTS)}, got {cost!r}")
+    if generator not in CLOUD_GENERATORS:
+        raise ValueError(f"cloud generator must be one of {list(CLOUD_GENERATORS)}, got {generator!r}")
+    make = top_view_cloud if generator == "top" else camera_cloud
     spacing = rest_spacing(task.rest_q, task.faces)
     subgoals, records = [], []
     for k, sg in enumerate(task.subgoals):
-        cloud = top_view_cloud(sg.goal_q, task.faces, points, noise, seed + k)
+        cloud = make(sg.goal_q, task.faces, points, noise, seed=seed + k)
         fit = fit_cloud(task.rest_q, task.faces, cloud)
         err = np.linalg.norm(fit.goal_q - sg.goal_q, axis=1)
         metric = cloud_metric(cost, cloud, fit.goal_q, task.faces, spacing)
@@ -79,7 +90,7 @@ def toward_clouds(task: Task, cost: str, points: int = 2000, noise: float = 0.00
                         "fit": fit.to_json(), "fit_error_mean_m": float(err.mean()),
                         "fit_error_max_m": float(err.max())})
     info = {**task.info, "cloud": {"cost": cost, "points": int(points), "noise_m": float(noise), "seed": int(seed),
-                                   "subgoals": records}}
+                                   "generator": generator, "subgoals": records}}
     return dataclasses.replace(task, subgoals=subgoals, info=info), records
 
 
