@@ -333,7 +333,6 @@ class QuadricDecimator:
                  stage1_faces: int = 200, boundary_weight: float = BOUNDARY_WEIGHT, seed: int = 0,
                  placement: str = "optimal", fit=None, lookahead: int = LOOKAHEAD, keep=None):
         self.q = np.asarray(goal_q, dtype=np.float64)
-        self.goal_q = self.q
         if placement not in ("optimal", "vertex"):
             raise ValueError(f"placement must be 'optimal' or 'vertex', got {placement!r}")
         self.placement = placement

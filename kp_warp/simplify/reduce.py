@@ -320,19 +320,14 @@ def _decimations(goal_q, faces, max_faces: int, seed: int, restarts: int, fit, k
 
 
 def _fit(err_fn):
-    """The guide of the decimation's last steps and of the flips (kp_warp.simplify.refine),
-    one per goal (its caches are shared)."""
+    """The guide of the decimation's last steps and of the flips (kp_warp.simplify.refine)."""
     from kp_warp.simplify.refine import ModelFit
 
-    fit = err_fn.__dict__.get("_model_fit")
-    if fit is None:
-        fit = err_fn._model_fit = ModelFit(err_fn, GUIDE_AREA_FRACTION)
-    return fit
+    return ModelFit(err_fn, GUIDE_AREA_FRACTION)
 
 
-def _refined(runs: list[dict], goal_q, err_fn) -> list[dict]:
+def _refined(runs: list[dict], goal_q, fit) -> list[dict]:
     """Each decimation's models, refined by flips when first read (kp_warp.simplify.refine)."""
-    fit = _fit(err_fn)
     return [_Refined(run, goal_q, fit) for run in runs]
 
 
@@ -382,8 +377,9 @@ def error_curve(rest_q: np.ndarray, goal_q: np.ndarray, faces: np.ndarray, count
     err_fn = HausdorffError(goal_q, spec.faces)
     t0 = time.perf_counter()
     if simplifier == "qem":
-        runs = _refined(_decimations(goal_q, spec.faces, max(counts), seed, CLOTH_RESTARTS, _fit(err_fn),
-                                     outline_corners(spec.rest_q, spec.faces)), goal_q, err_fn)
+        fit = _fit(err_fn)
+        runs = _refined(_decimations(goal_q, spec.faces, max(counts), seed, CLOTH_RESTARTS, fit,
+                                     outline_corners(spec.rest_q, spec.faces)), goal_q, fit)
         for run in runs:      # the flips, timed with the decimations
             for c in list(run):
                 run[c]
@@ -441,7 +437,6 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed
         thr = layer_thr = float(threshold) * size
     err_fn = HausdorffError(goal_q, faces)
     if simplifier == "qem":
-        # Restart i of seed s decimates with seed s * restarts + i: two seeds share no restart.
         fit = _fit(err_fn)
         runs = _decimations(goal_q, faces, max_elements, seed, restarts, fit, outline_corners(rest_q, faces))
     elif simplifier == "pymeshlab":
@@ -466,7 +461,7 @@ def _reduce_cloth(rest_q, goal_q, faces, threshold, max_elements, min_dist, seed
         return _model_error(err_fn, snap, goal_q, layer, thr)
 
     if simplifier == "qem":
-        runs = _refined(runs, goal_q, err_fn)
+        runs = _refined(runs, goal_q, fit)
 
     counts, snaps, errors, layer_errors, worst = [], [], [], [], []
     chosen, stop = 0, None
