@@ -372,7 +372,7 @@ class QuadricDecimator:
     def guided(self, fit, lookahead: int = LOOKAHEAD) -> dict:
         """The models of a second stage 2, run from this decimation's stage-1 mesh with its
         last steps guided by ``fit`` (see ``fit`` above): {face count: Snapshot}. The two
-        share the batched stage, most of the time."""
+        share the batched stage."""
         plain, own = self.snapshots, (self.fit, self.lookahead)
         self.snapshots, self.fit, self.lookahead = dict(self._pre), fit, int(lookahead)
         try:
