@@ -169,6 +169,33 @@ def _split(pieces: np.ndarray) -> np.ndarray:
                            ((v0, m01, m20), (m01, v1, m12), (m20, m12, v2), (m01, m12, m20))])
 
 
+def point_columns(cache: dict, points: np.ndarray, tris: np.ndarray, keys: list) -> list[np.ndarray]:
+    """Per triangle (F, 3, 3), the (P,) exact distances from ``points`` to it, metres, each
+    computed once per key and kept in ``cache``."""
+    new = [k for k, key in enumerate(keys) if key not in cache]
+    if new:
+        cols = Triangles(tris[new, 0], tris[new, 1], tris[new, 2]).distance_all(points)
+        cache.update({keys[k]: cols[:, i] for i, k in enumerate(new)})
+    return [cache[key] for key in keys]
+
+
+def partial_distance(d: np.ndarray, weight: np.ndarray, fraction: float) -> float:
+    """The least distance with at most ``fraction`` of the total ``weight`` farther
+    (Huttenlocher, Klanderman and Rucklidge, 1993); the max of ``d`` for ``fraction`` <= 0.
+
+    Args:
+        d: (P,) distances, metres.
+        weight: (P,) each distance's share (an area, say).
+        fraction: the share left out.
+    """
+    if fraction <= 0:
+        return float(d.max())
+    order = np.argsort(-d, kind="stable")
+    beyond = np.cumsum(weight[order])                       # weight at or beyond each distance
+    k = np.searchsorted(beyond, fraction * beyond[-1], side="right")
+    return float(d[order][min(k, len(d) - 1)])
+
+
 class HausdorffError:
     """Alg. 1 line 4 for cloth: distance between the goal mesh and a simplified mesh.
 
@@ -287,12 +314,7 @@ class HausdorffError:
     def goal_distances(self, simplified_q: np.ndarray, simplified_faces: np.ndarray) -> np.ndarray:
         """(N,) distance from each goal particle to the simplified mesh, metres (exact)."""
         tris = np.asarray(simplified_q, np.float64)[simplified_faces]
-        keys = [self._key(t) for t in tris]
-        new = [k for k, key in enumerate(keys) if key not in self._to_tri]
-        if new:
-            cols = Triangles(tris[new, 0], tris[new, 1], tris[new, 2]).distance_all(self.goal_q)
-            self._to_tri.update({keys[k]: cols[:, i] for i, k in enumerate(new)})
-        return np.min([self._to_tri[key] for key in keys], axis=0)
+        return np.min(point_columns(self._to_tri, self.goal_q, tris, [self._key(t) for t in tris]), axis=0)
 
     def goal_to_simplified(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, fraction: float = 0.0) -> float:
         """Distance from the goal to the simplified mesh, metres (exact at the particles).
@@ -302,13 +324,7 @@ class HausdorffError:
         least d such that at most ``fraction`` of the goal's area lies farther than d from
         the simplified mesh, each particle standing for a third of its triangles' area
         (:attr:`particle_area`)."""
-        d = self.goal_distances(simplified_q, simplified_faces)
-        if fraction <= 0:
-            return float(d.max())
-        order = np.argsort(-d, kind="stable")
-        beyond = np.cumsum(self.particle_area[order])          # area at or beyond each distance
-        k = np.searchsorted(beyond, fraction * beyond[-1], side="right")
-        return float(d[order][min(k, len(d) - 1)])
+        return partial_distance(self.goal_distances(simplified_q, simplified_faces), self.particle_area, fraction)
 
     def simplified_to_goal(self, simplified_q: np.ndarray, simplified_faces: np.ndarray, floor: float = 0.0,
                            resolve: float = 0.0) -> float:

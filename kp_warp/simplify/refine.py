@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from kp_warp.simplify.cloth import Snapshot
-from kp_warp.simplify.hausdorff import HausdorffError, Triangles, triangle_lattice
+from kp_warp.simplify.hausdorff import HausdorffError, partial_distance, point_columns, triangle_lattice
 
 MAX_PASSES = 32
 """Moves applied at most per model (each pass applies the first that improves it)."""
@@ -62,15 +62,6 @@ class ModelFit:
         self._s2g: dict[bytes, tuple[float, float, float]] = {}
         self._g2s: dict[bytes, np.ndarray] = {}
 
-    def _from_goal(self, tris: np.ndarray) -> np.ndarray:
-        """(P, F) distances from the sampled goal particles to each triangle (F, 3, 3)."""
-        keys = [t.tobytes() for t in tris]
-        new = [k for k, key in enumerate(keys) if key not in self._g2s]
-        if new:
-            cols = Triangles(tris[new, 0], tris[new, 1], tris[new, 2]).distance_all(self.points)
-            self._g2s.update({keys[k]: cols[:, i] for i, k in enumerate(new)})
-        return np.stack([self._g2s[key] for key in keys], axis=1)
-
     def _to_goal(self, tri: np.ndarray) -> tuple[float, float, float]:
         """(max, area-weighted sum of squares, area) of the lattice distances of one
         triangle (3, 3) to the goal."""
@@ -86,12 +77,10 @@ class ModelFit:
 
     def __call__(self, q: np.ndarray, faces: np.ndarray) -> tuple[float, float]:
         """(worst, mean square) of the model ``q`` (M, 3) metres, ``faces`` (F, 3)."""
-        d = self._from_goal(q[faces]).min(axis=1)
-        order = np.argsort(-d, kind="stable")
-        beyond = np.cumsum(self.area[order])
-        k = min(int(np.searchsorted(beyond, self.fraction, side="right")), len(d) - 1)
-        g2s = float(d[order][k])
-        parts = [self._to_goal(t) for t in q[faces]]
+        tris = q[faces]
+        d = np.min(point_columns(self._g2s, self.points, tris, [t.tobytes() for t in tris]), axis=0)
+        g2s = partial_distance(d, self.area, self.fraction)
+        parts = [self._to_goal(t) for t in tris]
         s2g = max(p[0] for p in parts)
         ms = float(self.area @ (d * d)) + sum(p[1] for p in parts) / max(sum(p[2] for p in parts), 1e-300)
         return max(g2s, s2g), ms
